@@ -1,0 +1,82 @@
+"""Shared domain errors for the ROS-free core.
+
+Every error is a :class:`ValueError` subclass, so callers that only know "bad input" can catch
+``ValueError``; callers that know more catch the narrower class.
+
+- :class:`ConfigError`: a file or mapping given by the user is wrong (bad YAML, unknown or
+  missing key, out-of-range value). Carries ``file`` (path as given, or ``None`` for inline data
+  such as an action goal) and ``key`` (dotted key path, e.g. ``"waypoints[2].t"``, or ``None``).
+  ``str(err)`` is ``"<file>: <message>"`` when ``file`` is set, so the message always names the
+  file; the message itself names the key.
+- :class:`TrajectoryError`: a trajectory file or inline trajectory is malformed or infeasible.
+- :class:`TableError`: a feedforward table file is malformed, corrupt or does not match what the
+  caller expects.
+- :class:`KinematicsError`: a kinematic query has no answer (e.g. a singular Jacobian);
+  :class:`UnreachableError` (pose out of reach) and :class:`JointLimitError` (joint outside its
+  limits) narrow it.
+
+``TrajectoryError`` and ``TableError`` derive from ``ConfigError`` so that start-up code can catch
+every "bad input file" with one ``except ConfigError``.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = [
+    "ConfigError",
+    "JointLimitError",
+    "KinematicsError",
+    "TableError",
+    "TrajectoryError",
+    "UnreachableError",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration, trajectory or table input is invalid.
+
+    Args:
+        message: what is wrong; should name the offending key.
+        file: the file the input came from (path as given by the caller), or ``None``.
+        key: dotted key path of the offending entry (e.g. ``"waypoints[2].t"``), or ``None``.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | os.PathLike[str] | None = None,
+        key: str | None = None,
+    ) -> None:
+        self.message = message
+        self.file = None if file is None else os.fspath(file)
+        self.key = key
+        super().__init__(f"{self.file}: {message}" if self.file is not None else message)
+
+    def __reduce__(self):  # keep pickling (multiprocessing) working with keyword-only args
+        return (_rebuild, (type(self), self.message, self.file, self.key))
+
+
+def _rebuild(cls: type[ConfigError], message: str, file: str | None, key: str | None):
+    return cls(message, file=file, key=key)
+
+
+class TrajectoryError(ConfigError):
+    """A task-space trajectory is malformed (file or inline) or infeasible for the arm."""
+
+
+class TableError(ConfigError):
+    """A feedforward table file is malformed, corrupt or mismatched."""
+
+
+class KinematicsError(ValueError):
+    """A kinematic query has no valid answer."""
+
+
+class UnreachableError(KinematicsError):
+    """The requested task-space pose is outside the arm's reach."""
+
+
+class JointLimitError(KinematicsError):
+    """A joint configuration is outside the joint limits."""
