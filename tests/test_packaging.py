@@ -55,6 +55,20 @@ def setup_kwargs() -> dict:
     return captured
 
 
+def _packages_on_disk() -> set[str]:
+    """Regular packages (every level with __init__.py) under src/excavator_{control,sim}."""
+    src = REPO_ROOT / "src"
+    found = set()
+    for top in ("excavator_control", "excavator_sim"):
+        for init in (src / top).rglob("__init__.py"):
+            parts = init.parent.relative_to(src).parts
+            if all(
+                (src.joinpath(*parts[:i]) / "__init__.py").is_file() for i in range(1, len(parts))
+            ):
+                found.add(".".join(parts))
+    return found
+
+
 def console_scripts() -> dict[str, str]:
     out = {}
     for line in setup_kwargs()["entry_points"]["console_scripts"]:
@@ -113,7 +127,9 @@ def test_setup_py_layout():
     assert kw["name"] == PKG
     assert kw["package_dir"] == {"": "src"}
     packages = set(kw["packages"])
-    assert {"excavator_control", "excavator_sim"} <= packages
+    # Every regular package under src/excavator_control and src/excavator_sim, nothing else
+    # (excavator_msgs is the ament_cmake package's; it must not be shadowed by this one).
+    assert packages == _packages_on_disk()
     assert all(p.split(".")[0] in {"excavator_control", "excavator_sim"} for p in packages)
     data = {dest: srcs for dest, srcs in kw["data_files"]}
     assert data["share/ament_index/resource_index/packages"] == [f"resource/{PKG}"]
