@@ -24,6 +24,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
 STATE="$VENV/.setup"
 LOGS="$STATE/logs"
+PYTHON_SET_BY_USER="${PYTHON:-}"
 PYTHON="${PYTHON:-python3}"
 PIP_VERSION="26.3"
 REQUIRED_PY="3.11"
@@ -100,6 +101,10 @@ stamp_clear() { rm -f "$STATE/$1.stamp"; }
 
 # ---------------------------------------------------------------------------------------------
 step "check tools"
+if [ -z "${PYTHON_SET_BY_USER:-}" ] && [ "$PYTHON" = python3 ] && command -v python3.11 >/dev/null \
+        && [ "$(python3 -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null)" != "$REQUIRED_PY" ]; then
+    PYTHON=python3.11  # python3 is another version, python3.11 is there: take it
+fi
 command -v "$PYTHON" >/dev/null || { echo; echo "setup.sh: '$PYTHON' not found" >&2; exit 1; }
 PY_VER="$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
 if [ "$PY_VER" != "$REQUIRED_PY" ]; then
@@ -195,6 +200,10 @@ done_step
 step "build excavator_msgs"
 MSG_SRC="$ROOT/src/excavator_msgs"
 MSG_BUILD="$STATE/build/excavator_msgs"
+if [ ! -f "$MSG_SRC/package.xml" ] || [ ! -f "$MSG_SRC/CMakeLists.txt" ]; then
+    echo; echo "setup.sh: $MSG_SRC has no package.xml/CMakeLists.txt (not checked out?)" >&2
+    exit 1
+fi
 mapfile -t MSG_FILES < <(cd "$MSG_SRC" && find . -type f ! -name '*.pyc' | LC_ALL=C sort)
 MSG_SRC_HASH="$(cd "$MSG_SRC" && hash_files "${MSG_FILES[@]}")"
 MSG_HASH="$(combine "$MSG_SRC_HASH" "$REQ_HASH")"
@@ -205,20 +214,23 @@ else
     stamp_clear msgs
     export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" VIRTUAL_ENV="$VENV"
     export PATH="$VENV/bin:$PATH"
-    # Remove what the previous build installed (a deleted .msg must not linger in the venv).
-    if [ -f "$MSG_BUILD/install_manifest.txt" ]; then
-        while IFS= read -r f; do rm -f "$f"; done < "$MSG_BUILD/install_manifest.txt"
-    fi
-    rm -rf "$MSG_BUILD"
-    run cmake -S "$MSG_SRC" -B "$MSG_BUILD" \
+    # Build in a new dir; only a successful build replaces what the previous one installed
+    # (a deleted .msg must not linger in the venv, and a broken one must not remove the rest).
+    rm -rf "$MSG_BUILD.new"
+    run cmake -S "$MSG_SRC" -B "$MSG_BUILD.new" \
         -DCMAKE_BUILD_TYPE=Release \
         -DCMAKE_INSTALL_PREFIX="$VENV" \
         -DCMAKE_PREFIX_PATH="$VENV" \
         -DPython3_EXECUTABLE="$VPY" \
         -DPython3_FIND_VIRTUALENV=ONLY \
         -DBUILD_TESTING=OFF
-    run cmake --build "$MSG_BUILD" --parallel "$(nproc 2>/dev/null || echo 2)"
-    run cmake --install "$MSG_BUILD"
+    run cmake --build "$MSG_BUILD.new" --parallel "$(nproc 2>/dev/null || echo 2)"
+    if [ -f "$MSG_BUILD/install_manifest.txt" ]; then
+        while IFS= read -r f; do rm -f "$f"; done < "$MSG_BUILD/install_manifest.txt"
+    fi
+    rm -rf "$MSG_BUILD"
+    run cmake --install "$MSG_BUILD.new"
+    mv "$MSG_BUILD.new" "$MSG_BUILD"
     stamp_set msgs "$MSG_HASH"
     done_step
 fi
