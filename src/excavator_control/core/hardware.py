@@ -1,0 +1,272 @@
+"""Core of ``hardware_interface``: sensor decoding, velocity estimate, inner torque loop,
+limits and the watchdog. ROS-free; the node only converts messages and calls this.
+
+Data flow per sensor sample (default 500 Hz):
+
+1. :meth:`HardwareCore.update_sensors`: encoder counts -> joint angles (calibration offsets
+   and signs), a second-order tracking filter -> joint velocities, chamber pressures ->
+   actuator torques ``tau_h = (p_a A_cap - p_b A_rod) r``.
+2. :meth:`HardwareCore.set_command`: a joint torque command, validated (finite, right size,
+   known joints, magnitude below ``reject_effort_nm``) or rejected with a reason.
+3. :meth:`HardwareCore.compute_spool`: inner torque loop on the measured pressures (paper
+   footnote 1), ``u = (qd + k_t (tau_d - tau_h)) / k_q``, then soft joint limits (never push
+   further past a limit), spool rate limit and saturation. Neutral (0) while no command has
+   arrived yet, on a stale command (watchdog, latched fault), on stale sensors, or after a fault
+   until :meth:`reset`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["HardwareParams", "HardwareCore", "CommandRejected", "JointEstimate"]
+
+Vec3 = tuple[float, float, float]
+
+
+class CommandRejected(ValueError):
+    """A torque command was refused; ``str()`` is the logged reason."""
+
+
+def _v3(name: str, v: tuple, positive: bool = False) -> None:
+    if len(v) != 3:
+        raise ValueError(f"{name}: expected 3 values (one per joint), got {len(v)}")
+    if positive and any(x <= 0 for x in v):
+        raise ValueError(f"{name}: every value must be > 0, got {list(v)}")
+
+
+@dataclass(frozen=True)
+class HardwareParams:
+    """``hardware_interface`` parameters (``config/hardware_interface.yaml``).
+
+    Attributes:
+        joint_names: joints in the order of every array.
+        encoder_counts_per_rad / encoder_offset_counts / encoder_sign: calibration,
+            ``q = sign * (counts - offset) / counts_per_rad``.
+        cap_area_m2 / rod_area_m2 / moment_arm_m: cylinder geometry for pressures -> torque.
+        flow_gain_rad_s: valve model k_q, joint speed per unit spool, rad/s.
+        torque_loop_gain_rad_s_per_nm: k_t of the inner torque loop, (rad/s)/(N m).
+        velocity_filter_hz: bandwidth of the velocity estimator, Hz.
+        velocity_filter_damping: its damping ratio.
+        spool_limit: |u| <= spool_limit (<= 1).
+        spool_rate_limit_per_s: max |du/dt| of the spool command, 1/s.
+        joint_lower_deg / joint_upper_deg: hard joint limits, deg.
+        soft_limit_margin_deg: inside the hard limits, commands pushing outward are zeroed.
+        effort_limit_nm: torque commands are saturated to this (counted, reported).
+        reject_effort_nm: torque commands beyond this are nonsense and rejected.
+        watchdog_timeout_s: no valid command for this long -> neutral, latched fault.
+        sensor_timeout_s: no sensor reading for this long -> neutral, sensor fault reported.
+    """
+
+    joint_names: tuple[str, str, str] = ("boom", "arm", "bucket")
+    encoder_counts_per_rad: Vec3 = (572.96, 572.96, 572.96)
+    encoder_offset_counts: tuple[int, int, int] = (0, 0, 0)
+    encoder_sign: tuple[int, int, int] = (1, 1, 1)
+    cap_area_m2: Vec3 = (2.827e-3, 2.376e-3, 1.963e-3)
+    rod_area_m2: Vec3 = (1.865e-3, 1.414e-3, 1.257e-3)
+    moment_arm_m: Vec3 = (0.21, 0.19, 0.09)
+    flow_gain_rad_s: Vec3 = (0.56, 0.74, 1.89)
+    torque_loop_gain_rad_s_per_nm: Vec3 = (7.9e-5, 1.5e-4, 6.7e-4)
+    velocity_filter_hz: float = 15.0
+    velocity_filter_damping: float = 0.8
+    spool_limit: float = 1.0
+    spool_rate_limit_per_s: float = 200.0
+    joint_lower_deg: Vec3 = (-27.1, -148.1, -164.2)
+    joint_upper_deg: Vec3 = (62.6, -29.2, 44.9)
+    soft_limit_margin_deg: float = 1.0
+    effort_limit_nm: Vec3 = (10690.0, 8130.0, 3180.0)
+    reject_effort_nm: float = 1.0e5
+    watchdog_timeout_s: float = 0.010
+    sensor_timeout_s: float = 0.050
+
+    def __post_init__(self) -> None:
+        if len(self.joint_names) != 3 or len(set(self.joint_names)) != 3:
+            raise ValueError(f"joint_names: need 3 distinct names, got {list(self.joint_names)}")
+        for n in ("encoder_counts_per_rad", "cap_area_m2", "rod_area_m2", "moment_arm_m", "flow_gain_rad_s",
+                  "torque_loop_gain_rad_s_per_nm", "effort_limit_nm"):
+            _v3(n, getattr(self, n), positive=True)
+        _v3("encoder_offset_counts", self.encoder_offset_counts)
+        if any(s not in (-1, 1) for s in self.encoder_sign):
+            raise ValueError(f"encoder_sign: each must be 1 or -1, got {list(self.encoder_sign)}")
+        for lo, hi in zip(self.joint_lower_deg, self.joint_upper_deg):
+            if not lo < hi:
+                raise ValueError(f"joint limits: lower {list(self.joint_lower_deg)} must be < upper {list(self.joint_upper_deg)}")
+        checks = {
+            "velocity_filter_hz": self.velocity_filter_hz > 0,
+            "velocity_filter_damping": self.velocity_filter_damping > 0,
+            "spool_limit": 0 < self.spool_limit <= 1.0,
+            "spool_rate_limit_per_s": self.spool_rate_limit_per_s > 0,
+            "soft_limit_margin_deg": self.soft_limit_margin_deg >= 0,
+            "reject_effort_nm": self.reject_effort_nm > 0,
+            "watchdog_timeout_s": self.watchdog_timeout_s > 0,
+            "sensor_timeout_s": self.sensor_timeout_s > 0,
+        }
+        for k, ok in checks.items():
+            if not ok:
+                raise ValueError(f"{k}: out of range ({getattr(self, k)})")
+
+
+@dataclass
+class JointEstimate:
+    """Decoded joint state at time ``t`` (s): angles rad, velocities rad/s, torques N m (3,)."""
+
+    t: float
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+class HardwareCore:
+    """State machine of the hardware interface (see module docstring)."""
+
+    FAULT_NONE = ""
+
+    def __init__(self, p: HardwareParams) -> None:
+        self.p = p
+        self.names = list(p.joint_names)
+        self._cpr = np.asarray(p.encoder_counts_per_rad, dtype=float)
+        self._off = np.asarray(p.encoder_offset_counts, dtype=float)
+        self._sign = np.asarray(p.encoder_sign, dtype=float)
+        self._A = np.asarray(p.cap_area_m2)
+        self._B = np.asarray(p.rod_area_m2)
+        self._r = np.asarray(p.moment_arm_m)
+        self._kq = np.asarray(p.flow_gain_rad_s)
+        self._kt = np.asarray(p.torque_loop_gain_rad_s_per_nm)
+        self._lo = np.radians(p.joint_lower_deg) + math.radians(p.soft_limit_margin_deg)
+        self._hi = np.radians(p.joint_upper_deg) - math.radians(p.soft_limit_margin_deg)
+        self._emax = np.asarray(p.effort_limit_nm)
+        self._w = 2.0 * math.pi * p.velocity_filter_hz
+        self._z = p.velocity_filter_damping
+        # filter state
+        self._xf: np.ndarray | None = None
+        self._vf = np.zeros(3)
+        self.estimate: JointEstimate | None = None
+        self._t_sensor: float | None = None
+        # command state
+        self._tau_d = np.zeros(3)
+        self._t_cmd: float | None = None
+        self._u = np.zeros(3)
+        self._t_u: float | None = None
+        self.fault: str = self.FAULT_NONE
+        self.counters = {"rejected": 0, "saturated": 0, "soft_limited": 0, "watchdog_trips": 0, "sensor_timeouts": 0}
+        self.last_reject_reason = ""
+
+    # -- sensors -------------------------------------------------------------------------
+    def decode(self, counts: np.ndarray, p_a: np.ndarray, p_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Counts -> angles (rad), pressures (Pa) -> torques (N m)."""
+        q = self._sign * (np.asarray(counts, dtype=float) - self._off) / self._cpr
+        tau = (np.asarray(p_a) * self._A - np.asarray(p_b) * self._B) * self._r
+        return q, tau
+
+    def update_sensors(self, t: float, counts: np.ndarray, p_a: np.ndarray, p_b: np.ndarray) -> JointEstimate:
+        """Take one sensor sample at time ``t`` (s). Raises ValueError on malformed input."""
+        counts = np.asarray(counts)
+        p_a = np.asarray(p_a, dtype=float)
+        p_b = np.asarray(p_b, dtype=float)
+        if counts.shape != (3,) or p_a.shape != (3,) or p_b.shape != (3,):
+            raise ValueError(f"sensor reading: expected 3 values per field, got {counts.shape}, {p_a.shape}, {p_b.shape}")
+        if not (np.all(np.isfinite(p_a)) and np.all(np.isfinite(p_b))):
+            raise ValueError("sensor reading: non-finite pressure")
+        q, tau = self.decode(counts, p_a, p_b)
+        if self._xf is None or self._t_sensor is None:
+            self._xf = q.copy()
+            self._vf = np.zeros(3)
+        else:
+            dt = t - self._t_sensor
+            if dt <= 0:
+                raise ValueError(f"sensor reading: time went backwards or repeated (dt = {dt:.6f} s)")
+            dt = min(dt, 0.02)
+            # 2nd-order tracking filter (semi-implicit): xf'' = w^2 (q - xf) - 2 z w xf'
+            w, z = self._w, self._z
+            n = max(1, int(math.ceil(dt * w / 0.2)))
+            h = dt / n
+            for _ in range(n):
+                self._vf = (self._vf + h * w * w * (q - self._xf)) / (1.0 + 2.0 * z * w * h)
+                self._xf = self._xf + h * self._vf
+        self._t_sensor = t
+        self.estimate = JointEstimate(t, q, self._vf.copy(), tau)
+        return self.estimate
+
+    # -- commands ------------------------------------------------------------------------
+    def order_of(self, names: list[str]) -> np.ndarray:
+        """Index array mapping ``names`` onto our joint order; CommandRejected if they differ."""
+        if len(names) != 3 or sorted(names) != sorted(self.names):
+            unknown = [n for n in names if n not in self.names]
+            raise CommandRejected(
+                f"joint names {list(names)} do not match {self.names}" + (f" (unknown: {unknown})" if unknown else "")
+            )
+        return np.array([names.index(n) for n in self.names])
+
+    def set_command(self, t: float, names: list[str], effort: np.ndarray) -> None:
+        """Accept a torque command (N m) at time ``t``; raises CommandRejected (counted)."""
+        try:
+            effort = np.asarray(effort, dtype=float)
+            if effort.shape != (len(names),):
+                raise CommandRejected(f"effort has {effort.size} values for {len(names)} joint names")
+            idx = self.order_of(list(names))
+            effort = effort[idx]
+            if not np.all(np.isfinite(effort)):
+                raise CommandRejected(f"non-finite effort {effort.tolist()}")
+            if np.any(np.abs(effort) > self.p.reject_effort_nm):
+                raise CommandRejected(f"effort {effort.tolist()} beyond the sanity bound {self.p.reject_effort_nm} N m")
+        except CommandRejected as exc:
+            self.counters["rejected"] += 1
+            self.last_reject_reason = str(exc)
+            raise
+        if np.any(np.abs(effort) > self._emax):
+            self.counters["saturated"] += 1
+            effort = np.clip(effort, -self._emax, self._emax)
+        self._tau_d = effort
+        self._t_cmd = t
+
+    def reset(self) -> str:
+        """Clear a latched fault. Motion resumes with the next fresh command."""
+        old = self.fault
+        self.fault = self.FAULT_NONE
+        self._t_cmd = None  # require a fresh command after the reset
+        self._u = np.zeros(3)
+        return old
+
+    def command_age(self, t: float) -> float | None:
+        return None if self._t_cmd is None else t - self._t_cmd
+
+    def check_timeouts(self, t: float) -> None:
+        """Latch the watchdog fault when the command is stale (call on any clock tick)."""
+        if self.fault == self.FAULT_NONE and self._t_cmd is not None and t - self._t_cmd > self.p.watchdog_timeout_s:
+            self.fault = f"watchdog: no valid torque command for {t - self._t_cmd:.3f} s (timeout {self.p.watchdog_timeout_s:.3f} s)"
+            self.counters["watchdog_trips"] += 1
+
+    def sensors_stale(self, t: float) -> bool:
+        return self._t_sensor is None or t - self._t_sensor > self.p.sensor_timeout_s
+
+    def compute_spool(self, t: float) -> np.ndarray:
+        """Spool command (normalised, (3,)) for time ``t``; neutral whenever not safe to move."""
+        self.check_timeouts(t)
+        est = self.estimate
+        if self.fault or self._t_cmd is None or est is None or self.sensors_stale(t):
+            self._u = np.zeros(3)
+            self._t_u = t
+            return self._u.copy()
+        u = (est.velocity + self._kt * (self._tau_d - est.effort)) / self._kq
+        # rate limit, then saturation
+        if self._t_u is not None:
+            du = max(t - self._t_u, 0.0) * self.p.spool_rate_limit_per_s
+            u = np.clip(u, self._u - du, self._u + du)
+        u = np.clip(u, -self.p.spool_limit, self.p.spool_limit)
+        # soft limits last, so nothing can undo them: never push further past a limit
+        q = est.position
+        push_out = ((q >= self._hi) & (u > 0)) | ((q <= self._lo) & (u < 0))
+        if np.any(push_out):
+            self.counters["soft_limited"] += 1
+            u = np.where(push_out, 0.0, u)
+        self._u = u
+        self._t_u = t
+        return u.copy()
+
+    def neutral(self) -> np.ndarray:
+        """The safe output (spool neutral), and forget the previous output."""
+        self._u = np.zeros(3)
+        return self._u.copy()

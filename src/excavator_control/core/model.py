@@ -1,0 +1,174 @@
+"""The controller's simple model: rigid body + actuator inertia + viscous friction, optionally
+with the compliance springs. Used for online compensation (paper eq. 2) and by the cacher,
+whose forward simulation (:class:`ModelSim`) drives it with joint torques directly.
+
+``config/model.yaml`` (top-level key ``model``). It may differ from the plant
+(``config/plant.yaml``): that is how the friction-mismatch experiments (E1-E3) are set up
+(``friction_scale``), and how a model refitted by ``identify`` is used.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .arm import ArmModel, ArmParams, load_arm_params
+from .config import ConfigError, from_mapping, load_yaml, to_mapping
+
+__all__ = ["ComplianceParams", "ModelParams", "load_model_params", "ModelSim", "ModelState", "compliance_gains"]
+
+Vec3 = tuple[float, float, float]
+
+
+def _v3(name: str, v: tuple[float, ...], positive: bool = False, nonneg: bool = False) -> None:
+    if len(v) != 3:
+        raise ValueError(f"{name}: expected 3 values (boom, arm, bucket), got {len(v)}")
+    if positive and any(x <= 0 for x in v):
+        raise ValueError(f"{name}: every value must be > 0, got {list(v)}")
+    if nonneg and any(x < 0 for x in v):
+        raise ValueError(f"{name}: every value must be >= 0, got {list(v)}")
+
+
+@dataclass(frozen=True)
+class ComplianceParams:
+    """Damped springs between actuator and link (paper Fig. 4).
+
+    ``K = M_jj (2 pi f_n)^2``, ``D = 2 zeta sqrt(K M_jj)`` with ``M_jj`` the link-side diagonal
+    of the mass matrix at ``reference_joint_deg`` (default: the Fig. 11 step pose).
+    """
+
+    enabled: bool
+    natural_frequency_hz: Vec3 = (2.5, 5.0, 5.0)
+    damping_ratio: Vec3 = (0.25, 0.70, 0.25)
+    reference_joint_deg: Vec3 = (16.3, -52.3, -84.0)
+
+    def __post_init__(self) -> None:
+        _v3("natural_frequency_hz", self.natural_frequency_hz, positive=True)
+        _v3("damping_ratio", self.damping_ratio, nonneg=True)
+        _v3("reference_joint_deg", self.reference_joint_deg)
+
+
+def compliance_gains(c: ComplianceParams, arm: ArmModel) -> tuple[np.ndarray, np.ndarray]:
+    """Spring stiffness K (N m/rad) and damping D (N m s/rad), each (3,)."""
+    Mref = np.diag(arm.mass_matrix(np.radians(c.reference_joint_deg)))
+    w = 2.0 * math.pi * np.asarray(c.natural_frequency_hz)
+    K = Mref * w**2
+    D = 2.0 * np.asarray(c.damping_ratio) * np.sqrt(K * Mref)
+    return K, D
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """The controller's model (``config/model.yaml``).
+
+    Attributes:
+        machine_file: machine YAML (relative to this file's directory, or absolute).
+        actuator_inertia_kgm2: actuator-side inertia added to the link diagonal, kg m^2.
+        viscous_nm_s_rad: viscous friction b per joint, N m s/rad.
+        friction_scale: multiplies ``viscous_nm_s_rad`` (E1-E3: 0.9, 1.0, 1.1).
+        mass_scale: multiplies the machine's masses and inertias.
+        compliance: springs in the cacher's forward simulation (``enabled: false`` = the
+            "stiff model" of Fig. 11). Online compensation never uses them.
+    """
+
+    machine_file: str
+    actuator_inertia_kgm2: Vec3
+    viscous_nm_s_rad: Vec3
+    compliance: ComplianceParams
+    friction_scale: float = 1.0
+    mass_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        _v3("actuator_inertia_kgm2", self.actuator_inertia_kgm2, nonneg=True)
+        _v3("viscous_nm_s_rad", self.viscous_nm_s_rad, nonneg=True)
+        if self.friction_scale < 0:
+            raise ValueError(f"friction_scale must be >= 0, got {self.friction_scale}")
+        if self.mass_scale <= 0:
+            raise ValueError(f"mass_scale must be > 0, got {self.mass_scale}")
+
+    @property
+    def b(self) -> np.ndarray:
+        """Effective viscous friction (scaled), N m s/rad, (3,)."""
+        return np.asarray(self.viscous_nm_s_rad, dtype=float) * self.friction_scale
+
+    def with_(self, **changes) -> "ModelParams":
+        """Copy with fields replaced; ``compliance_enabled=`` toggles the springs."""
+        if "compliance_enabled" in changes:
+            changes["compliance"] = replace(self.compliance, enabled=changes.pop("compliance_enabled"))
+        return replace(self, **changes)
+
+    def describe(self, arm: ArmParams) -> dict:
+        """JSON-able description (table metadata, hashes): these params and the arm's."""
+        return {"model": to_mapping(self), "arm": to_mapping(arm)}
+
+
+def load_model_params(path: str | Path) -> tuple[ModelParams, ArmParams]:
+    """Load ``model.yaml`` and the machine file it names (mass_scale applied to the arm)."""
+    path = Path(path)
+    data = load_yaml(path)
+    if set(data) != {"model"}:
+        extra = sorted(set(data) - {"model"})
+        raise ConfigError(f"key '{extra[0] if extra else 'model'}': expected exactly one top-level key 'model'", file=str(path))
+    mp = from_mapping(ModelParams, data["model"], file=str(path), key="model")
+    mf = Path(mp.machine_file)
+    if not mf.is_absolute():
+        mf = path.parent / mf
+    return mp, load_arm_params(mf).scaled(mp.mass_scale)
+
+
+@dataclass
+class ModelState:
+    """State of the model simulation: link q, qd; actuator theta_a, omega_a (rad, rad/s)."""
+
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    theta_a: np.ndarray
+    omega_a: np.ndarray
+
+
+class ModelSim:
+    """Forward simulation of the simple model under joint torque ``tau`` (N m) applied at the
+    actuator: rigid ``(M + I_a) qdd + v + g + b qd = tau``, or with springs
+    ``I_a omega_a' = tau - b omega_a - tau_s``, ``M qdd + v + g = tau_s``. Fixed sub-step,
+    semi-implicit, viscous terms implicit."""
+
+    def __init__(self, mp: ModelParams, arm: ArmParams, step_s: float = 5e-4) -> None:
+        self.mp = mp
+        self.arm = ArmModel(arm)
+        self.I = np.asarray(mp.actuator_inertia_kgm2, dtype=float)
+        self.b = mp.b
+        self.step_s = step_s
+        self.compliant = mp.compliance.enabled
+        self.K, self.D = compliance_gains(mp.compliance, self.arm)
+        if self.compliant and np.any(self.I <= 0):
+            raise ValueError("a compliant model needs actuator_inertia_kgm2 > 0 on every joint")
+
+    def initial_state(self, q0: np.ndarray) -> ModelState:
+        q0 = np.asarray(q0, dtype=float)
+        g = self.arm.gravity(q0)
+        th = q0 + (g / self.K if self.compliant else 0.0)
+        return ModelState(0.0, q0.copy(), np.zeros(3), th, np.zeros(3))
+
+    def step(self, s: ModelState, tau: np.ndarray, dt: float) -> ModelState:
+        n = max(1, int(math.ceil(dt / self.step_s - 1e-9)))
+        h = dt / n
+        q, qd, th, om = s.q.copy(), s.qd.copy(), s.theta_a.copy(), s.omega_a.copy()
+        I, b, K, D = self.I, self.b, self.K, self.D
+        for _ in range(n):
+            M, bias = self.arm.dynamics_terms(q, qd)
+            if self.compliant:
+                tau_s = K * (th - q) + D * (om - qd)
+                qd = qd + h * np.linalg.solve(M, tau_s - bias)
+                q = q + h * qd
+                om = (I * om + h * (tau - K * (th - q) + D * qd)) / (I + h * (b + D))
+                th = th + h * om
+            else:
+                Mt = M + np.diag(I)
+                qd = np.linalg.solve(Mt + np.diag(h * b), Mt @ qd + h * (tau - bias))
+                q = q + h * qd
+                th, om = q, qd
+        return ModelState(s.t + dt, q, qd, th.copy(), om.copy())
