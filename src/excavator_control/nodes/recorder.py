@@ -1,0 +1,408 @@
+"""recorder: records topics of the graph into a rosbag2 MCAP bag directory.
+
+``recorder --ros-args --params-file config/recorder.yaml [-p session:=run1]`` writes
+``<bag_dir>/<session>/metadata.yaml`` and ``<session>_0.mcap`` (``_1``, ... when split).
+
+- Subscriptions are raw (serialized bytes are written untouched: no deserialisation cost) with
+  QoS matched to what the publishers offer (reliable only if every publisher is reliable,
+  transient local only if every publisher is); the offered QoS goes into the metadata.
+- Topics are found by periodic graph discovery (``discovery_period_s``): the configured
+  ``topics`` as their publishers appear, or every topic when ``topics`` is empty.
+- Message definitions (from ``share/<pkg>/msg`` via the ament index) and type hashes are
+  embedded, so the bag decodes without our packages.
+- Stamps are receive times on the node clock (sim time with ``use_sim_time``).
+- SIGINT/SIGTERM finalise the bag (summary, index, metadata). After SIGKILL the ``.mcap`` is
+  readable up to its last chunk (chunks are written when ``chunk_size_kb`` full or
+  ``chunk_max_age_s`` old) and ``metadata.yaml`` is the one of the last status period; run
+  ``excavator_bag_repair <bag>``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import signal
+import sys
+import time
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from excavator_control.core.bagfile import (
+    BagError,
+    BagWriter,
+    DefinitionSource,
+    MessageDefinitionError,
+    TopicInfo,
+    normalize_type,
+)
+from excavator_control.nodes.qos import qos_to_bag_dict
+
+__all__ = ["DEFAULT_TOPICS", "Recorder", "RecorderParams", "import_message_type", "main"]
+
+#: The topics of the graph (DESIGN.md §3), recorded by default.
+DEFAULT_TOPICS: tuple[str, ...] = (
+    "/valve/command",
+    "/valve/sensors",
+    "/joint_states",
+    "/joint_torque_command",
+    "/osc/tracking",
+    "/osc/status",
+    "/sim/true_state",
+    "/diagnostics",
+    "/clock",
+    "/osc/follow_trajectory/_action/feedback",
+    "/osc/follow_trajectory/_action/status",
+)
+
+
+@dataclass(frozen=True)
+class RecorderParams:
+    """Recorder parameters (ROS parameters of the same names).
+
+    Attributes:
+        topics: topics to record; empty = every topic found (except ``exclude_topics``).
+        exclude_topics: never recorded in auto-discovery mode.
+        session: bag name; "" = local time ``YYYYmmdd-HHMMSS``.
+        bag_dir: directory the bag directory is created in.
+        discovery_period_s: graph discovery period, s.
+        status_period_s: period of the status log line and of the metadata.yaml update, s.
+        chunk_size_kb: an MCAP chunk is written when it reaches this size, KiB.
+        chunk_max_age_s: ... or when its first message is this old, s (bounds what SIGKILL
+            loses).
+        max_bag_size_mb: start a new ``_N.mcap`` file past this size, MB (0 = no split).
+        max_bag_duration_s: start a new file after this much recorded time, s (0 = no split).
+        queue_depth: subscription history depth (local buffer while the recorder is busy).
+    """
+
+    topics: tuple[str, ...] = DEFAULT_TOPICS
+    exclude_topics: tuple[str, ...] = ("/parameter_events",)
+    session: str = ""
+    bag_dir: str = "bags"
+    discovery_period_s: float = 1.0
+    status_period_s: float = 10.0
+    chunk_size_kb: int = 256
+    chunk_max_age_s: float = 1.0
+    max_bag_size_mb: float = 0.0
+    max_bag_duration_s: float = 0.0
+    queue_depth: int = 100
+
+    def __post_init__(self) -> None:
+        for name in ("discovery_period_s", "status_period_s", "chunk_max_age_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.chunk_size_kb < 1:
+            raise ValueError(f"chunk_size_kb must be >= 1, got {self.chunk_size_kb}")
+        if self.max_bag_size_mb < 0 or self.max_bag_duration_s < 0:
+            raise ValueError("max_bag_size_mb and max_bag_duration_s must be >= 0")
+        if self.queue_depth < 1:
+            raise ValueError(f"queue_depth must be >= 1, got {self.queue_depth}")
+        for t in self.topics + self.exclude_topics:
+            if not t.startswith("/"):
+                raise ValueError(f"topic names must be absolute ('/...'), got {t!r}")
+        if "/" in self.session or self.session in (".", ".."):
+            raise ValueError(f"session must be a plain directory name, got {self.session!r}")
+
+
+# --------------------------------------------------------------------------------------------
+# ROS parameters <-> frozen dataclass
+# --------------------------------------------------------------------------------------------
+
+_PARAM_TYPES = {
+    str: ParameterType.PARAMETER_STRING,
+    int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE,
+    bool: ParameterType.PARAMETER_BOOL,
+}
+_ARRAY_TYPES = {
+    str: ParameterType.PARAMETER_STRING_ARRAY,
+    int: ParameterType.PARAMETER_INTEGER_ARRAY,
+    float: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    bool: ParameterType.PARAMETER_BOOL_ARRAY,
+}
+
+T = typing.TypeVar("T")
+
+
+def declare_dataclass_params(node: Node, cls: type[T]) -> T:
+    """Declare one ROS parameter per field of frozen dataclass ``cls``; return the instance.
+
+    Scalars (str/int/float/bool) and ``tuple[X, ...]`` arrays are supported. An array set to
+    ``[]`` in a params file arrives unset and becomes an empty tuple. A ``float`` field accepts
+    an integer value.
+
+    Raises:
+        ValueError: a value fails the dataclass's validation (message names the node).
+    """
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        if typing.get_origin(tp) is tuple:
+            elem = typing.get_args(tp)[0]
+            ptype = _ARRAY_TYPES[elem]
+            default = list(default)
+        else:
+            elem = tp
+            ptype = _PARAM_TYPES[tp]
+        descriptor = ParameterDescriptor(type=ptype, dynamic_typing=tp is float)
+        if isinstance(default, list) and not default:
+            # rclpy would infer BYTE_ARRAY from []: declare by type (unset unless overridden)
+            default = Parameter.Type(ptype)
+        value = node.declare_parameter(f.name, default, descriptor).value
+        if typing.get_origin(tp) is tuple:
+            value = tuple(value) if value is not None else ()
+        elif tp is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        values[f.name] = value
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{node.get_name()}: invalid parameter: {exc}") from exc
+
+
+# --------------------------------------------------------------------------------------------
+# Types and QoS
+# --------------------------------------------------------------------------------------------
+
+
+def import_message_type(type_name: str) -> Any:
+    """The Python class of a ROS message type (``pkg/msg/T``, ``pkg/action/A_FeedbackMessage``).
+
+    Raises:
+        ImportError: package or type not importable.
+    """
+    full = normalize_type(type_name)
+    pkg, ns, name = full.split("/")
+    mod = importlib.import_module(f"{pkg}.{ns}")
+    if hasattr(mod, name):
+        return getattr(mod, name)
+    if ns == "action":
+        for suffix in ("_FeedbackMessage", "_Feedback", "_Goal", "_Result"):
+            if name.endswith(suffix):
+                action = getattr(mod, name[: -len(suffix)], None)
+                if action is None:
+                    break
+                if suffix == "_FeedbackMessage":
+                    return action.Impl.FeedbackMessage
+                return getattr(action, suffix[1:])
+    raise ImportError(f"no message type {full}")
+
+
+def subscription_qos(offers: list[QoSProfile], depth: int) -> QoSProfile:
+    """QoS that matches every offer (rosbag2's rule): reliable only if all publishers are,
+    transient local only if all are; keep last ``depth``."""
+    reliable = bool(offers) and all(o.reliability == ReliabilityPolicy.RELIABLE for o in offers)
+    latched = bool(offers) and all(o.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def _type_hash_str(th: Any) -> str:
+    """rclpy TypeHash -> ``RIHS01_<hex>`` ("" if unset)."""
+    try:
+        version = int(th.version)
+        value = bytes(th.value)
+    except (AttributeError, TypeError, ValueError):
+        return ""
+    if version != 1 or not any(value):
+        return ""
+    return "RIHS01_" + value.hex()
+
+
+# --------------------------------------------------------------------------------------------
+# Node
+# --------------------------------------------------------------------------------------------
+
+
+class Recorder(Node):
+    """Records topics (serialized) into a rosbag2 MCAP bag; see the module docstring."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("recorder", **kwargs)
+        # parameters
+        self.params = declare_dataclass_params(self, RecorderParams)
+        p = self.params
+        session = p.session or time.strftime("%Y%m%d-%H%M%S")
+        # core objects
+        self.bag_path = Path(p.bag_dir) / session
+        self._defs = DefinitionSource()
+        self._writer = BagWriter(
+            self.bag_path,
+            chunk_size_bytes=p.chunk_size_kb * 1024,
+            # checked every chunk_max_age_s / 5: the oldest unwritten message is at most
+            # chunk_max_age_s old
+            chunk_max_age_s=0.8 * p.chunk_max_age_s,
+            max_file_size_bytes=int(p.max_bag_size_mb * 1e6),
+            max_file_duration_ns=int(p.max_bag_duration_s * 1e9),
+            custom_data={"recorder": "excavator_osc", "session": session},
+        ).open()
+        self._closed = False
+        self._subs: dict[str, Any] = {}
+        self._failed: set[str] = set()
+        self._last_counts: dict[str, int] = {}
+        self._last_status = (time.monotonic(), time.process_time())
+        self._clock = self.get_clock()
+        # subscriptions come with discovery; timers
+        self.create_timer(p.discovery_period_s, self._discover)
+        self.create_timer(0.2 * p.chunk_max_age_s, self._flush)
+        self.create_timer(p.status_period_s, self._status)
+        self.get_logger().info(
+            f"recording to {self.bag_path} "
+            f"({'all topics' if not p.topics else f'{len(p.topics)} topics'})"
+        )
+        self._discover()
+
+    # -- discovery
+    def _wanted(self, topic: str) -> bool:
+        if self.params.topics:
+            return topic in self.params.topics
+        return topic not in self.params.exclude_topics
+
+    def _discover(self) -> None:
+        if self._closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._failed or not self._wanted(topic):
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue  # only subscribers so far: wait for a publisher (its QoS and type)
+            type_name = infos[0].topic_type or types[0]
+            if len({i.topic_type for i in infos}) > 1 or len(types) > 1:
+                self.get_logger().warning(
+                    f"{topic}: several types {sorted(set(types))}; recording {type_name}"
+                )
+            self._subscribe(topic, type_name, infos)
+
+    def _subscribe(self, topic: str, type_name: str, infos: list[Any]) -> None:
+        try:
+            msg_cls = import_message_type(type_name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self._failed.add(topic)
+            self.get_logger().error(
+                f"{topic}: cannot import type {type_name} ({exc}); not recorded"
+            )
+            return
+        offers = [i.qos_profile for i in infos]
+        offered = [qos_to_bag_dict(q) for q in offers]
+        published_hash = _type_hash_str(infos[0].topic_type_hash)
+        try:
+            info = self._defs.topic_info(topic, type_name, offered)
+            if published_hash and info.type_description_hash != published_hash:
+                self.get_logger().warning(
+                    f"{topic}: publisher's type hash {published_hash} differs from the "
+                    f"installed definition's {info.type_description_hash}; recording the "
+                    "publisher's"
+                )
+                info.type_description_hash = published_hash
+        except MessageDefinitionError as exc:
+            self.get_logger().error(
+                f"{topic}: no message definition for {type_name} ({exc}); recorded without it"
+            )
+            info = TopicInfo(
+                topic, normalize_type(type_name), offered, published_hash, "", "ros2msg"
+            )
+        write = self._writer.write
+        now = self._clock.now
+        channel = [0]  # set below, before the executor can call back
+
+        def on_message(data: bytes) -> None:
+            write(channel[0], now().nanoseconds, data)
+
+        qos = subscription_qos(offers, self.params.queue_depth)
+        try:
+            sub = self.create_subscription(msg_cls, topic, on_message, qos, raw=True)
+        except Exception as exc:  # noqa: BLE001 - e.g. type support library missing
+            self._failed.add(topic)
+            self.get_logger().error(f"{topic}: cannot subscribe ({exc}); not recorded")
+            return
+        channel[0] = self._writer.add_topic(info)
+        self._subs[topic] = sub
+        self.get_logger().info(
+            f"recording {topic} [{info.type}] "
+            f"({qos.reliability.name.lower()}, {qos.durability.name.lower()})"
+        )
+
+    # -- timers
+    def _flush(self) -> None:
+        if not self._closed:
+            self._writer.flush_if_stale()
+
+    def _status(self) -> None:
+        if self._closed:
+            return
+        self._writer.write_metadata()
+        t, cpu = time.monotonic(), time.process_time()
+        dt = max(1e-9, t - self._last_status[0])
+        cpu_pct = 100.0 * (cpu - self._last_status[1]) / dt
+        self._last_status = (t, cpu)
+        counts = dict(self._writer.counts)
+        per = ", ".join(
+            f"{k} {v} ({(v - self._last_counts.get(k, 0)) / dt:.0f}/s)" for k, v in counts.items()
+        )
+        self._last_counts = counts
+        self.get_logger().info(
+            f"{sum(counts.values())} messages, cpu {cpu_pct:.0f}%: {per or 'no topics yet'}"
+        )
+
+    # -- shutdown
+    def close(self) -> None:
+        """Finalise the bag (idempotent). Called on shutdown."""
+        if self._closed:
+            return
+        self._closed = True
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        self._subs.clear()
+        self._writer.close()
+        counts = self._writer.counts
+        line = (
+            f"closed {self.bag_path}: {sum(counts.values())} messages in "
+            f"{len(self._writer.files)} file(s), {len(counts)} topics"
+        )
+        if self.context.ok():
+            self.get_logger().info(line)
+        else:  # after Ctrl-C the context is shut down: /rosout is gone, log to stderr
+            print(f"[INFO] [recorder]: {line}", file=sys.stderr, flush=True)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    node: Recorder | None = None
+    rc = 0
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, BagError) as exc:
+        print(f"recorder: {exc}", file=sys.stderr)
+        rc = 1
+    finally:
+        # A second Ctrl-C must not interrupt finalising the bag.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

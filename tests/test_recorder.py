@@ -1,0 +1,404 @@
+"""recorder node: parameters, QoS profiles, and the real node as a process.
+
+The recorder records a test publisher process (JointState at 500 Hz with SENSOR QoS, the
+custom SensorReading at 100 Hz, reliable): after SIGINT/SIGTERM every message is in the bag, in
+order; after SIGKILL, excavator_bag_repair recovers all but the last (unwritten) chunk.
+
+Every test that starts processes uses its own ROS_DOMAIN_ID, localhost-only discovery and a
+log dir in tmp_path, waits on conditions with timeouts, and ends its processes (SIGINT, wait,
+SIGKILL) in a fixture.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+import yaml
+
+from excavator_control.core import bagfile as bf
+
+ROOT = Path(__file__).resolve().parents[1]
+_ids = itertools.count()
+
+
+def unique_domain_id() -> int:
+    """A ROS_DOMAIN_ID in 1..120, different for each call in this process and across pids."""
+    return 1 + (os.getpid() * 11 + next(_ids) * 37) % 120
+
+
+def ros_env(tmp_path: Path, **extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+    env.update(
+        ROS_DOMAIN_ID=str(unique_domain_id()),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        ROS_LOG_DIR=str(tmp_path / "ros_log"),
+        PYTHONUNBUFFERED="1",
+    )
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env.update(extra)
+    return env
+
+
+class Proc:
+    """A child process whose output lines are collected by a thread."""
+
+    def __init__(self, args: list[str], env: dict[str, str], cwd: Path) -> None:
+        self.args = args
+        self.popen = subprocess.Popen(
+            args,
+            env=env,
+            cwd=cwd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        assert self.popen.stdout is not None
+        for line in self.popen.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    def has(self, pattern: str) -> bool:
+        return any(re.search(pattern, line) for line in list(self.lines))
+
+    def wait_exit(self, timeout: float) -> int:
+        rc = self.popen.wait(timeout=timeout)
+        self._thread.join(timeout=5)
+        return rc
+
+
+def wait_for(cond: Callable[[], bool], timeout: float, what: str, proc: Proc | None = None) -> None:
+    """Poll ``cond`` until true; fail after ``timeout`` s naming ``what``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        if proc is not None and proc.popen.poll() is not None and not cond():
+            pytest.fail(f"process ended ({proc.popen.returncode}) before {what}:\n{proc.output}")
+        time.sleep(0.02)
+    pytest.fail(
+        f"timed out after {timeout} s waiting for {what}"
+        + (f"\n--- output:\n{proc.output}" if proc is not None else "")
+    )
+
+
+@pytest.fixture
+def procs() -> Iterator[Callable[..., Proc]]:
+    """Start processes; all still running at the end get SIGINT, then SIGKILL (by PID)."""
+    started: list[Proc] = []
+
+    def start(args: list[str], env: dict[str, str], cwd: Path) -> Proc:
+        p = Proc(args, env, cwd)
+        started.append(p)
+        return p
+
+    try:
+        yield start
+    finally:
+        for p in started:
+            if p.popen.poll() is None:
+                p.popen.send_signal(signal.SIGINT)
+        for p in started:
+            try:
+                p.popen.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.popen.kill()
+                p.popen.wait(timeout=10)
+
+
+# A publisher like the graph's: JointState (SENSOR QoS) and SensorReading (reliable), with
+# the message index in position[0] / sequence. Waits for a subscriber on both, publishes for
+# DURATION s, prints the counts, lingers so reliable messages arrive, exits.
+PUB_SCRIPT = r"""
+import json, sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from excavator_msgs.msg import SensorReading
+
+duration, js_hz, c_hz = float(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+rclpy.init()
+node = Node("test_publisher")
+pj = node.create_publisher(JointState, "/joint_states",
+                           QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+pc = node.create_publisher(SensorReading, "/valve/sensors",
+                           QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+deadline = time.monotonic() + 60
+while (pj.get_subscription_count() < 1 or pc.get_subscription_count() < 1):
+    if time.monotonic() > deadline:
+        print("NO SUBSCRIBER", flush=True); sys.exit(2)
+    rclpy.spin_once(node, timeout_sec=0.02)
+time.sleep(0.3)  # let the subscriber side finish matching too
+print("START", flush=True)
+js = JointState(name=["boom", "arm", "bucket"], position=[0.0] * 3, velocity=[0.0] * 3,
+                effort=[0.0] * 3)
+sr = SensorReading(joint_names=["boom", "arm", "bucket"], encoder_counts=[1, 2, 3],
+                   pressure_a_pa=[1e5] * 3, pressure_b_pa=[2e5] * 3)
+t0 = time.monotonic()
+nj = nc = 0
+while True:
+    now = time.monotonic() - t0
+    if now >= duration:
+        break
+    while nj < int(now * js_hz) + 1:
+        js.position[0] = float(nj)
+        pj.publish(js); nj += 1
+    while nc < int(now * c_hz) + 1:
+        sr.sequence = nc
+        pc.publish(sr); nc += 1
+    dt = min(nj / js_hz, nc / c_hz) - (time.monotonic() - t0)
+    if dt > 0:
+        time.sleep(dt)
+print("DONE " + json.dumps({"joint_states": nj, "sensors": nc}), flush=True)
+end = time.monotonic() + 1.0
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def start_recorder(
+    start: Callable[..., Proc], tmp_path: Path, env: dict[str, str], *extra: str
+) -> Proc:
+    args = [
+        sys.executable,
+        "-m",
+        "excavator_control.nodes.recorder",
+        "--ros-args",
+        "--params-file",
+        str(ROOT / "config" / "recorder.yaml"),
+        "-p",
+        f"bag_dir:={tmp_path / 'bags'}",
+        "-p",
+        "session:=s",
+        "-p",
+        "discovery_period_s:=0.2",
+        "-p",
+        "status_period_s:=1.0",
+        *extra,
+    ]
+    rec = start(args, env, tmp_path)
+    wait_for(lambda: rec.has(r"recording to "), 30, "the recorder to start", rec)
+    return rec
+
+
+def start_publisher(
+    start: Callable[..., Proc], tmp_path: Path, env: dict[str, str], duration_s: float
+) -> Proc:
+    script = tmp_path / "pub.py"
+    script.write_text(PUB_SCRIPT)
+    pub = start([sys.executable, str(script), str(duration_s), "500", "100"], env, tmp_path)
+    wait_for(lambda: pub.has(r"^START"), 60, "the publisher to find the recorder", pub)
+    return pub
+
+
+def _decoded_indices(bag: Path) -> tuple[list[int], list[int]]:
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    reader = bf.BagReader(bag)
+    store = get_typestore(Stores.EMPTY)
+    for topic in ("/joint_states", "/valve/sensors"):
+        info = reader.topics[topic]
+        store.register(get_types_from_msg(info.msgdef, info.type))
+    js, sr = [], []
+    for m in reader.messages(["/joint_states", "/valve/sensors"]):
+        if m.topic == "/joint_states":
+            js.append(int(store.deserialize_cdr(m.data, "sensor_msgs/msg/JointState").position[0]))
+        else:
+            sr.append(
+                int(store.deserialize_cdr(m.data, "excavator_msgs/msg/SensorReading").sequence)
+            )
+    return js, sr
+
+
+def _cpu_figures(rec: Proc) -> list[int]:
+    return [int(m.group(1)) for line in rec.lines if (m := re.search(r"cpu (\d+)%", line))]
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def test_yaml_keys_match_params() -> None:
+    from excavator_control.nodes.recorder import RecorderParams
+
+    data = yaml.safe_load((ROOT / "config" / "recorder.yaml").read_text())
+    params = data["/**"]["ros__parameters"]
+    assert set(params) == {f.name for f in dataclasses.fields(RecorderParams)}
+    built = RecorderParams(**{k: tuple(v) if isinstance(v, list) else v for k, v in params.items()})
+    assert built == RecorderParams()  # the file documents the defaults
+    with pytest.raises(ValueError, match="chunk_max_age_s"):
+        RecorderParams(chunk_max_age_s=0.0)
+    with pytest.raises(ValueError, match="absolute"):
+        RecorderParams(topics=("joint_states",))
+
+
+def test_qos_profiles_and_bag_conversion() -> None:
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    from excavator_control.nodes.qos import (
+        COMMAND,
+        LATCHED,
+        SENSOR,
+        STATUS,
+        qos_from_bag_dict,
+        qos_to_bag_dict,
+    )
+    from excavator_control.nodes.recorder import subscription_qos
+
+    assert (SENSOR.reliability, SENSOR.depth, SENSOR.durability) == (
+        ReliabilityPolicy.BEST_EFFORT,
+        1,
+        DurabilityPolicy.VOLATILE,
+    )
+    assert (COMMAND.reliability, COMMAND.depth) == (ReliabilityPolicy.RELIABLE, 1)
+    assert (LATCHED.durability, LATCHED.depth) == (DurabilityPolicy.TRANSIENT_LOCAL, 1)
+    assert (STATUS.reliability, STATUS.depth) == (ReliabilityPolicy.RELIABLE, 10)
+    for prof in (SENSOR, COMMAND, LATCHED, STATUS):
+        d = qos_to_bag_dict(prof)
+        assert d["deadline"] == bf.INFINITE_TIME
+        back = qos_from_bag_dict(d)
+        assert (back.reliability, back.durability, back.depth) == (
+            prof.reliability,
+            prof.durability,
+            prof.depth,
+        )
+    # rosbag2's matching rule
+    assert subscription_qos([SENSOR, COMMAND], 50).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert subscription_qos([COMMAND], 50).reliability == ReliabilityPolicy.RELIABLE
+    assert subscription_qos([LATCHED], 50).durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert subscription_qos([LATCHED, COMMAND], 50).durability == DurabilityPolicy.VOLATILE
+
+
+def test_import_message_type() -> None:
+    from excavator_control.nodes.recorder import import_message_type
+
+    fm = import_message_type("excavator_msgs/action/FollowTrajectory_FeedbackMessage")
+    assert fm.__name__.endswith("FeedbackMessage")
+    assert import_message_type("sensor_msgs/JointState").__name__ == "JointState"
+    with pytest.raises(ImportError):
+        import_message_type("sensor_msgs/msg/NoSuchType")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_record_then_signal_loses_nothing(tmp_path: Path, procs, sig: signal.Signals) -> None:
+    env = ros_env(tmp_path)
+    extra: list[str] = []
+    if sig == signal.SIGTERM:
+        # auto-discovery mode (topics: [] in a params file), splitting by duration
+        auto = tmp_path / "auto.yaml"
+        auto.write_text("/**:\n  ros__parameters:\n    topics: []\n    max_bag_duration_s: 1.0\n")
+        extra = ["--params-file", str(auto)]
+    rec = start_recorder(procs, tmp_path, env, *extra)
+    duration = 4.0 if sig == signal.SIGINT else 2.5
+    pub = start_publisher(procs, tmp_path, env, duration)
+    wait_for(lambda: pub.has(r"^DONE"), 60, "the publisher to finish", pub)
+    sent = json.loads(next(ln for ln in pub.lines if ln.startswith("DONE"))[5:])
+    assert pub.wait_exit(30) == 0, pub.output
+    rec.popen.send_signal(sig)
+    assert rec.wait_exit(30) == 0, rec.output
+    assert rec.has(r"closed .*messages"), rec.output
+
+    bag = tmp_path / "bags" / "s"
+    js, sr = _decoded_indices(bag)
+    assert js == list(range(sent["joint_states"])), "JointState lost or out of order"
+    assert sr == list(range(sent["sensors"])), "SensorReading lost or out of order"
+
+    info = bf.load_metadata(bag)
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert topics["/joint_states"]["message_count"] == sent["joint_states"]
+    assert topics["/valve/sensors"]["message_count"] == sent["sensors"]
+    js_meta = topics["/joint_states"]["topic_metadata"]
+    sr_meta = topics["/valve/sensors"]["topic_metadata"]
+    assert js_meta["offered_qos_profiles"][0]["reliability"] == "best_effort"
+    assert sr_meta["offered_qos_profiles"][0]["reliability"] == "reliable"
+    defs = bf.DefinitionSource()
+    assert js_meta["type_description_hash"] == defs.type_hash("sensor_msgs/msg/JointState")
+    assert sr_meta["type_description_hash"] == defs.type_hash("excavator_msgs/msg/SensorReading")
+    assert not rec.has("differs from the installed definition"), rec.output
+    if sig == signal.SIGTERM:
+        assert len(info["relative_file_paths"]) >= 2  # split by duration
+    else:
+        assert info["relative_file_paths"] == ["s_0.mcap"]
+    cpu = _cpu_figures(rec)
+    print(f"\nrecorder CPU per status period (500 Hz + 100 Hz): {cpu} %")
+
+
+@pytest.mark.slow
+def test_sigkill_then_repair_recovers_all_but_last_chunk(tmp_path: Path, procs) -> None:
+    # UDP only: a SIGKILLed Fast DDS participant would leave its /dev/shm segment behind
+    env = ros_env(tmp_path, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    rec = start_recorder(procs, tmp_path, env)
+    start_publisher(procs, tmp_path, env, 10.0)
+    t_start = time.monotonic()
+
+    def js_count() -> int:
+        counts = [
+            int(m.group(1))
+            for line in list(rec.lines)
+            if (m := re.search(r"/joint_states (\d+) \(", line))
+        ]
+        return counts[-1] if counts else 0
+
+    wait_for(lambda: js_count() >= 1500, 60, "3 s of recording", rec)
+    t_kill = time.monotonic()
+    rec.popen.kill()
+    rec.wait_exit(10)
+    at_status = js_count()
+    # what the recorder had received when killed (at least what its last status line said)
+    published_by_kill = max(int(500 * (t_kill - t_start)), at_status)
+
+    bag = tmp_path / "bags" / "s"
+    assert (bag / "metadata.yaml").exists()  # written while recording
+    assert (bag / "s_0.mcap").exists()
+    with pytest.raises(bf.BagError):
+        list(bf.read_mcap_messages(bag / "s_0.mcap"))  # no footer: not a finished file
+
+    res = subprocess.run(
+        [sys.executable, "-m", "excavator_control.tools.bag_repair", str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "recovered" in res.stdout, res.stdout
+
+    js, sr = _decoded_indices(bag)
+    assert js == list(range(len(js))), "recovered JointState not a gap-free prefix"
+    assert sr == list(range(len(sr)))
+    lost = published_by_kill - len(js)
+    print(
+        f"\nSIGKILL after ~{t_kill - t_start:.2f} s: ~{published_by_kill} JointState published, "
+        f"{at_status} counted at the last status line, {len(js)} recovered, "
+        f"~{lost} lost ({lost / 500:.2f} s of data)\n{res.stdout}"
+    )
+    # chunks are written at most chunk_max_age_s = 1.0 s after their first message
+    assert len(js) >= published_by_kill - 500 * 1.4
+    info = bf.load_metadata(bag)
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert topics["/joint_states"]["message_count"] == len(js)
+    assert topics["/joint_states"]["topic_metadata"]["offered_qos_profiles"]
