@@ -42,13 +42,16 @@ class CacheSpec:
         settle_s: simulated time after the trajectory's end, s.
         step_s: model integration step, s.
         elbow: IK branch for the start pose.
+        compliant: simulate the model with its springs (if the model has them enabled);
+            False = the "stiff model" of Fig. 11.
     """
 
     gains: TaskGains
-    rate_hz: float = 200.0
+    rate_hz: float = 500.0
     settle_s: float = 1.0
     step_s: float = 5e-4
     elbow: str = "down"
+    compliant: bool = True
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 10000.0:
@@ -59,9 +62,12 @@ class CacheSpec:
             raise ValueError(f"step_s must be in (0, 1/rate_hz], got {self.step_s}")
 
 
-def controller_description(spec: CacheSpec) -> dict:
-    """JSON-able description of the simulated controller (hashed into the table)."""
+def controller_description(spec: CacheSpec, model: ModelParams) -> dict:
+    """JSON-able description of the simulated controller and of how the model was simulated
+    (hashed into the table): gains, rate, and the springs actually used."""
+    springs = spec.compliant and model.compliance.enabled
     return {
+        "compliance": to_mapping(model.compliance) if springs else None,
         "natural_frequency_hz": list(spec.gains.natural_frequency_hz),
         "damping_ratio": list(spec.gains.damping_ratio),
         "rate_hz": spec.rate_hz,
@@ -91,7 +97,7 @@ def cache_trajectory(
     kin = PlanarArmKinematics(tuple(arm.link_length_m), tuple(arm.lower_rad), tuple(arm.upper_rad))
     x0 = np.asarray(trajectory.sample(0.0)[0], dtype=float)
     q0 = kin.ik(x0, elbow=spec.elbow)
-    sim = ModelSim(model, arm, step_s=spec.step_s)
+    sim = ModelSim(model, arm, step_s=spec.step_s, compliant=spec.compliant and model.compliance.enabled)
     ctrl = ControllerCore(arm, model, spec.gains, np.asarray(arm.joint_effort_limit_nm), settle_s=spec.settle_s)
     s = sim.initial_state(q0)
     dt = 1.0 / spec.rate_hz
@@ -121,11 +127,11 @@ def cache_trajectory(
         joint_names=list(arm.joint_names),
         trajectory_name=trajectory.name,
         trajectory_hash=trajectory.content_hash,
-        model=model.describe(arm),
-        controller=controller_description(spec),
+        model=model.identity(arm),
+        controller=controller_description(spec, model),
         creator_tool="compensation_cacher",
         creator_version=CACHER_VERSION,
         extras={"sim_joint_position_rad": qs, "sim_tip_pose": poses},
         extra_units={"sim_joint_position_rad": "rad", "sim_tip_pose": "m, m, rad"},
-        info={"friction_scale": model.friction_scale, "compliance": to_mapping(model.compliance)},
+        info={"friction_scale": model.friction_scale},
     )

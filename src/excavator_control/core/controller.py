@@ -88,7 +88,7 @@ class ControllerCore:
         model: the controller's simple model (actuator inertia, viscous friction).
         gains: task-space PD gains of the live controller.
         effort_limit_nm: output saturation, (3,).
-        gravity_compensation: ĝ in modes hold/none.
+        gravity_compensation: ĝ in mode none as well (hold always has it).
         settle_s: time after the trajectory's end before the goal finishes, s.
         feedback: False = no task-space PD during goals (open-loop replay, experiment E2).
     """
@@ -99,7 +99,7 @@ class ControllerCore:
         model: ModelParams,
         gains: TaskGains,
         effort_limit_nm: np.ndarray,
-        gravity_compensation: bool = True,
+        gravity_compensation: bool = False,
         settle_s: float = 1.0,
         feedback: bool = True,
     ) -> None:
@@ -181,7 +181,7 @@ class ControllerCore:
             tau = 0.0
             x_d, xd_d, xdd_d = self.hold_pose, np.zeros(3), np.zeros(3)
             ff = None
-            law_mode = "none"
+            law_mode = "hold"
             progress = 0.0
         out = self.law.compute(law_mode, q, qd, np.asarray(x_d, dtype=float), np.asarray(xd_d, dtype=float),
                                np.asarray(xdd_d, dtype=float), ff)

@@ -70,8 +70,9 @@ class ModelParams:
         viscous_nm_s_rad: viscous friction b per joint, N m s/rad.
         friction_scale: multiplies ``viscous_nm_s_rad`` (E1-E3: 0.9, 1.0, 1.1).
         mass_scale: multiplies the machine's masses and inertias.
-        compliance: springs in the cacher's forward simulation (``enabled: false`` = the
-            "stiff model" of Fig. 11). Online compensation never uses them.
+        compliance: the springs as the model knows them; the cacher's forward simulation uses
+            them when ``enabled`` and the cache asks for a compliant model (Fig. 11's 12 Hz cache
+            uses the stiff model). Online compensation never uses them.
     """
 
     machine_file: str
@@ -100,9 +101,15 @@ class ModelParams:
             changes["compliance"] = replace(self.compliance, enabled=changes.pop("compliance_enabled"))
         return replace(self, **changes)
 
-    def describe(self, arm: ArmParams) -> dict:
-        """JSON-able description (table metadata, hashes): these params and the arm's."""
-        return {"model": to_mapping(self), "arm": to_mapping(arm)}
+    def identity(self, arm: ArmParams) -> dict:
+        """JSON-able identity of the model for matching feedforward tables: rigid body,
+        actuator inertia and (scaled) viscous friction. The springs are not part of it: whether
+        a cache was simulated with them is a property of the cache (its controller record)."""
+        return {
+            "arm": to_mapping(arm),
+            "actuator_inertia_kgm2": list(self.actuator_inertia_kgm2),
+            "viscous_nm_s_rad": [float(b) for b in self.b],
+        }
 
 
 def load_model_params(path: str | Path) -> tuple[ModelParams, ArmParams]:
@@ -136,13 +143,13 @@ class ModelSim:
     ``I_a omega_a' = tau - b omega_a - tau_s``, ``M qdd + v + g = tau_s``. Fixed sub-step,
     semi-implicit, viscous terms implicit."""
 
-    def __init__(self, mp: ModelParams, arm: ArmParams, step_s: float = 5e-4) -> None:
+    def __init__(self, mp: ModelParams, arm: ArmParams, step_s: float = 5e-4, compliant: bool | None = None) -> None:
         self.mp = mp
         self.arm = ArmModel(arm)
         self.I = np.asarray(mp.actuator_inertia_kgm2, dtype=float)
         self.b = mp.b
         self.step_s = step_s
-        self.compliant = mp.compliance.enabled
+        self.compliant = mp.compliance.enabled if compliant is None else compliant
         self.K, self.D = compliance_gains(mp.compliance, self.arm)
         if self.compliant and np.any(self.I <= 0):
             raise ValueError("a compliant model needs actuator_inertia_kgm2 > 0 on every joint")

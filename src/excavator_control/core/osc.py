@@ -5,9 +5,11 @@ Task vector of the bucket tip ``x = (x, y, theta)``; error ``e = x_d - x`` (thet
 ``k_p = (2 pi f_n)^2``, ``k_d = 2 zeta (2 pi f_n)``. With the model's inertia
 ``M̂ = M(q) + diag(I_a)`` and ``Λ = J^-T M̂ J^-1`` (eq. 5):
 
-- ``none`` (feedback only): ``tau = J^T Λ (k_p e + k_d ė) + ĝ(q)``; the gravity term is a
-  function of the measured position only (no velocity feedback), toggled by
-  ``gravity_compensation``.
+- ``none`` (feedback only, the paper's "without compensation"): ``tau = J^T Λ (k_p e + k_d ė)``,
+  all control effort from the reactive feedback. ``gravity_compensation=True`` adds ``ĝ(q)``
+  (a function of measured position only) for users who want a gravity-supported baseline.
+- ``hold`` (idle, not an experiment): the same PD with ``ĝ(q)`` always added, so an idle arm
+  does not sag.
 - ``online`` (eq. 2): ``tau = M̂ J^-1 (ẍ_d + k_d ė + k_p e - J̇ q̇) + v̂ + ĝ + b̂ q̇``, i.e. the
   feedback above plus model compensation from the *measured* velocity, friction estimate
   included. This is the loop that goes unstable when ``b̂`` exceeds the plant's friction (E1).
@@ -28,9 +30,10 @@ import numpy as np
 from .arm import ArmModel
 from .kinematics import wrap_angle
 
-__all__ = ["TaskGains", "OscOutput", "OscLaw", "MODES"]
+__all__ = ["TaskGains", "OscOutput", "OscLaw", "MODES", "LAW_MODES"]
 
 MODES = ("none", "online", "cached")
+LAW_MODES = ("hold",) + MODES
 
 
 @dataclass(frozen=True)
@@ -85,7 +88,7 @@ class OscLaw:
         viscous_nm_s_rad: model viscous friction b̂ (already scaled), (3,).
         gains: task-space PD gains.
         effort_limit_nm: output saturation, (3,).
-        gravity_compensation: add ĝ(q) in mode ``none``.
+        gravity_compensation: add ĝ(q) in mode ``none`` too (mode ``hold`` always has it).
         feedback: False drops the task-space PD (open-loop replay of a cache, experiment E2).
     """
 
@@ -96,7 +99,7 @@ class OscLaw:
         viscous_nm_s_rad: np.ndarray,
         gains: TaskGains,
         effort_limit_nm: np.ndarray,
-        gravity_compensation: bool = True,
+        gravity_compensation: bool = False,
         feedback: bool = True,
     ) -> None:
         self.arm = arm
@@ -133,8 +136,10 @@ class OscLaw:
             fb = Mhat @ (Ji @ (self.kp * e + self.kd * ed))  # = J^T Λ (kp e + kd ė)
         else:
             fb = np.zeros(3)
-        if mode == "none":
-            ff = t.g.copy() if self.gravity_compensation else np.zeros(3)
+        if mode == "hold" or (mode == "none" and self.gravity_compensation):
+            ff = t.g.copy()
+        elif mode == "none":
+            ff = np.zeros(3)
         elif mode == "online":
             ff = Mhat @ (Ji @ (xdd_d - t.jdot_qdot)) + t.v + t.g + self.b * qd
         elif mode == "cached":
@@ -142,7 +147,7 @@ class OscLaw:
                 raise ValueError("mode 'cached' needs effort_ff")
             ff = np.asarray(effort_ff, dtype=float)
         else:
-            raise ValueError(f"unknown compensation mode '{mode}' (expected one of {', '.join(MODES)})")
+            raise ValueError(f"unknown compensation mode '{mode}' (expected one of {', '.join(LAW_MODES)})")
         tau = ff + fb
         clipped = np.clip(tau, -self.emax, self.emax)
         if np.any(clipped != tau):

@@ -1,0 +1,294 @@
+"""The paper's experiments E1-E5 (DESIGN.md §2), offline and deterministic.
+
+Every case runs the full chain of the live graph in lockstep order
+(:func:`excavator_sim.core.closed_loop.run_closed_loop`): the plant of ``config/plant.yaml``,
+its sensors, the hardware-interface core, the controller core. Only the mode, the model's
+friction scale, the cache and the gains change between cases.
+
+- **E1** (Fig. 3) online compensation at 3 Hz with model friction 0.9/1.0/1.1 x the plant's.
+- **E2** (Fig. 7) caches made with friction 0.9/1.0/1.1 x, replayed open loop (no feedback).
+- **E3** (Fig. 9) the same caches plus 3 Hz feedback.
+- **E4** (Fig. 10) excavation trajectory: cached compensation vs feedback alone; feedback alone
+  at higher gains to find the gain limit on the compliant plant.
+- **E5** (Fig. 11) 10 cm step in x with 3 Hz feedback: no compensation, a cache from a 3 Hz
+  simulated controller, a cache from a 12 Hz controller on the stiff model.
+
+Tip errors are measured against the TRUE tip pose of the plant (the controller itself only
+sees the quantised one).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from excavator_control.core.arm import ArmParams
+from excavator_control.core.cacher import CacheSpec, cache_trajectory
+from excavator_control.core.controller import ControllerCore
+from excavator_control.core.hardware import HardwareParams
+from excavator_control.core.kinematics import PlanarArmKinematics
+from excavator_control.core.model import ModelParams, load_model_params
+from excavator_control.core.osc import TaskGains
+from excavator_control.core.table import FeedforwardTable
+from excavator_control.core.trajectory import load_trajectory
+
+from .closed_loop import RunLog, run_closed_loop
+from .plant import Plant, PlantParams, load_plant_params
+
+__all__ = ["Setup", "CaseResult", "load_setup", "run_case", "make_cache", "step_metrics", "run_all", "find_gain_limit", "summarize", "FRICTION_SCALES"]
+
+FRICTION_SCALES = (0.9, 1.0, 1.1)
+
+
+@dataclass
+class Setup:
+    """Everything an experiment needs (loaded once)."""
+
+    plant: PlantParams
+    plant_arm: ArmParams
+    model: ModelParams
+    model_arm: ArmParams
+    hardware: HardwareParams
+    live_gains: TaskGains = field(default_factory=lambda: TaskGains.uniform(3.0, 0.7))
+    control_rate_hz: float = 200.0
+    sensor_rate_hz: float = 500.0
+    cache_rate_hz: float = 500.0
+    excavation: object = None
+    step: object = None
+    stability_bound_m: float = 0.10
+
+    def kinematics(self) -> PlanarArmKinematics:
+        a = self.plant_arm
+        return PlanarArmKinematics(tuple(a.link_length_m), tuple(a.lower_rad), tuple(a.upper_rad))
+
+
+def load_setup(config_dir: str | Path, hardware: HardwareParams | None = None) -> Setup:
+    """Load plant, model and trajectories from a config directory."""
+    c = Path(config_dir)
+    pp, parm = load_plant_params(c / "plant.yaml")
+    mp, marm = load_model_params(c / "model.yaml")
+    return Setup(
+        plant=pp, plant_arm=parm, model=mp, model_arm=marm,
+        hardware=hardware or HardwareParams(),
+        excavation=load_trajectory(c / "trajectories" / "excavation.yaml"),
+        step=load_trajectory(c / "trajectories" / "step_x.yaml"),
+    )
+
+
+@dataclass
+class CaseResult:
+    """One run: its name, metrics (JSON-able) and logged arrays."""
+
+    name: str
+    metrics: dict
+    arrays: dict[str, np.ndarray]
+    log: RunLog
+
+
+def _tip_metrics(a: dict[str, np.ndarray], bound_m: float, log: RunLog) -> dict:
+    e = a["x_d"] - a["x_true"]
+    e[:, 2] = (e[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    n = np.hypot(e[:, 0], e[:, 1])
+    max_err = float(n.max()) if n.size else float("nan")
+    # oscillation: RMS of the error's change between control periods, scaled to m/s
+    dt = float(np.median(np.diff(a["t"]))) if len(a["t"]) > 2 else 1.0
+    osc = float(np.sqrt(np.mean(np.diff(n) ** 2)) / dt) if n.size > 2 else 0.0
+    stable = (not log.diverged) and max_err <= bound_m
+    return {
+        "rms_tip_error_m": float(np.sqrt(np.mean(n**2))),
+        "max_tip_error_m": max_err,
+        "rms_error": [float(v) for v in np.sqrt(np.mean(e**2, axis=0))],
+        "max_abs_error": [float(v) for v in np.abs(e).max(axis=0)],
+        "final_error": [float(v) for v in e[-1]],
+        "error_rate_rms_m_s": osc,
+        "stable": bool(stable),
+        "diverged": bool(log.diverged),
+        "diverged_reason": log.diverged_reason,
+        "duration_s": float(a["t"][-1]) if len(a["t"]) else 0.0,
+    }
+
+
+def run_case(
+    setup: Setup,
+    name: str,
+    trajectory,
+    mode: str,
+    *,
+    friction_scale: float = 1.0,
+    table: FeedforwardTable | None = None,
+    gains: TaskGains | None = None,
+    feedback: bool = True,
+    settle_s: float = 1.0,
+) -> CaseResult:
+    """Run one case on the plant; the model's friction scaled by ``friction_scale``."""
+    from excavator_control.core.hardware import HardwareCore
+
+    plant = Plant(setup.plant, setup.plant_arm)
+    hw = HardwareCore(setup.hardware)
+    model = setup.model.with_(friction_scale=setup.model.friction_scale * friction_scale)
+    ctrl = ControllerCore(setup.model_arm, model, gains or setup.live_gains,
+                          np.asarray(setup.model_arm.joint_effort_limit_nm), settle_s=settle_s, feedback=feedback)
+    q0 = setup.kinematics().ik(np.asarray(trajectory.sample(0.0)[0]))
+    duration = float(trajectory.end_time_s) + settle_s
+    log = run_closed_loop(plant, hw, ctrl, duration, trajectory=trajectory, mode=mode, table=table, q0=q0,
+                          sensor_rate_hz=setup.sensor_rate_hz, control_rate_hz=setup.control_rate_hz,
+                          divergence_m=max(0.5, 3 * setup.stability_bound_m))
+    a = log.arrays()
+    m = _tip_metrics(a, setup.stability_bound_m, log)
+    m.update({"mode": mode, "friction_scale": friction_scale, "feedback": feedback,
+              "gains_hz": list((gains or setup.live_gains).natural_frequency_hz)})
+    return CaseResult(name, m, a, log)
+
+
+def make_cache(setup: Setup, trajectory, *, fn_hz: float = 3.0, zeta: float = 0.7, compliant: bool = True,
+               friction_scale: float = 1.0) -> FeedforwardTable:
+    """Cache ``trajectory`` on the model (friction scaled) under a ``fn_hz`` simulated OSC."""
+    spec = CacheSpec(TaskGains.uniform(fn_hz, zeta), rate_hz=setup.cache_rate_hz, compliant=compliant)
+    model = setup.model.with_(friction_scale=setup.model.friction_scale * friction_scale)
+    return cache_trajectory(model, setup.model_arm, trajectory, spec)
+
+
+def step_metrics(a: dict[str, np.ndarray], trajectory, settle_band_m: float = 0.01) -> dict:
+    """Rise time (10-90 % of the step in x), settling time (enter and stay within
+    ``settle_band_m`` of the target, from the step), steady-state error (mean over the last
+    second), all from the TRUE tip x; overshoot in m."""
+    t = a["t"]
+    x = a["x_true"][:, 0]
+    x0 = float(trajectory.start[0])
+    x1 = float(trajectory.end[0])
+    ts = float(trajectory.t_step_s)
+    span = x1 - x0
+    after = t >= ts
+    frac = (x - x0) / span
+    def first(cond):
+        idx = np.nonzero(after & cond)[0]
+        return float(t[idx[0]] - ts) if idx.size else float("nan")
+    t10 = first(frac >= 0.1)
+    t90 = first(frac >= 0.9)
+    inside = np.abs(x - x1) <= settle_band_m
+    settle = float("nan")
+    idx_after = np.nonzero(after)[0]
+    if idx_after.size:
+        outside = idx_after[~inside[idx_after]]
+        if outside.size == 0:
+            settle = 0.0
+        elif outside[-1] + 1 < len(t):
+            settle = float(t[outside[-1] + 1] - ts)
+    last = t >= t[-1] - 1.0
+    sse = float(np.mean(x1 - x[last]))
+    sse_norm = float(np.mean(np.hypot(*(a["x_d"][last, :2] - a["x_true"][last, :2]).T)))
+    return {
+        "rise_time_s": (t90 - t10) if math.isfinite(t10) and math.isfinite(t90) else float("nan"),
+        "t90_s": t90,
+        "settling_time_s": settle,
+        "steady_state_error_x_m": sse,
+        "steady_state_error_m": sse_norm,
+        "overshoot_m": float(max(0.0, np.max(x[after] - x1))) if after.any() else 0.0,
+    }
+
+
+def run_all(setup: Setup, progress=None, gain_limit: bool = True) -> dict:
+    """Run E1-E5; return ``{"cases": {name: CaseResult}, "summary": {...}}``."""
+    say = progress or (lambda msg: None)
+    cases: dict[str, CaseResult] = {}
+    exc, stp = setup.excavation, setup.step
+
+    def run(name, *args, **kw):
+        say(name)
+        cases[name] = run_case(setup, name, *args, **kw)
+        return cases[name]
+
+    for fs in FRICTION_SCALES:
+        run(f"E1_online_{fs:.1f}", exc, "online", friction_scale=fs)
+    caches = {}
+    for fs in FRICTION_SCALES:
+        say(f"cache excavation, friction {fs:.1f}")
+        caches[fs] = make_cache(setup, exc, friction_scale=fs)
+    for fs in FRICTION_SCALES:
+        run(f"E2_cached_open_loop_{fs:.1f}", exc, "cached", table=caches[fs], feedback=False)
+    for fs in FRICTION_SCALES:
+        run(f"E3_cached_feedback_{fs:.1f}", exc, "cached", table=caches[fs])
+    run("E4_feedback_only", exc, "none")
+    run("E4_cached", exc, "cached", table=caches[1.0])
+    for fn in (8.0, 12.0):
+        run(f"E4_feedback_only_{fn:.0f}Hz", exc, "none", gains=TaskGains.uniform(fn, setup.live_gains.damping_ratio[0]))
+    say("cache step, 3 Hz compliant / 12 Hz stiff")
+    c3 = make_cache(setup, stp, fn_hz=3.0, compliant=True)
+    c12 = make_cache(setup, stp, fn_hz=12.0, compliant=False)
+    for name, mode, tab in (("E5_none", "none", None), ("E5_cache_3Hz", "cached", c3), ("E5_cache_12Hz_stiff", "cached", c12)):
+        r = run(name, stp, mode, table=tab, settle_s=0.0)
+        r.metrics.update(step_metrics(r.arrays, stp))
+    summary = summarize(cases)
+    if gain_limit:
+        say("gain limit search (feedback only)")
+        summary["E4"]["gain_limit_hz"] = find_gain_limit(setup, exc)
+    return {"cases": cases, "summary": summary}
+
+
+def find_gain_limit(setup: Setup, trajectory, lo: float = 3.0, hi: float = 12.0, iters: int = 4) -> dict:
+    """Bisection on the feedback-only natural frequency between a stable ``lo`` and an
+    unstable ``hi`` (both checked first). Returns the bracket found."""
+    zeta = setup.live_gains.damping_ratio[0]
+
+    def stable(fn):
+        return run_case(setup, f"gain_{fn:.2f}", trajectory, "none", gains=TaskGains.uniform(fn, zeta)).metrics["stable"]
+
+    if not stable(lo) or stable(hi):
+        return {"stable_hz": lo if stable(lo) else None, "unstable_hz": hi if not stable(hi) else None, "bracketed": False}
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if stable(mid):
+            lo = mid
+        else:
+            hi = mid
+    return {"stable_hz": lo, "unstable_hz": hi, "bracketed": True}
+
+
+def summarize(cases: dict[str, CaseResult]) -> dict:
+    """Verdicts of E1-E5 from the case metrics."""
+    m = {k: v.metrics for k, v in cases.items()}
+    out: dict = {}
+    if "E1_online_1.0" in m:
+        out["E1"] = {f"{fs:.1f}": {"stable": m[f"E1_online_{fs:.1f}"]["stable"],
+                                   "max_tip_error_m": m[f"E1_online_{fs:.1f}"]["max_tip_error_m"]} for fs in FRICTION_SCALES}
+        out["E1"]["holds"] = (m["E1_online_0.9"]["stable"] and m["E1_online_1.0"]["stable"] and not m["E1_online_1.1"]["stable"])
+    if "E2_cached_open_loop_1.0" in m:
+        finals = [cases[f"E2_cached_open_loop_{fs:.1f}"].arrays["x_true"] for fs in FRICTION_SCALES]
+        spread = _spread(finals)
+        out["E2"] = {"max_tip_error_m": {f"{fs:.1f}": m[f"E2_cached_open_loop_{fs:.1f}"]["max_tip_error_m"] for fs in FRICTION_SCALES},
+                     "spread_m": spread, "bounded": all(not m[f"E2_cached_open_loop_{fs:.1f}"]["diverged"] for fs in FRICTION_SCALES)}
+    if "E3_cached_feedback_1.0" in m:
+        e3 = [cases[f"E3_cached_feedback_{fs:.1f}"].arrays["x_true"] for fs in FRICTION_SCALES]
+        out["E3"] = {"stable": {f"{fs:.1f}": m[f"E3_cached_feedback_{fs:.1f}"]["stable"] for fs in FRICTION_SCALES},
+                     "spread_m": _spread(e3)}
+        if "E1_online_1.0" in m:
+            out["E3"]["e1_spread_m"] = _spread([cases[f"E1_online_{fs:.1f}"].arrays["x_true"] for fs in FRICTION_SCALES])
+    if "E4_cached" in m:
+        fb, ca = m["E4_feedback_only"]["rms_tip_error_m"], m["E4_cached"]["rms_tip_error_m"]
+        out["E4"] = {"feedback_only_rms_m": fb, "cached_rms_m": ca, "ratio": ca / fb if fb > 0 else float("nan"),
+                     "feedback_only_stable_at": {k.split("_")[-1]: m[k]["stable"] for k in m if k.startswith("E4_feedback_only_")}}
+    if "E5_none" in m:
+        out["E5"] = {k: {q: m[k][q] for q in ("rise_time_s", "t90_s", "settling_time_s", "steady_state_error_x_m", "overshoot_m", "stable")}
+                     for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff")}
+        r = [m[k]["t90_s"] for k in ("E5_cache_12Hz_stiff", "E5_cache_3Hz", "E5_none")]
+        out["E5"]["rank_holds"] = bool(r[0] < r[1] < r[2])
+    return out
+
+
+def _spread(paths: list[np.ndarray]) -> float:
+    """Max over time of the largest pairwise tip-position distance between runs, m."""
+    n = min(len(p) for p in paths)
+    ps = [p[:n, :2] for p in paths]
+    best = 0.0
+    for i in range(len(ps)):
+        for j in range(i + 1, len(ps)):
+            best = max(best, float(np.max(np.hypot(*(ps[i] - ps[j]).T))))
+    return best
+
+
+def with_plant(setup: Setup, **changes) -> Setup:
+    """Copy of ``setup`` with PlantParams fields replaced (sensitivity studies)."""
+    return replace(setup, plant=replace(setup.plant, **changes))
