@@ -16,11 +16,11 @@ arm:
   link_inertia_com_kgm2: [10.22, 4.56, 0.455]      # S1, I ~ m L^2 scaling
   joint_lower_deg: [-27.1, -148.1, -164.2]         # S1 (unscaled angles)
   joint_upper_deg: [62.6, -29.2, 44.9]             # S1
-  # Flow-limited joint speed at full spool and no load: rated 20 L/min (est, S9/S10) over the
-  # cap-side area and the mean moment arm of each cylinder (machine_parameters.md cylinders).
-  # boom: 3.33e-4 m^3/s / 2.83e-3 m^2 / 0.21 m = 0.56 rad/s; arm: /2.38e-3/0.19 = 0.74;
-  # bucket: /1.96e-3/0.09 = 1.89.
-  joint_velocity_limit_rad_s: [0.56, 0.74, 1.89]
+  # Flow-limited joint speed at full spool and no load: rated 50 L/min (est; see plant.yaml)
+  # over the cap-side area and the mean moment arm of each cylinder:
+  # boom: 8.33e-4 m^3/s / 2.83e-3 m^2 / 0.21 m = 1.4 rad/s; arm: /2.38e-3/0.19 = 1.85;
+  # bucket: /1.96e-3/0.09 = 4.7. Trajectories are validated against these.
+  joint_velocity_limit_rad_s: [1.4, 1.85, 4.7]
   # Supply pressure 180 bar (paper) x cap-side area x moment arm (est, 1.5 t class):
   # boom 60 mm bore: 50.9 kN x 0.21 m; arm 55 mm: 42.8 kN x 0.19 m; bucket 50 mm: 35.3 kN x 0.09 m.
   joint_effort_limit_nm: [10690.0, 8130.0, 3180.0]

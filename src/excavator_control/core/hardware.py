@@ -68,9 +68,9 @@ class HardwareParams:
     cap_area_m2: Vec3 = (2.827e-3, 2.376e-3, 1.963e-3)
     rod_area_m2: Vec3 = (1.865e-3, 1.414e-3, 1.257e-3)
     moment_arm_m: Vec3 = (0.21, 0.19, 0.09)
-    flow_gain_rad_s: Vec3 = (0.56, 0.74, 1.89)
-    torque_loop_gain_rad_s_per_nm: Vec3 = (7.9e-5, 1.5e-4, 6.7e-4)
-    velocity_filter_hz: float = 15.0
+    flow_gain_rad_s: Vec3 = (1.4, 1.85, 4.7)
+    torque_loop_gain_rad_s_per_nm: Vec3 = (1.309e-4, 2.454e-4, 1.122e-3)
+    velocity_filter_hz: float = 30.0
     velocity_filter_damping: float = 0.8
     spool_limit: float = 1.0
     spool_rate_limit_per_s: float = 200.0
