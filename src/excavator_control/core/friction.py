@@ -173,7 +173,8 @@ def friction_torque(
     eps = np.asarray(p.smoothing_velocity_rad_s) * r
     s = 0.5 * (1.0 + np.tanh(vc / eps))
     visc = np.where(vc >= 0, np.asarray(c.x5_extend_n_s_m), np.asarray(c.x5_retract_n_s_m)) * vc
-    force = s * f_ext - (1.0 - s) * f_ret + visc
+    # the direction's level, blended by s, times tanh: zero at v = 0 and always opposing motion
+    force = np.tanh(vc / eps) * (s * f_ext + (1.0 - s) * f_ret) + visc
     return out + r * force
 
 

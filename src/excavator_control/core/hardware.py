@@ -183,8 +183,12 @@ class HardwareCore:
             w, z = self._w, self._z
             n = max(1, int(math.ceil(dt * w / 0.2)))
             h = dt / n
-            for _ in range(n):
-                self._vf = (self._vf + h * w * w * (q - self._xf)) / (1.0 + 2.0 * z * w * h)
+            # the new sample is interpolated linearly over the sub-steps (first-order hold);
+            # holding it biased a ramp's velocity low (0.8 % at 30 Hz, 11 % at 100 Hz)
+            q0 = self.estimate.position if self.estimate is not None else q
+            for i in range(n):
+                qi = q0 + (i + 1) / n * (q - q0)
+                self._vf = (self._vf + h * w * w * (qi - self._xf)) / (1.0 + 2.0 * z * w * h)
                 self._xf = self._xf + h * self._vf
         self._t_sensor = t
         self.estimate = JointEstimate(t, q, self._vf.copy(), tau)

@@ -290,11 +290,14 @@ class Plant:
                 tau_nl = 0.0
             M, bias = arm.dynamics_terms(q, qd)
             if self.compliant:
-                tau_s = K * (th - q) + D * (om - qd)
+                # both sides feel the spring stretch of the start of the sub-step (symplectic
+                # Euler; the stretch after the link's drift would grow energy without damping)
+                stretch = th - q
+                tau_s = K * stretch + D * (om - qd)
                 qdd = np.linalg.solve(M, tau_s - bias)
                 qd = qd + h * qdd
                 q = q + h * qd
-                om = (I * om + h * (tau_h - K * (th - q) + D * qd - tau_nl)) / (I + h * (b + D))
+                om = (I * om + h * (tau_h - K * stretch + D * qd - tau_nl)) / (I + h * (b + D))
                 th = th + h * om
                 act_vel = om
             else:

@@ -1,0 +1,210 @@
+#!/usr/bin/env python3
+"""Benchmark of the per-step costs of the ROS-free cores (a script, not a test).
+
+Prints, per operation, the median and 99th percentile of the wall time of one call
+(``time.perf_counter_ns``, >= 10^4 calls each after a warm-up):
+
+- ``ArmModel.terms``: one full model evaluation (tip pose, J, J̇q̇, M, v, g);
+- ``Plant.step`` over one sensor period (2 ms, with its sub-steps of ``step_s``) and over one
+  sub-step alone;
+- ``HardwareCore.update_sensors + compute_spool`` (one sensor sample through the interface);
+- ``OscLaw.compute`` (mode ``online``, the most expensive);
+
+and the plant's real-time factor (simulated time / wall time when stepping at the sensor
+period), plus that of the whole offline closed loop (plant + sensors + hardware core +
+controller core at 500/200 Hz).
+
+Usage (repo root, venv active): ``python bench/bench_model.py [--calls N] [--config-dir DIR]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT / "src") not in sys.path:  # run from a checkout without installing
+    sys.path.insert(0, str(ROOT / "src"))
+
+from excavator_control.core.arm import ArmModel  # noqa: E402
+from excavator_control.core.controller import ControllerCore  # noqa: E402
+from excavator_control.core.hardware import HardwareCore, HardwareParams  # noqa: E402
+from excavator_control.core.model import load_model_params  # noqa: E402
+from excavator_control.core.osc import OscLaw, TaskGains  # noqa: E402
+from excavator_sim.core.closed_loop import run_closed_loop  # noqa: E402
+from excavator_sim.core.plant import Plant, load_plant_params  # noqa: E402
+from excavator_sim.core.sensors import SensorModel  # noqa: E402
+
+SENSOR_DT = 2e-3  # s, 500 Hz
+
+
+def _stats(ns: list[int]) -> tuple[float, float, float]:
+    """(median, p99, mean) in microseconds."""
+    a = np.asarray(ns, dtype=float) / 1e3
+    return float(np.median(a)), float(np.percentile(a, 99)), float(a.mean())
+
+
+def _time_calls(fn, n: int, warmup: int = 200) -> list[int]:
+    for i in range(warmup):
+        fn(i)
+    out = []
+    clock = time.perf_counter_ns
+    for i in range(n):
+        t0 = clock()
+        fn(i)
+        out.append(clock() - t0)
+    return out
+
+
+def _plant_states(plant: Plant, n: int) -> list:
+    """Plant states along a gentle spool excitation (the arm wanders a few degrees)."""
+    s = plant.initial_state()
+    states = []
+    for k in range(n):
+        t = k * SENSOR_DT
+        u = 0.15 * np.array(
+            [np.sin(2 * np.pi * 0.4 * t), np.sin(2 * np.pi * 0.7 * t), np.sin(2 * np.pi * 1.1 * t)]
+        )
+        s = plant.step(s, u, SENSOR_DT)
+        states.append(s)
+    return states
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--calls", type=int, default=10_000, help="timed calls per operation (>= 10000 recommended)"
+    )
+    ap.add_argument("--config-dir", type=Path, default=ROOT / "config")
+    a = ap.parse_args(argv)
+    n = a.calls
+
+    pp, parm = load_plant_params(a.config_dir / "plant.yaml")
+    mp, marm = load_model_params(a.config_dir / "model.yaml")
+    plant = Plant(pp, parm)
+    arm = ArmModel(marm)
+    n_sub = max(1, int(np.ceil(SENSOR_DT / pp.step_s - 1e-9)))
+
+    states = _plant_states(plant, min(n, 2000))
+    qs = [s.q for s in states]
+    qds = [s.qd for s in states]
+    m = len(states)
+    rows: list[tuple[str, list[int]]] = []
+
+    # 1) model evaluation
+    rows.append(
+        (
+            "ArmModel.terms (pose, J, Jdot*qd, M, v, g)",
+            _time_calls(lambda i: arm.terms(qs[i % m], qds[i % m]), n),
+        )
+    )
+
+    # 2) plant step over one sensor period, and one sub-step; excite with a moving spool
+    s_box = [plant.initial_state()]
+
+    def plant_step(i: int, dt: float) -> None:
+        t = i * dt
+        u = 0.15 * np.array(
+            [np.sin(2 * np.pi * 0.4 * t), np.sin(2 * np.pi * 0.7 * t), np.sin(2 * np.pi * 1.1 * t)]
+        )
+        s_box[0] = plant.step(s_box[0], u, dt)
+
+    step_ns = _time_calls(lambda i: plant_step(i, SENSOR_DT), n)
+    rows.append(
+        (
+            f"Plant.step 2 ms ({n_sub} sub-steps of {pp.step_s * 1e3:g} ms, {pp.friction.model})",
+            step_ns,
+        )
+    )
+    s_box[0] = plant.initial_state()
+    rows.append(("Plant.step one sub-step", _time_calls(lambda i: plant_step(i, pp.step_s), n)))
+
+    # 3) hardware interface core: one sensor sample in, one spool command out
+    hwp = HardwareParams(
+        joint_names=tuple(parm.joint_names),
+        encoder_counts_per_rad=pp.sensors.encoder_counts_per_rad,
+        cap_area_m2=pp.hydraulics.cap_area_m2,
+        rod_area_m2=pp.hydraulics.rod_area_m2,
+        moment_arm_m=pp.hydraulics.moment_arm_m,
+        flow_gain_rad_s=pp.valve.flow_gain_rad_s,
+    )
+    hw = HardwareCore(hwp)
+    sensors = SensorModel(plant)
+    readings = [sensors.read(s) for s in states]
+    names = list(hwp.joint_names)
+
+    tick = [0]
+
+    def hw_cycle() -> int:
+        """One sensor sample; returns the ns spent in update_sensors + compute_spool."""
+        tick[0] += 1
+        k = tick[0]
+        t = k * SENSOR_DT
+        c, pa, pb = readings[k % m]
+        hw.set_command(t, names, states[k % m].tau_h)  # keeps the watchdog fed; not timed
+        t0 = time.perf_counter_ns()
+        hw.update_sensors(t, c, pa, pb)
+        hw.compute_spool(t)
+        return time.perf_counter_ns() - t0
+
+    for _ in range(200):
+        hw_cycle()
+    rows.append(("HardwareCore.update_sensors + compute_spool", [hw_cycle() for _ in range(n)]))
+
+    # 4) OSC law, mode online (model compensation + task-space PD)
+    law = OscLaw(
+        arm,
+        np.asarray(mp.actuator_inertia_kgm2),
+        mp.b,
+        TaskGains.uniform(3.0),
+        np.asarray(marm.joint_effort_limit_nm),
+    )
+    poses = [arm.tip_pose(q) + np.array([0.01, -0.01, 0.02]) for q in qs]
+    zero = np.zeros(3)
+    rows.append(
+        (
+            "OscLaw.compute (online)",
+            _time_calls(
+                lambda i: law.compute("online", qs[i % m], qds[i % m], poses[i % m], zero, zero), n
+            ),
+        )
+    )
+
+    # 5) real-time factors
+    rtf_plant = SENSOR_DT / (statistics.fmean(step_ns) / 1e9)
+    ctrl = ControllerCore(marm, mp, TaskGains.uniform(3.0), np.asarray(marm.joint_effort_limit_nm))
+    hw2 = HardwareCore(hwp)
+    dur = 4.0
+    t0 = time.perf_counter()
+    log = run_closed_loop(plant, hw2, ctrl, dur)
+    wall = time.perf_counter() - t0
+    rtf_loop = dur / wall
+
+    print(
+        f"bench_model: {n} calls per operation; Python {platform.python_version()}, "
+        f"numpy {np.__version__}, {platform.machine()}"
+    )
+    w = max(len(r[0]) for r in rows)
+    print(f"{'operation':<{w}}  {'median us':>10}  {'p99 us':>10}  {'mean us':>10}")
+    print("-" * (w + 36))
+    for name, ns in rows:
+        med, p99, mean = _stats(ns)
+        print(f"{name:<{w}}  {med:>10.1f}  {p99:>10.1f}  {mean:>10.1f}")
+    print("-" * (w + 36))
+    print(f"plant real-time factor (2 ms steps, mean): {rtf_plant:.1f}x")
+    print(
+        f"offline closed loop (plant+sensors+hw+controller, 500/200 Hz) real-time factor: "
+        f"{rtf_loop:.1f}x ({dur:g} s simulated in {wall:.2f} s"
+        f"{', diverged' if log.diverged else ''})"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,405 @@
+"""HardwareCore (hardware_interface without ROS): decoding, velocity estimate, the inner torque
+loop, watchdog and fault latch, command validation, soft limits, spool rate limit."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from excavator_control.core.hardware import CommandRejected, HardwareCore, HardwareParams
+
+DT = 2e-3
+NAMES = ["boom", "arm", "bucket"]
+
+
+def _params(**kw) -> HardwareParams:
+    return replace(HardwareParams(), **kw)
+
+
+def _pressures_for(hw: HardwareCore, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Chamber pressures that decode to ``tau`` (rod side at 1 MPa)."""
+    p = hw.p
+    A, B, r = (np.asarray(x) for x in (p.cap_area_m2, p.rod_area_m2, p.moment_arm_m))
+    p_b = np.full(3, 1e6)
+    p_a = (np.asarray(tau) / r + p_b * B) / A
+    return p_a, p_b
+
+
+def _counts_for(hw: HardwareCore, q: np.ndarray) -> np.ndarray:
+    p = hw.p
+    return (
+        np.round(np.asarray(p.encoder_sign) * np.asarray(q) * np.asarray(p.encoder_counts_per_rad))
+        + np.asarray(p.encoder_offset_counts)
+    ).astype(np.int32)
+
+
+def _sense(hw: HardwareCore, t: float, q=None, tau=None):
+    q = np.zeros(3) if q is None else q
+    p_a, p_b = _pressures_for(hw, np.zeros(3) if tau is None else tau)
+    return hw.update_sensors(t, _counts_for(hw, q), p_a, p_b)
+
+
+def _inside(hw: HardwareCore) -> np.ndarray:
+    """A pose well inside the joint limits."""
+    return np.radians(0.5 * (np.asarray(hw.p.joint_lower_deg) + np.asarray(hw.p.joint_upper_deg)))
+
+
+# ----------------------------------------------------------------------------- sensors
+def test_decode_with_offsets_and_signs():
+    p = _params(
+        encoder_counts_per_rad=(1000.0, 2000.0, 500.0),
+        encoder_offset_counts=(100, -50, 0),
+        encoder_sign=(1, -1, -1),
+    )
+    hw = HardwareCore(p)
+    counts = np.array([1100, -50 - 2000, 250])
+    q, tau = hw.decode(counts, np.zeros(3), np.zeros(3))
+    np.testing.assert_allclose(q, [1.0, 1.0, -0.5], rtol=1e-15)
+    np.testing.assert_array_equal(tau, np.zeros(3))
+    # pressures -> torque (p_a A_cap - p_b A_rod) r
+    p_a, p_b = np.array([10e6, 2e6, 5e6]), np.array([1e6, 8e6, 5e6])
+    _, tau = hw.decode(counts, p_a, p_b)
+    expected = (p_a * np.asarray(p.cap_area_m2) - p_b * np.asarray(p.rod_area_m2)) * np.asarray(
+        p.moment_arm_m
+    )
+    np.testing.assert_allclose(tau, expected, rtol=1e-15)
+    # round trip with the encoder formula of the plant's sensors
+    for q_true in (np.array([0.3, -1.2, 0.7]), np.array([-0.1, -0.5, -2.0])):
+        q_dec, _ = hw.decode(_counts_for(hw, q_true), p_a, p_b)
+        assert np.all(np.abs(q_dec - q_true) <= 0.5 / np.asarray(p.encoder_counts_per_rad) + 1e-15)
+
+
+@pytest.mark.parametrize("filter_hz", [15.0, 30.0, 60.0, 100.0])
+def test_velocity_filter_converges_to_a_ramp_slope(filter_hz):
+    """A tracking filter has no steady-state velocity error on a ramp, whatever its bandwidth
+    relative to the 500 Hz sample rate (above ~19 Hz it takes several sub-steps per sample)."""
+    hw = HardwareCore(_params(encoder_counts_per_rad=(1e9, 1e9, 1e9), velocity_filter_hz=filter_hz))
+    slope = np.array([0.2, -0.35, 1.1])
+    q0 = np.array([0.1, -1.0, -0.5])
+    for k in range(1000):  # 2 s at 500 Hz
+        est = _sense(hw, k * DT, q0 + slope * k * DT)
+    np.testing.assert_allclose(est.velocity, slope, rtol=1e-5)
+    np.testing.assert_allclose(est.position, q0 + slope * 999 * DT, atol=1e-8)
+
+
+def test_velocity_filter_bandwidth():
+    """Sine well below the filter bandwidth: tracked; well above: attenuated."""
+
+    def gain(f_sig: float) -> float:
+        hw = HardwareCore(_params(encoder_counts_per_rad=(1e9, 1e9, 1e9), velocity_filter_hz=30.0))
+        w = 2 * np.pi * f_sig
+        v = []
+        for k in range(2000):
+            t = k * DT
+            v.append(_sense(hw, t, np.full(3, 0.01 * np.sin(w * t))).velocity[0])
+        return float(np.abs(v[1000:]).max() / (0.01 * w))
+
+    assert gain(1.0) == pytest.approx(1.0, abs=0.02)
+    assert gain(150.0) < 0.1
+
+
+def test_velocity_filter_at_rest_and_first_sample():
+    hw = HardwareCore(HardwareParams())
+    q = np.array([0.2, -1.0, -0.4])
+    est = _sense(hw, 0.0, q)
+    np.testing.assert_array_equal(est.velocity, np.zeros(3))
+    for k in range(1, 100):
+        est = _sense(hw, k * DT, q)
+    np.testing.assert_allclose(est.velocity, 0.0, atol=1e-12)
+
+
+def test_sensor_input_validation():
+    hw = HardwareCore(HardwareParams())
+    with pytest.raises(ValueError, match="expected 3"):
+        hw.update_sensors(0.0, np.zeros(2, dtype=np.int32), np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="non-finite"):
+        hw.update_sensors(0.0, np.zeros(3, dtype=np.int32), np.array([np.nan, 0, 0]), np.zeros(3))
+    _sense(hw, 1.0)
+    with pytest.raises(ValueError, match="backwards|repeated"):
+        _sense(hw, 1.0)
+    with pytest.raises(ValueError, match="backwards|repeated"):
+        _sense(hw, 0.5)
+
+
+# ----------------------------------------------------------------------------- torque loop
+def test_torque_loop_sign_at_rest():
+    hw = HardwareCore(_params(spool_rate_limit_per_s=1e9))
+    q = _inside(hw)
+    tau_h = np.array([1000.0, 200.0, 50.0])
+    _sense(hw, 0.0, q, tau_h)
+    hw.set_command(0.0, NAMES, tau_h + np.array([500.0, 300.0, 100.0]))
+    u = hw.compute_spool(0.0)
+    assert np.all(u > 0)
+    kt, kq = np.asarray(hw.p.torque_loop_gain_rad_s_per_nm), np.asarray(hw.p.flow_gain_rad_s)
+    np.testing.assert_allclose(
+        u, np.clip(kt * np.array([500.0, 300.0, 100.0]) / kq, -1, 1), rtol=1e-6
+    )
+    hw.set_command(0.0 + 1e-4, NAMES, tau_h - np.array([500.0, 300.0, 100.0]))
+    assert np.all(hw.compute_spool(1e-4) < 0)
+    hw.set_command(2e-4, NAMES, tau_h)
+    np.testing.assert_allclose(hw.compute_spool(2e-4), 0.0, atol=1e-9)  # at rest, tau matched
+
+
+def test_torque_loop_feeds_forward_the_measured_velocity():
+    """u = (qd + k_t (tau_d - tau_h)) / k_q: with the torque matched, the valve supplies the flow
+    the joint is already moving with."""
+    hw = HardwareCore(_params(spool_rate_limit_per_s=1e9, encoder_counts_per_rad=(1e6, 1e6, 1e6)))
+    slope = np.array([0.1, -0.2, 0.3])
+    q0 = _inside(hw)
+    tau = np.array([800.0, 100.0, 20.0])
+    for k in range(1000):
+        est = _sense(hw, k * DT, q0 + slope * k * DT, tau)
+    t = 999 * DT
+    hw.set_command(t, NAMES, tau)
+    np.testing.assert_allclose(
+        hw.compute_spool(t), est.velocity / np.asarray(hw.p.flow_gain_rad_s), rtol=1e-9
+    )
+
+
+# ----------------------------------------------------------------------------- watchdog
+def test_watchdog_latches_and_needs_reset():
+    p = _params(spool_rate_limit_per_s=1e9)
+    hw = HardwareCore(p)
+    q = _inside(hw)
+    push = np.array([2000.0, 1000.0, 300.0])
+    t = 0.0
+    # no command yet: neutral, no fault
+    _sense(hw, t, q)
+    np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+    assert hw.fault == ""
+    # fresh commands every sample: moving
+    for _ in range(10):
+        t += DT
+        _sense(hw, t, q)
+        hw.set_command(t, NAMES, push)
+        u = hw.compute_spool(t)
+        assert np.all(u != 0)
+    t_last = t
+    # commands stop; sensors keep coming. Within the timeout: still moving.
+    t = t_last + 0.5 * p.watchdog_timeout_s
+    _sense(hw, t, q)
+    assert np.all(hw.compute_spool(t) != 0)
+    # past the timeout: neutral at once (no rate limit) and latched
+    t = t_last + p.watchdog_timeout_s + 1e-4
+    _sense(hw, t, q)
+    np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+    assert "watchdog" in hw.fault
+    assert hw.counters["watchdog_trips"] == 1
+    # new commands do not clear the fault
+    for _ in range(20):
+        t += DT
+        _sense(hw, t, q)
+        hw.set_command(t, NAMES, push)
+        np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+    assert hw.fault and hw.counters["watchdog_trips"] == 1
+    # reset: returns the fault, still neutral until a fresh command arrives
+    old = hw.reset()
+    assert "watchdog" in old and hw.fault == ""
+    t += DT
+    _sense(hw, t, q)
+    np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+    hw.set_command(t, NAMES, push)
+    t += DT
+    _sense(hw, t, q)
+    assert np.all(hw.compute_spool(t) != 0)
+    assert hw.fault == ""
+
+
+def test_watchdog_is_checked_by_check_timeouts_alone():
+    p = HardwareParams()
+    hw = HardwareCore(p)
+    _sense(hw, 0.0, _inside(hw))
+    hw.set_command(0.0, NAMES, np.zeros(3))
+    hw.check_timeouts(p.watchdog_timeout_s * 0.9)
+    assert hw.fault == ""
+    assert hw.command_age(p.watchdog_timeout_s * 0.9) == pytest.approx(p.watchdog_timeout_s * 0.9)
+    hw.check_timeouts(p.watchdog_timeout_s * 1.1)
+    assert hw.fault
+
+
+def test_rejected_commands_do_not_feed_the_watchdog():
+    p = _params(spool_rate_limit_per_s=1e9)
+    hw = HardwareCore(p)
+    q = _inside(hw)
+    _sense(hw, 0.0, q)
+    hw.set_command(0.0, NAMES, np.full(3, 100.0))
+    t = 0.0
+    while t < 2 * p.watchdog_timeout_s:
+        t += DT
+        _sense(hw, t, q)
+        with pytest.raises(CommandRejected):
+            hw.set_command(t, NAMES, np.array([np.nan, 0.0, 0.0]))
+        hw.compute_spool(t)
+    assert "watchdog" in hw.fault
+
+
+def test_sensor_timeout_gives_neutral():
+    p = _params(spool_rate_limit_per_s=1e9, watchdog_timeout_s=10.0)
+    hw = HardwareCore(p)
+    q = _inside(hw)
+    _sense(hw, 0.0, q)
+    hw.set_command(0.0, NAMES, np.full(3, 500.0))
+    assert np.all(hw.compute_spool(0.0) != 0)
+    t = p.sensor_timeout_s * 0.9
+    hw.set_command(t, NAMES, np.full(3, 500.0))
+    assert np.all(hw.compute_spool(t) != 0)
+    assert not hw.sensors_stale(t)
+    t = p.sensor_timeout_s * 1.1
+    hw.set_command(t, NAMES, np.full(3, 500.0))
+    assert hw.sensors_stale(t)
+    np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+    # sensors back: moving again (a sensor gap is not latched)
+    _sense(hw, t + DT, q)
+    hw.set_command(t + DT, NAMES, np.full(3, 500.0))
+    assert np.all(hw.compute_spool(t + DT) != 0)
+
+
+def test_no_sensors_yet_gives_neutral():
+    hw = HardwareCore(HardwareParams())
+    hw.set_command(0.0, NAMES, np.full(3, 500.0))
+    np.testing.assert_array_equal(hw.compute_spool(0.0), np.zeros(3))
+    np.testing.assert_array_equal(hw.neutral(), np.zeros(3))
+
+
+# ----------------------------------------------------------------------------- commands
+@pytest.mark.parametrize(
+    "names, effort, match",
+    [
+        (NAMES, [np.nan, 0.0, 0.0], "non-finite"),
+        (NAMES, [0.0, np.inf, 0.0], "non-finite"),
+        (NAMES, [0.0, 0.0, -np.inf], "non-finite"),
+        (NAMES, [0.0, 0.0], "2 values for 3"),
+        (NAMES, [0.0, 0.0, 0.0, 0.0], "4 values for 3"),
+        (["boom", "arm"], [0.0, 0.0], "do not match"),
+        (["boom", "arm", "bucket", "swing"], [0.0] * 4, "do not match"),
+        (["boom", "stick", "bucket"], [0.0, 0.0, 0.0], "unknown: \\['stick'\\]"),
+        (["boom", "boom", "bucket"], [0.0, 0.0, 0.0], "do not match"),
+        (NAMES, [0.0, 2e5, 0.0], "sanity bound"),
+    ],
+)
+def test_bad_commands_rejected_with_reason(names, effort, match):
+    hw = HardwareCore(HardwareParams())
+    with pytest.raises(CommandRejected, match=match):
+        hw.set_command(0.0, names, np.asarray(effort, dtype=float))
+    assert hw.counters["rejected"] == 1
+    assert hw.last_reject_reason
+    assert hw.command_age(0.0) is None  # nothing was accepted
+    assert isinstance(CommandRejected("x"), ValueError)
+
+
+def test_reordered_joint_names_accepted_and_reordered():
+    p = _params(
+        spool_rate_limit_per_s=1e9,
+        torque_loop_gain_rad_s_per_nm=(1e-4, 1e-4, 1e-4),
+        flow_gain_rad_s=(1.0, 1.0, 1.0),
+    )
+    a, b = HardwareCore(p), HardwareCore(p)
+    q = _inside(a)
+    for hw in (a, b):
+        _sense(hw, 0.0, q)
+    a.set_command(0.0, ["boom", "arm", "bucket"], np.array([1000.0, 2000.0, 3000.0]))
+    b.set_command(0.0, ["bucket", "boom", "arm"], np.array([3000.0, 1000.0, 2000.0]))
+    ua, ub = a.compute_spool(0.0), b.compute_spool(0.0)
+    np.testing.assert_array_equal(ua, ub)
+    np.testing.assert_allclose(ua, [0.1, 0.2, 0.3], rtol=1e-9)
+    assert b.counters["rejected"] == 0
+
+
+def test_effort_beyond_limit_is_saturated_and_counted():
+    p = _params(
+        spool_rate_limit_per_s=1e9,
+        flow_gain_rad_s=(1.0, 1.0, 1.0),
+        torque_loop_gain_rad_s_per_nm=(1e-6,) * 3,
+    )
+    hw = HardwareCore(p)
+    _sense(hw, 0.0, _inside(hw))
+    emax = np.asarray(p.effort_limit_nm)
+    hw.set_command(0.0, NAMES, -emax * 3)
+    assert hw.counters["saturated"] == 1
+    np.testing.assert_allclose(hw.compute_spool(0.0), -1e-6 * emax, rtol=1e-9)
+
+
+# ----------------------------------------------------------------------------- limits
+def test_soft_limits_never_push_further_past_a_limit():
+    p = _params(spool_rate_limit_per_s=1e9)
+    hw = HardwareCore(p)
+    lo = np.radians(p.joint_lower_deg) + math.radians(p.soft_limit_margin_deg)
+    hi = np.radians(p.joint_upper_deg) - math.radians(p.soft_limit_margin_deg)
+    big = np.array([3000.0, 3000.0, 1000.0])
+    t = 0.0
+    one = 1.0 / np.asarray(p.encoder_counts_per_rad)  # one count past the soft limit
+    for q, label in (
+        (hi + 0.01, "above"),
+        (hi + one, "at upper"),
+        (lo - 0.01, "below"),
+        (lo - one, "at lower"),
+    ):
+        for direction in (+1.0, -1.0):
+            t += DT
+            hw_ = HardwareCore(p)
+            _sense(hw_, t, q)
+            hw_.set_command(t, NAMES, direction * big)
+            u = hw_.compute_spool(t)
+            outward = (direction > 0) if "above" in label or "upper" in label else (direction < 0)
+            if outward:
+                np.testing.assert_array_equal(u, np.zeros(3), err_msg=label)
+                assert hw_.counters["soft_limited"] == 1
+            else:
+                assert np.all(np.sign(u) == direction), label  # moving back in is allowed
+    del hw
+    # mixed: only the joint past its limit is stopped
+    hw = HardwareCore(p)
+    q = _inside(hw)
+    q[1] = hi[1] + 0.02
+    _sense(hw, 0.0, q)
+    hw.set_command(0.0, NAMES, big)
+    u = hw.compute_spool(0.0)
+    assert u[1] == 0.0 and u[0] > 0 and u[2] > 0
+
+
+def test_spool_rate_limit_and_saturation():
+    p = _params(spool_rate_limit_per_s=50.0, spool_limit=0.8)
+    hw = HardwareCore(p)
+    q = _inside(hw)
+    t = 0.0
+    prev = np.zeros(3)
+    history = []
+    for k in range(200):
+        t = k * DT
+        _sense(hw, t, q)
+        sign = 1.0 if (k // 50) % 2 == 0 else -1.0  # square wave of full demand
+        hw.set_command(t, NAMES, sign * np.asarray(p.effort_limit_nm))
+        u = hw.compute_spool(t)
+        if k > 0:
+            assert np.all(np.abs(u - prev) <= p.spool_rate_limit_per_s * DT * (1 + 1e-12))
+        assert np.all(np.abs(u) <= p.spool_limit)
+        prev = u
+        history.append(u)
+    h = np.array(history)
+    assert h.max() == pytest.approx(p.spool_limit) and h.min() == pytest.approx(-p.spool_limit)
+    # going to neutral on a fault is immediate, not rate limited
+    hw.check_timeouts(t + 1.0)
+    _sense(hw, t + 1.0, q)
+    np.testing.assert_array_equal(hw.compute_spool(t + 1.0), np.zeros(3))
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"joint_names": ("a", "a", "b")}, "joint_names"),
+        ({"encoder_sign": (1, 2, 1)}, "encoder_sign"),
+        ({"spool_limit": 1.5}, "spool_limit"),
+        ({"watchdog_timeout_s": 0.0}, "watchdog_timeout_s"),
+        (
+            {"joint_lower_deg": (10.0, -148.1, -164.2), "joint_upper_deg": (0.0, -29.2, 44.9)},
+            "joint limits",
+        ),
+        ({"flow_gain_rad_s": (1.0, 0.0, 1.0)}, "flow_gain_rad_s"),
+    ],
+)
+def test_hardware_params_validation(kw, match):
+    with pytest.raises(ValueError, match=match):
+        _params(**kw)
