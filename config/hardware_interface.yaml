@@ -1,0 +1,73 @@
+# hardware_interface parameters:
+#   hardware_interface --ros-args --params-file config/hardware_interface.yaml [-p lockstep:=true]
+# Keys = fields of excavator_control.core.hardware.HardwareParams (calibration, torque loop,
+# limits, watchdog) + excavator_control.nodes.hardware_interface.HardwareInterfaceParams (node);
+# tests check that they match, and that the calibration matches config/plant.yaml (the
+# simulated machine) and the limits config/machine.yaml. On a real machine the calibration
+# block comes from the machine's own encoders, cylinders and valves instead.
+/**:
+  ros__parameters:
+    # Joint order of /joint_states and /valve/command (the driver may use any order).
+    joint_names: [boom, arm, bucket]
+
+    # --- calibration (= plant.yaml sensors / hydraulics / valve) ------------------------------
+    # q [rad] = sign * (counts - offset) / counts_per_rad. 572.96 counts/rad = 0.1 deg per
+    # count, ~5 mm at the tip (paper).
+    encoder_counts_per_rad: [572.96, 572.96, 572.96]
+    encoder_offset_counts: [0, 0, 0]
+    encoder_sign: [1, 1, 1]
+    # Cylinders, joint-equivalent: tau [N m] = (p_a A_cap - p_b A_rod) r.
+    # Bores 60/55/50 mm, rods 35/35/30 mm (est, 1.5 t class); mean moment arms (machine_parameters.md).
+    cap_area_m2: [2.827e-3, 2.376e-3, 1.963e-3]
+    rod_area_m2: [1.865e-3, 1.414e-3, 1.257e-3]
+    moment_arm_m: [0.21, 0.19, 0.09]
+    # Valve flow gain k_q: joint speed at full spool, no load, rad/s (20 L/min rated / cap
+    # area / moment arm).
+    flow_gain_rad_s: [0.56, 0.74, 1.89]
+
+    # --- inner torque loop (paper footnote 1) ---------------------------------------------------
+    # u = (qd + k_t (tau_d - tau_h)) / k_q. With the oil column dtau_h/dt = k_h (k_q u - qd),
+    # the loop is first order with bandwidth k_h k_t: 1.2e6 x 7.9e-5 = 95 rad/s (15 Hz) on
+    # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml), half the 30 Hz valve.
+    torque_loop_gain_rad_s_per_nm: [7.9e-5, 1.5e-4, 6.7e-4]
+    # Velocity estimate from the encoders: 2nd-order tracking filter, Hz and damping ratio.
+    # 15 Hz: 5x the 3 Hz task-space bandwidth; 0.1 deg counts at 500 Hz are noisy above that.
+    velocity_filter_hz: 15.0
+    velocity_filter_damping: 0.8
+
+    # --- output limits ----------------------------------------------------------------------------
+    # |u| <= spool_limit (normalised spool; 1 = fully open).
+    spool_limit: 1.0
+    # |du/dt| <= spool_rate_limit_per_s, 1/s (full stroke in 10 ms, faster than the valve).
+    spool_rate_limit_per_s: 200.0
+    # Joint limits, deg (= machine.yaml); within soft_limit_margin_deg of a limit commands
+    # that push further out are zeroed.
+    joint_lower_deg: [-27.1, -148.1, -164.2]
+    joint_upper_deg: [62.6, -29.2, 44.9]
+    soft_limit_margin_deg: 1.0
+    # Torque commands are saturated to effort_limit_nm (= machine.yaml joint_effort_limit_nm:
+    # 180 bar x cap area x moment arm), N m; beyond reject_effort_nm they are nonsense and
+    # rejected.
+    effort_limit_nm: [10690.0, 8130.0, 3180.0]
+    reject_effort_nm: 1.0e+5
+
+    # --- safety ---------------------------------------------------------------------------------
+    # No valid JointTorqueCommand for this long -> spool neutral and a LATCHED fault, cleared
+    # only by the ~/reset service (std_srvs/Trigger). s; 2 periods of the 200 Hz controller.
+    watchdog_timeout_s: 0.010
+    # No SensorReading for this long (node clock; realtime) -> spool neutral, ERROR "sensor
+    # timeout" on /diagnostics, neutral ValveCommands every check period. s; 25 sensor periods.
+    sensor_timeout_s: 0.050
+
+    # --- node -------------------------------------------------------------------------------------
+    # Lockstep with valve_sim (time_mode: lockstep; run with use_sim_time: true): answer each
+    # reading once the controller has answered its joint state.
+    lockstep: false
+    # Lockstep: wall time to wait for the controller's answer before answering anyway, s.
+    lockstep_wait_s: 0.5
+    # Lockstep: no reading for this much WALL time = sensor timeout, s (> lockstep_wait_s).
+    lockstep_sensor_timeout_s: 2.0
+    # Watchdog / sensor-timeout check rate (wall clock), Hz.
+    check_rate_hz: 100.0
+    # /diagnostics rate (wall clock), Hz.
+    diagnostics_rate_hz: 2.0

@@ -1,0 +1,37 @@
+# valve_sim parameters:  valve_sim --ros-args --params-file config/valve_sim.yaml [-p time_mode:=lockstep]
+# Keys = fields of excavator_sim.nodes.valve_sim.ValveSimParams (tests check they match).
+# valve_sim stands in for a real valve driver: it honours docs/driver_contract.md.
+/**:
+  ros__parameters:
+    # The simulated machine (plant model, sensors). Relative to this config directory.
+    plant_file: plant.yaml
+    # realtime: integrate against the system clock (like the machine).
+    # lockstep: the sim owns /clock and steps only when the loop has answered each reading
+    #   (run the other nodes with use_sim_time:=true, hardware_interface with lockstep:=true).
+    time_mode: realtime
+    # /valve/sensors rate = integration step rate, Hz. 500 Hz: 2.5x the 200 Hz controller,
+    # ~17x the 30 Hz valve bandwidth.
+    sensor_rate_hz: 500.0
+    # /sim/true_state (ground truth, debugging only), Hz; every n-th sensor step.
+    true_state_rate_hz: 100.0
+    # THE DRIVER'S OWN SAFETY (contract): no valid /valve/command for this long (receive
+    # time) -> spool command neutral. s. 25 sensor periods; the hardware_interface normally
+    # commands at every reading (2 ms).
+    command_timeout_s: 0.05
+    # lockstep only (wall clock, s): wait this long for the answer to a reading, then step
+    # with the spool neutral and count a lockstep timeout. Before the first answer ever the
+    # sim waits indefinitely.
+    lockstep_timeout_s: 1.0
+    # lockstep only (wall clock, s): re-send the unanswered reading (same stamp and sequence)
+    # this often, in case the first copy was missed (best-effort sensor QoS).
+    lockstep_resend_s: 0.1
+    # lockstep only: sim time of the first reading, s (0 reads as "no time yet" in ROS).
+    lockstep_start_time_s: 1.0
+    # realtime only: at most this many integration steps per timer tick (50 ms of lag at
+    # 500 Hz); a longer stall is dropped (the sim falls behind the wall clock) and counted.
+    max_catchup_steps: 25
+    # realtime only: tick from a dedicated thread sleeping to absolute deadlines (true), or
+    # from an rclpy timer (false; costs one executor wake-up per tick: ~10 % more CPU).
+    realtime_thread: true
+    # /diagnostics rate (wall clock), Hz.
+    diagnostics_rate_hz: 2.0

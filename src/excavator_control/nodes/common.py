@@ -1,0 +1,324 @@
+"""Shared helpers of the nodes: a safe ``main()`` runner, time conversions, diagnostics.
+
+:func:`run_node` is the ``main()`` of every node (DESIGN.md §7)::
+
+    def main(args=None) -> int:
+        return run_node(HardwareInterface, args)
+
+It works the same on Humble, Jazzy and Kilted:
+
+1. SIGINT and SIGTERM handlers are installed *before* ``rclpy.init`` and rclpy's own signal
+   handlers are disabled. rclpy's handlers shut the context down on the signal, after which
+   nothing can be published; ours only set a flag, so the node can still publish its safe
+   output (neutral spool) on the way out. A second signal while running escalates to
+   ``KeyboardInterrupt``; signals are ignored while the safe output is published.
+2. ``rclpy.init``, construct the node (a Ctrl-C at any point so far is caught), spin with a
+   finite timeout until the flag is set or the context is shut down
+   (``ExternalShutdownException``).
+3. ``finally``: ``node.safe_stop()`` if the node has one (publishes the safe output),
+   ``destroy_node``, ``rclpy.try_shutdown``.
+
+A configuration error (``ValueError``, e.g. :class:`~excavator_control.core.errors.ConfigError`
+or :class:`~excavator_control.nodes.params.ParameterError`) while constructing the node prints
+one line naming the file/parameter and returns 1, without a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+__all__ = [
+    "OK",
+    "WARN",
+    "ERROR",
+    "STALE",
+    "RateMeter",
+    "ThrottledLog",
+    "diagnostic_array",
+    "diagnostic_status",
+    "ns_to_time",
+    "run_node",
+    "time_to_ns",
+    "time_to_s",
+]
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+STALE = DiagnosticStatus.STALE
+
+#: Executor wait timeout of :func:`run_node`, s: the bound on the reaction to SIGINT/SIGTERM in
+#: an otherwise idle node (Python runs signal handlers only between executor waits).
+SPIN_TIMEOUT_S = 0.05
+
+
+# --------------------------------------------------------------------------------------------
+# time
+# --------------------------------------------------------------------------------------------
+
+
+def time_to_ns(t: TimeMsg) -> int:
+    """``builtin_interfaces/Time`` -> integer nanoseconds (exact; for equality matching)."""
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def time_to_s(t: TimeMsg) -> float:
+    """``builtin_interfaces/Time`` -> seconds (float)."""
+    return t.sec + t.nanosec * 1e-9
+
+
+def ns_to_time(ns: int) -> TimeMsg:
+    """Integer nanoseconds (>= 0) -> ``builtin_interfaces/Time``."""
+    ns = int(ns)
+    return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+# --------------------------------------------------------------------------------------------
+# logging and rates
+# --------------------------------------------------------------------------------------------
+
+
+class ThrottledLog:
+    """Logs at most one message per ``period_s`` per key; counts what it suppressed.
+
+    ``log(key, text, now_s)`` returns True if it logged. The next logged message of the key
+    says how many were suppressed in between. ``now_s`` is any monotonic clock, s.
+    """
+
+    def __init__(self, logger: Any, period_s: float = 1.0, level: str = "warning") -> None:
+        self._logger = logger
+        self._period = float(period_s)
+        self._level = level
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def log(self, key: str, text: str, now_s: float, level: str | None = None) -> bool:
+        last = self._last.get(key)
+        if last is not None and now_s - last < self._period:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return False
+        n = self._suppressed.pop(key, 0)
+        if n:
+            text = f"{text} (+{n} similar in the last {now_s - last:.1f} s)"
+        getattr(self._logger, level or self._level)(text)
+        self._last[key] = now_s
+        return True
+
+
+class RateMeter:
+    """Event rate over a sliding window of wall time, Hz (for diagnostics)."""
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self._window = float(window_s)
+        self._events: list[float] = []
+        self.total = 0
+
+    def tick(self, now_s: float) -> None:
+        self._events.append(now_s)
+        self.total += 1
+        if len(self._events) > 4096:
+            self._trim(now_s)
+
+    def _trim(self, now_s: float) -> None:
+        lo = now_s - self._window
+        i = 0
+        while i < len(self._events) and self._events[i] < lo:
+            i += 1
+        del self._events[:i]
+
+    def rate(self, now_s: float) -> float:
+        """Events per second over the last window (0 when fewer than 2 events)."""
+        self._trim(now_s)
+        if len(self._events) < 2:
+            return 0.0
+        span = max(now_s - self._events[0], self._events[-1] - self._events[0])
+        return (len(self._events) - 1) / span if span > 0 else 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# diagnostics
+# --------------------------------------------------------------------------------------------
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return str(v)
+        return f"{v:.6g}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
+def diagnostic_status(
+    name: str,
+    level: int,
+    message: str,
+    values: Mapping[str, Any] | None = None,
+    hardware_id: str = "",
+) -> DiagnosticStatus:
+    """One ``diagnostic_msgs/DiagnosticStatus``; values are formatted as strings (floats %.6g).
+
+    ``level`` is one of :data:`OK`, :data:`WARN`, :data:`ERROR`, :data:`STALE` (bytes or int).
+    """
+    lvl = level if isinstance(level, bytes) else bytes([int(level)])
+    return DiagnosticStatus(
+        level=lvl,
+        name=name,
+        message=message,
+        hardware_id=hardware_id,
+        values=[KeyValue(key=str(k), value=_fmt(v)) for k, v in (values or {}).items()],
+    )
+
+
+def diagnostic_array(stamp: TimeMsg, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
+    """A ``diagnostic_msgs/DiagnosticArray`` with ``header.stamp`` = ``stamp``."""
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    msg.status = list(statuses)
+    return msg
+
+
+def level_int(level: Any) -> int:
+    """A DiagnosticStatus level (bytes or int) as int."""
+    if isinstance(level, (bytes, bytearray)):
+        return level[0] if level else 0
+    return int(level)
+
+
+# --------------------------------------------------------------------------------------------
+# main()
+# --------------------------------------------------------------------------------------------
+
+
+class _StopFlag:
+    """Set by SIGINT/SIGTERM; a second signal while running raises KeyboardInterrupt."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signal_name = ""
+
+    def handler(self, signum: int, _frame: Any) -> None:
+        if self.event.is_set():
+            raise KeyboardInterrupt
+        self.signal_name = signal.Signals(signum).name
+        self.event.set()
+
+
+def _disable_rclpy_signal_handlers() -> dict[str, Any]:
+    try:
+        from rclpy.signals import SignalHandlerOptions
+
+        return {"signal_handler_options": SignalHandlerOptions.NO}
+    except ImportError:  # pragma: no cover - very old rclpy
+        return {}
+
+
+def _make_executor() -> Any:
+    """SingleThreadedExecutor; ``EXCAVATOR_EXECUTOR=events`` selects rclpy's experimental
+    EventsExecutor where it exists (less CPU per wake-up; always spun with a timeout here)."""
+    import os
+
+    if os.environ.get("EXCAVATOR_EXECUTOR", "") == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
+
+
+def run_node(
+    factory: Callable[[], Node],
+    args: list[str] | None = None,
+    *,
+    name: str | None = None,
+) -> int:
+    """Run a node until SIGINT/SIGTERM/external shutdown; always end through its safe output.
+
+    Args:
+        factory: builds the node (called after ``rclpy.init``). If the node has a
+            ``safe_stop()`` method it is called on the way out, before ``destroy_node``, while
+            the context is still valid; ``safe_stop`` must not raise (errors are printed).
+        args: command line (default ``sys.argv``), including ``--ros-args ...``.
+        name: name for error messages (default: the factory's name).
+
+    Returns:
+        Process exit code: 0 on a normal stop, 1 on a configuration error or a crash.
+    """
+    label = name or getattr(factory, "__name__", "node")
+    stop = _StopFlag()
+    old_int = old_term = None
+    node: Node | None = None
+    executor: SingleThreadedExecutor | None = None
+    rc = 0
+    try:
+        old_int = signal.signal(signal.SIGINT, stop.handler)
+        old_term = signal.signal(signal.SIGTERM, stop.handler)
+        rclpy.init(args=args if args is not None else sys.argv, **_disable_rclpy_signal_handlers())
+        node = factory()
+        label = node.get_name()
+        executor = _make_executor()
+        executor.add_node(node)
+        while not stop.event.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        if stop.signal_name:
+            node.get_logger().info(f"{stop.signal_name}: stopping")
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:  # configuration: ConfigError, ParameterError, ...
+        print(f"{label}: {exc}", file=sys.stderr)
+        rc = 1
+    except Exception as exc:  # noqa: BLE001 - report, then still end through the safe output
+        import traceback
+
+        traceback.print_exc()
+        print(f"{label}: crashed: {exc!r}", file=sys.stderr)
+        rc = 1
+    finally:
+        # Nothing may interrupt the safe output.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            safe_stop = getattr(node, "safe_stop", None)
+            if callable(safe_stop):
+                try:
+                    safe_stop()
+                except Exception as exc:  # noqa: BLE001
+                    print(f"{label}: safe_stop failed: {exc!r}", file=sys.stderr)
+                    rc = 1
+            if executor is not None:
+                try:
+                    executor.remove_node(node)
+                    executor.shutdown(timeout_sec=0.1)
+                except Exception:  # noqa: BLE001
+                    pass
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        try:
+            rclpy.try_shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+        for sig, old in ((signal.SIGINT, old_int), (signal.SIGTERM, old_term)):
+            if old is not None:
+                try:
+                    signal.signal(sig, old)
+                except (TypeError, ValueError):
+                    pass
+    return rc

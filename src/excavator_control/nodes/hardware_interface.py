@@ -1,0 +1,425 @@
+"""hardware_interface: the controller's side of the driver boundary.
+
+``hardware_interface --ros-args --params-file config/hardware_interface.yaml [-p lockstep:=true]``
+
+- ``/valve/sensors`` (``excavator_msgs/SensorReading``) -> :meth:`HardwareCore.update_sensors`
+  -> ``/joint_states`` (``sensor_msgs/JointState``, stamp = the reading's stamp; position rad,
+  velocity rad/s (filtered), effort N m from the chamber pressures). Malformed readings are
+  rejected with a throttled, logged reason.
+- ``/joint_torque_command`` (``excavator_msgs/JointTorqueCommand``) ->
+  :meth:`HardwareCore.set_command` (rejections logged with the reason, throttled, counted).
+- ``/valve/command`` (``excavator_msgs/ValveCommand``), the spool output of the inner torque
+  loop :meth:`HardwareCore.compute_spool`:
+
+  - realtime (default): on every SensorReading, ``sensor_stamp`` = that reading's stamp;
+  - lockstep (``lockstep: true``, run with ``use_sim_time: true``): after publishing
+    ``joint_states(t_k)`` the node waits (without blocking) for the JointTorqueCommand with
+    ``state_stamp == t_k`` and answers the reading then, or after ``lockstep_wait_s`` of wall
+    time, or at once when no node publishes ``/joint_torque_command``.
+
+- Safety: a check timer (``check_rate_hz``, wall clock) latches the watchdog fault (no valid
+  torque command for ``watchdog_timeout_s``: spool neutral until ``~/reset``, a
+  ``std_srvs/Trigger``) and detects a sensor timeout (no reading for ``sensor_timeout_s``; in
+  lockstep ``lockstep_sensor_timeout_s`` of wall time), during which it publishes a neutral
+  ValveCommand every check period. On shutdown (SIGINT/SIGTERM) it publishes neutral before
+  the node is destroyed.
+- ``/diagnostics`` at ``diagnostics_rate_hz`` (wall clock): watchdog, sensors, commands.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from excavator_control.core.hardware import CommandRejected, HardwareCore, HardwareParams
+from excavator_control.nodes.common import (
+    ERROR,
+    OK,
+    WARN,
+    RateMeter,
+    ThrottledLog,
+    diagnostic_array,
+    diagnostic_status,
+    ns_to_time,
+    run_node,
+    time_to_ns,
+)
+from excavator_control.nodes.params import declare_dataclass
+from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
+
+__all__ = ["HardwareInterface", "HardwareInterfaceParams", "main"]
+
+TORQUE_TOPIC = "/joint_torque_command"
+
+
+@dataclass(frozen=True)
+class HardwareInterfaceParams:
+    """Node-level parameters of ``hardware_interface`` (besides :class:`HardwareParams`).
+
+    Attributes:
+        lockstep: answer each reading only once the controller has answered its joint state
+            (use with valve_sim ``time_mode: lockstep`` and ``use_sim_time: true``).
+        lockstep_wait_s: lockstep: wall time to wait for the controller's answer, s.
+        lockstep_sensor_timeout_s: lockstep: no reading for this much wall time = sensor
+            timeout (sim time stops with the sim, so ``sensor_timeout_s`` cannot see it), s.
+        check_rate_hz: rate of the watchdog / sensor-timeout check (wall clock), Hz; also the
+            rate of the neutral ValveCommands sent while the sensors are stale.
+        diagnostics_rate_hz: ``/diagnostics`` rate (wall clock), Hz.
+    """
+
+    lockstep: bool = False
+    lockstep_wait_s: float = 0.5
+    lockstep_sensor_timeout_s: float = 2.0
+    check_rate_hz: float = 100.0
+    diagnostics_rate_hz: float = 2.0
+
+    def __post_init__(self) -> None:
+        for name in ("lockstep_wait_s", "check_rate_hz", "diagnostics_rate_hz"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if not self.lockstep_sensor_timeout_s > self.lockstep_wait_s:
+            raise ValueError(
+                f"lockstep_sensor_timeout_s: must be > lockstep_wait_s = {self.lockstep_wait_s}, "
+                f"got {self.lockstep_sensor_timeout_s}"
+            )
+
+
+class HardwareInterface(Node):
+    """The ``hardware_interface`` node (see module docstring)."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        super().__init__("hardware_interface", **node_kwargs)
+        # parameters
+        self.hw_params = declare_dataclass(self, HardwareParams)
+        self.params = p = declare_dataclass(self, HardwareInterfaceParams)
+        # core objects
+        self.core = HardwareCore(self.hw_params)
+        self.names = list(self.hw_params.joint_names)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._log = ThrottledLog(self.get_logger(), period_s=1.0)
+        self._rate = RateMeter(window_s=2.0)
+        self._order_cache: dict[tuple[str, ...], np.ndarray | str] = {}
+        self.counters = {
+            "readings": 0, "readings_rejected": 0, "reading_gaps": 0, "duplicate_readings": 0,
+            "torque_commands": 0, "lockstep_answers": 0, "lockstep_wait_timeouts": 0,
+            "lockstep_immediate": 0, "lockstep_unmatched": 0, "lockstep_dropped": 0,
+            "neutral_keepalives": 0,
+        }
+        self.last_reading_reject = ""
+        self._last_seq: int | None = None
+        self._last_stamp_ns: int | None = None
+        self._last_stamp_msg = TimeMsg()
+        self._last_reading_wall: float | None = None
+        self._stamp_offset_s = float("nan")
+        self._sim_t = 0.0  # lockstep: the latest reading's time (sim time), s
+        self._pending: tuple[int, float] | None = None  # lockstep: (stamp ns, wall deadline)
+        self._answered_ns: int | None = None
+        self._last_cmd_msg: ValveCommand | None = None
+        self._last_js: JointState | None = None
+        self._stale = True
+        self._timeout_reported = False
+        self._had_readings = False
+        self._fault_seen = ""
+        self._last_spool = np.zeros(3)
+        # publishers / subscriptions / service
+        self.pub_js = self.create_publisher(JointState, "/joint_states", SENSOR)
+        self.pub_cmd = self.create_publisher(ValveCommand, "/valve/command", COMMAND)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
+        self.create_subscription(SensorReading, "/valve/sensors", self._on_reading, SENSOR)
+        self.create_subscription(JointTorqueCommand, TORQUE_TOPIC, self._on_torque, COMMAND)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        # timers (wall clock: they must run while sim time stands still)
+        self.create_timer(1.0 / p.check_rate_hz, self._on_check, clock=self._steady)
+        self.create_timer(1.0 / p.diagnostics_rate_hz, self._on_diagnostics, clock=self._steady)
+        hp = self.hw_params
+        self.get_logger().info(
+            f"{'lockstep' if p.lockstep else 'realtime'}: joints {self.names}, watchdog "
+            f"{hp.watchdog_timeout_s:g} s, sensor timeout {hp.sensor_timeout_s:g} s"
+        )
+
+    # -- helpers -------------------------------------------------------------------------
+    @staticmethod
+    def _wall() -> float:
+        return time.monotonic()
+
+    def _now(self) -> float:
+        """The core's time base, s: node clock in realtime, the latest sim time in lockstep."""
+        if self.params.lockstep:
+            return self._sim_t
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _order(self, names: list[str]) -> np.ndarray:
+        """Index array mapping a reading's joint order onto ours; ValueError if they differ."""
+        key = tuple(names)
+        r = self._order_cache.get(key)
+        if r is None:
+            if len(names) != len(self.names) or sorted(names) != sorted(self.names):
+                unknown = [n for n in names if n not in self.names]
+                r = (f"joint names {list(names)} do not match {self.names}"
+                     + (f" (unknown: {unknown})" if unknown else ""))
+            else:
+                r = np.array([names.index(n) for n in self.names])
+            if len(self._order_cache) < 64:
+                self._order_cache[key] = r
+        if isinstance(r, str):
+            raise ValueError(r)
+        return r
+
+    def _publish_spool(self, u: np.ndarray, sensor_stamp: TimeMsg, stamp: TimeMsg | None = None) -> ValveCommand:
+        msg = ValveCommand()
+        msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
+        msg.sensor_stamp = sensor_stamp
+        msg.joint_names = self.names
+        msg.spool = [float(x) for x in u]
+        self.pub_cmd.publish(msg)
+        self._last_spool = np.asarray(u, dtype=float)
+        self._last_cmd_msg = msg
+        return msg
+
+    def _note_fault(self) -> None:
+        """Log a newly latched fault once (ERROR)."""
+        if self.core.fault and self.core.fault != self._fault_seen:
+            self.get_logger().error(f"{self.core.fault}: spool neutral; call ~/reset to clear")
+        self._fault_seen = self.core.fault
+
+    # -- sensors -------------------------------------------------------------------------
+    def _reject_reading(self, reason: str) -> None:
+        self.counters["readings_rejected"] += 1
+        self.last_reading_reject = reason
+        self._log.log("reading:" + reason[:12], f"SensorReading rejected: {reason}", self._wall())
+
+    def _on_reading(self, msg: SensorReading) -> None:
+        p = self.params
+        stamp_ns = time_to_ns(msg.header.stamp)
+        if stamp_ns == self._last_stamp_ns and msg.sequence == self._last_seq:
+            # a re-sent reading (lockstep: the sim repeats an unanswered one)
+            self.counters["duplicate_readings"] += 1
+            self._last_reading_wall = self._wall()
+            if p.lockstep:
+                if self._answered_ns == stamp_ns and self._last_cmd_msg is not None:
+                    self.pub_cmd.publish(self._last_cmd_msg)
+                elif self._pending is not None and self._last_js is not None:
+                    self.pub_js.publish(self._last_js)
+            return
+        try:
+            idx = self._order(list(msg.joint_names))
+            n = len(self.names)
+            if not (len(msg.encoder_counts) == len(msg.pressure_a_pa) == len(msg.pressure_b_pa) == n):
+                raise ValueError(
+                    f"field sizes {len(msg.encoder_counts)}/{len(msg.pressure_a_pa)}/"
+                    f"{len(msg.pressure_b_pa)} (counts/p_a/p_b) for {n} joints"
+                )
+            t = stamp_ns * 1e-9
+            if not p.lockstep:
+                ahead = t - self._now()
+                if ahead > self.hw_params.sensor_timeout_s:
+                    raise ValueError(f"stamp {ahead:.3f} s ahead of this node's clock "
+                                     "(driver clock not synchronised?)")
+            counts = np.asarray(msg.encoder_counts, dtype=np.int64)[idx]
+            p_a = np.asarray(msg.pressure_a_pa, dtype=float)[idx]
+            p_b = np.asarray(msg.pressure_b_pa, dtype=float)[idx]
+            est = self.core.update_sensors(t, counts, p_a, p_b)
+        except ValueError as exc:
+            self._reject_reading(str(exc))
+            return
+        w = self._wall()
+        self.counters["readings"] += 1
+        self._rate.tick(w)
+        if self._last_seq is not None and msg.sequence > self._last_seq + 1:
+            self.counters["reading_gaps"] += msg.sequence - self._last_seq - 1
+        self._last_seq = msg.sequence
+        self._last_stamp_ns = stamp_ns
+        self._last_stamp_msg = msg.header.stamp
+        self._last_reading_wall = w
+        self._had_readings = True
+        if p.lockstep:
+            self._sim_t = t
+        else:
+            self._stamp_offset_s = self._now() - t
+        js = JointState()
+        js.header.stamp = msg.header.stamp
+        js.name = self.names
+        js.position = est.position.tolist()
+        js.velocity = est.velocity.tolist()
+        js.effort = est.effort.tolist()
+        self.pub_js.publish(js)
+        self._last_js = js
+        if p.lockstep:
+            if self._pending is not None:
+                self.counters["lockstep_dropped"] += 1  # the sim moved on without our answer
+            self._pending = (stamp_ns, w + p.lockstep_wait_s)
+            if self.count_publishers(TORQUE_TOPIC) == 0:
+                self.counters["lockstep_immediate"] += 1
+                self._answer_pending()
+        else:
+            u = self.core.compute_spool(self._now())
+            self._note_fault()
+            self._publish_spool(u, msg.header.stamp)
+
+    # -- torque commands -----------------------------------------------------------------
+    def _on_torque(self, msg: JointTorqueCommand) -> None:
+        if self.params.lockstep:
+            if self._pending is None or time_to_ns(msg.state_stamp) != self._pending[0]:
+                self.counters["lockstep_unmatched"] += 1
+                return
+        self.counters["torque_commands"] += 1
+        try:
+            self.core.set_command(self._now(), list(msg.joint_names), np.asarray(msg.effort, dtype=float))
+        except CommandRejected as exc:
+            reason = str(exc)
+            self._log.log("torque:" + reason[:12], f"JointTorqueCommand rejected: {reason}",
+                          self._wall())
+        if self.params.lockstep:
+            self._answer_pending()
+
+    def _answer_pending(self) -> None:
+        """Lockstep: answer the pending reading with the spool command for its time."""
+        if self._pending is None:
+            return
+        stamp_ns, _ = self._pending
+        self._pending = None
+        u = self.core.compute_spool(stamp_ns * 1e-9)
+        self._note_fault()
+        st = ns_to_time(stamp_ns)
+        self._publish_spool(u, st, stamp=st)
+        self._answered_ns = stamp_ns
+        self.counters["lockstep_answers"] += 1
+
+    # -- periodic checks -----------------------------------------------------------------
+    def _on_check(self) -> None:
+        w = self._wall()
+        p = self.params
+        if p.lockstep:
+            if self._pending is not None and w >= self._pending[1]:
+                self.counters["lockstep_wait_timeouts"] += 1
+                self._log.log("lockstep_wait", "lockstep: no JointTorqueCommand for state_stamp "
+                              f"{self._pending[0] * 1e-9:.3f} s within {p.lockstep_wait_s:g} s: "
+                              "answering with the last command", w)
+                self._answer_pending()
+            stale = (self._last_reading_wall is None
+                     or w - self._last_reading_wall > p.lockstep_sensor_timeout_s)
+        else:
+            now = self._now()
+            self.core.check_timeouts(now)
+            if self.core.fault and self.core.fault != self._fault_seen:
+                self._note_fault()
+                self._publish_spool(self.core.neutral(), self._last_stamp_msg)
+            stale = self.core.sensors_stale(now)
+        if stale:
+            if not self._timeout_reported and self._had_readings:
+                self._timeout_reported = True
+                self.core.counters["sensor_timeouts"] += 1
+                self.get_logger().error("sensor timeout: no SensorReading on /valve/sensors; "
+                                        "sending neutral")
+            self.counters["neutral_keepalives"] += 1
+            self._publish_spool(self.core.neutral(), self._last_stamp_msg)
+        elif self._timeout_reported:
+            self._timeout_reported = False
+            self.get_logger().info("sensor readings back")
+        self._stale = stale
+
+    # -- reset service -------------------------------------------------------------------
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        old = self.core.reset()
+        self._fault_seen = ""
+        if old:
+            response.message = (f"cleared: {old}; spool stays neutral until a fresh "
+                                "JointTorqueCommand arrives")
+        else:
+            response.message = "nothing to clear (no fault latched); waiting for a fresh command"
+        if self._stale:
+            response.message += "; note: sensor timeout still active (no SensorReading)"
+        response.success = True
+        self.get_logger().info(f"reset: {response.message}")
+        return response
+
+    # -- diagnostics ---------------------------------------------------------------------
+    def _on_diagnostics(self) -> None:
+        w = self._wall()
+        core = self.core
+        now = self._now()
+        hp = self.hw_params
+        # watchdog
+        age = core.command_age(now)
+        if core.fault:
+            wd = diagnostic_status("hardware_interface: watchdog", ERROR, core.fault,
+                                   {"command_age_s": -1.0 if age is None else age,
+                                    "watchdog_timeout_s": hp.watchdog_timeout_s,
+                                    "watchdog_trips": core.counters["watchdog_trips"]})
+        else:
+            msg = "no torque command yet: neutral" if age is None else "commands fresh"
+            wd = diagnostic_status("hardware_interface: watchdog", OK, msg,
+                                   {"command_age_s": -1.0 if age is None else age,
+                                    "watchdog_timeout_s": hp.watchdog_timeout_s,
+                                    "watchdog_trips": core.counters["watchdog_trips"]})
+        # sensors
+        if self._stale:
+            level = ERROR if self._had_readings else WARN
+            smsg = "sensor timeout: spool neutral" if self._had_readings else "no SensorReading yet"
+        else:
+            level, smsg = OK, "ok"
+        svals = {
+            "reading_rate_hz": self._rate.rate(w),
+            "readings": self.counters["readings"],
+            "last_sequence": -1 if self._last_seq is None else self._last_seq,
+            "reading_gaps": self.counters["reading_gaps"],
+            "readings_rejected": self.counters["readings_rejected"],
+            "last_reading_reject": self.last_reading_reject,
+            "duplicate_readings": self.counters["duplicate_readings"],
+            "stamp_offset_s": self._stamp_offset_s,
+            "last_reading_wall_age_s": -1.0 if self._last_reading_wall is None else w - self._last_reading_wall,
+            "sensor_timeouts": core.counters["sensor_timeouts"],
+            "sensor_timeout_s": hp.sensor_timeout_s,
+        }
+        sens = diagnostic_status("hardware_interface: sensors", level, smsg, svals)
+        # commands
+        cvals = {
+            "mode": "lockstep" if self.params.lockstep else "realtime",
+            "spool": self._last_spool.tolist(),
+            "torque_commands": self.counters["torque_commands"],
+            "torque_rejected": core.counters["rejected"],
+            "last_reject_reason": core.last_reject_reason,
+            "torque_saturated": core.counters["saturated"],
+            "soft_limited": core.counters["soft_limited"],
+            "neutral_keepalives": self.counters["neutral_keepalives"],
+        }
+        if self.params.lockstep:
+            for k in ("lockstep_answers", "lockstep_wait_timeouts", "lockstep_immediate",
+                      "lockstep_unmatched", "lockstep_dropped"):
+                cvals[k] = self.counters[k]
+        clevel = WARN if core.last_reject_reason and core.counters["rejected"] else OK
+        cmsg = f"last rejected: {core.last_reject_reason}" if clevel == WARN else "ok"
+        cmds = diagnostic_status("hardware_interface: commands", clevel, cmsg, cvals)
+        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [wd, sens, cmds]))
+
+    # -- shutdown ------------------------------------------------------------------------
+    def safe_stop(self) -> None:
+        """Publish a neutral ValveCommand and wait (briefly) until it is acknowledged."""
+        self.core.neutral()
+        self._publish_spool(np.zeros(len(self.names)), self._last_stamp_msg)
+        try:
+            self.pub_cmd.wait_for_all_acked(Duration(seconds=0.3))
+        except Exception:  # noqa: BLE001 - older rclpy / no subscribers
+            pass
+        self.get_logger().info("published neutral ValveCommand on shutdown")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``hardware_interface``."""
+    return run_node(HardwareInterface, args, name="hardware_interface")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,506 @@
+"""valve_sim: the simulated valve driver (plant + sensors behind the driver boundary).
+
+``valve_sim --ros-args --params-file config/valve_sim.yaml [-p time_mode:=lockstep]``
+
+It behaves like a real valve driver (docs/driver_contract.md): it subscribes to
+``/valve/command`` (``excavator_msgs/ValveCommand``), publishes ``/valve/sensors``
+(``excavator_msgs/SensorReading``) at ``sensor_rate_hz`` from start-up, and puts the spool to
+neutral by itself when no valid command has arrived for ``command_timeout_s``. It also publishes
+the ground truth ``/sim/true_state`` (``excavator_msgs/TrueState``) for debugging and analysis.
+
+Time modes (parameter ``time_mode``):
+
+- ``realtime`` (default): a timer at ``sensor_rate_hz`` on the system clock; each tick integrates
+  the plant from the last integrated time up to now in fixed steps of ``1/sensor_rate_hz``
+  (several when the tick is late, at most ``max_catchup_steps``; the rest of the lag is dropped
+  and counted), then publishes one reading stamped with the integrated time.
+- ``lockstep``: the sim owns ``/clock``. Loop: publish ``/clock(t_k)``, then the reading
+  ``(t_k)``; wait for a ValveCommand with ``sensor_stamp == t_k``; integrate one step with it;
+  ``t_{k+1} = t_k + 1/sensor_rate_hz``. Before the first answer ever it waits indefinitely
+  (re-sending the reading every ``lockstep_resend_s`` and logging every few s); later, no answer
+  within ``lockstep_timeout_s`` (wall) integrates the step with the spool neutral and counts a
+  lockstep timeout. Deterministic: the same commands give the same sensor stream, bit for bit.
+
+The sim itself always runs with ``use_sim_time = false`` (it owns the clock).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from excavator_control.core.paths import resolve_config_path
+from excavator_control.nodes.common import (
+    OK,
+    WARN,
+    RateMeter,
+    ThrottledLog,
+    diagnostic_array,
+    diagnostic_status,
+    ns_to_time,
+    run_node,
+    time_to_ns,
+)
+from excavator_control.nodes.params import declare_dataclass
+from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
+from excavator_sim.core.plant import Plant, PlantState, load_plant_params
+from excavator_sim.core.sensors import SensorModel
+
+__all__ = ["CommandInvalid", "SimDriver", "ValveSim", "ValveSimParams", "main"]
+
+TIME_MODES = ("realtime", "lockstep")
+
+
+@dataclass(frozen=True)
+class ValveSimParams:
+    """``valve_sim`` parameters (``config/valve_sim.yaml``).
+
+    Attributes:
+        plant_file: plant YAML; relative paths are taken from the package's config directory.
+        time_mode: ``realtime`` (system clock) or ``lockstep`` (the sim owns ``/clock``).
+        sensor_rate_hz: sensor reading rate = integration step rate, Hz.
+        true_state_rate_hz: ``/sim/true_state`` rate, Hz (every n-th reading).
+        command_timeout_s: no valid ValveCommand for this long (receive time, node clock) ->
+            spool command neutral (the driver contract). Realtime only; in lockstep every
+            step is answered or timed out.
+        lockstep_timeout_s: lockstep: wall time to wait for the answer to a reading, s.
+        lockstep_resend_s: lockstep: re-send the unanswered reading every this long (wall), s.
+        lockstep_start_time_s: lockstep: sim time of the first reading, s (0 would read as
+            "no time yet" with use_sim_time).
+        max_catchup_steps: realtime: at most this many steps per tick; more lag is dropped.
+        realtime_thread: realtime: tick from a dedicated thread sleeping to absolute deadlines
+            (less CPU and jitter than an rclpy timer, which costs an executor wake-up per
+            tick); false = an rclpy timer on the node clock.
+        diagnostics_rate_hz: ``/diagnostics`` rate (wall clock), Hz.
+    """
+
+    plant_file: str = "plant.yaml"
+    time_mode: str = "realtime"
+    sensor_rate_hz: float = 500.0
+    true_state_rate_hz: float = 100.0
+    command_timeout_s: float = 0.05
+    lockstep_timeout_s: float = 1.0
+    lockstep_resend_s: float = 0.1
+    lockstep_start_time_s: float = 1.0
+    max_catchup_steps: int = 25
+    realtime_thread: bool = True
+    diagnostics_rate_hz: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.time_mode not in TIME_MODES:
+            raise ValueError(f"time_mode: must be one of {list(TIME_MODES)}, got {self.time_mode!r}")
+        if not 1.0 <= self.sensor_rate_hz <= 5000.0:
+            raise ValueError(f"sensor_rate_hz: must be in [1, 5000] Hz, got {self.sensor_rate_hz}")
+        if not 0 < self.true_state_rate_hz <= self.sensor_rate_hz:
+            raise ValueError(
+                f"true_state_rate_hz: must be in (0, sensor_rate_hz = {self.sensor_rate_hz}], "
+                f"got {self.true_state_rate_hz}"
+            )
+        for name in ("command_timeout_s", "lockstep_timeout_s", "lockstep_resend_s",
+                     "diagnostics_rate_hz"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if self.lockstep_start_time_s < 0:
+            raise ValueError(f"lockstep_start_time_s: must be >= 0, got {self.lockstep_start_time_s}")
+        if self.max_catchup_steps < 1:
+            raise ValueError(f"max_catchup_steps: must be >= 1, got {self.max_catchup_steps}")
+
+
+class CommandInvalid(ValueError):
+    """A ValveCommand was refused; ``str()`` is the reason."""
+
+
+class SimDriver:
+    """ROS-free driver logic of the sim: command validation, command timeout, plant stepping.
+
+    Args:
+        plant: the compiled plant.
+        joint_names: the driver's joints, in the plant's order.
+        command_timeout_s: a command older than this (receive time) counts as none: neutral.
+    """
+
+    def __init__(self, plant: Plant, joint_names: tuple[str, ...], command_timeout_s: float) -> None:
+        self.plant = plant
+        self.sensors = SensorModel(plant)
+        self.names = tuple(joint_names)
+        self._index = {n: i for i, n in enumerate(self.names)}
+        self.timeout_s = float(command_timeout_s)
+        self.state: PlantState = plant.initial_state()
+        self.u = np.zeros(len(self.names))  # last valid command, saturated, plant order
+        self.t_cmd: float | None = None  # receive time of the last valid command, s
+        self.reading = self.sensors.read(self.state)
+        self.counters = {"accepted": 0, "rejected": 0, "saturated": 0}
+        self.saturated_per_joint = [0] * len(self.names)
+        self.last_reject_reason = ""
+
+    def validate(self, names: list[str], spool: Any) -> np.ndarray:
+        """The command as a spool vector in plant order (not yet saturated).
+
+        Raises:
+            CommandInvalid: wrong sizes, unknown/duplicate/missing joints, non-finite values.
+        """
+        names = list(names)
+        u = np.asarray(spool, dtype=float).reshape(-1)
+        if len(names) != len(u):
+            raise CommandInvalid(f"{len(u)} spool values for {len(names)} joint names")
+        unknown = [n for n in names if n not in self._index]
+        if unknown:
+            raise CommandInvalid(f"unknown joint names {unknown} (known: {list(self.names)})")
+        if len(set(names)) != len(names) or len(names) != len(self.names):
+            raise CommandInvalid(
+                f"joint names {names} must name each of {list(self.names)} exactly once"
+            )
+        if not np.all(np.isfinite(u)):
+            raise CommandInvalid(f"non-finite spool {u.tolist()}")
+        out = np.empty(len(self.names))
+        out[[self._index[n] for n in names]] = u
+        return out
+
+    def set_command(self, t: float, names: list[str], spool: Any) -> np.ndarray:
+        """Accept a command received at ``t`` (s); returns the saturated spool (plant order).
+
+        Raises CommandInvalid (counted); the previous valid command stays in force (and times
+        out as usual).
+        """
+        try:
+            u = self.validate(names, spool)
+        except CommandInvalid as exc:
+            self.counters["rejected"] += 1
+            self.last_reject_reason = str(exc)
+            raise
+        sat = np.abs(u) > 1.0
+        if np.any(sat):
+            self.counters["saturated"] += 1
+            for i in np.flatnonzero(sat):
+                self.saturated_per_joint[i] += 1
+        self.counters["accepted"] += 1
+        self.u = np.clip(u, -1.0, 1.0)
+        self.t_cmd = t
+        return self.u.copy()
+
+    def command_age(self, t: float) -> float | None:
+        """Age of the last valid command at ``t``, s (None before the first)."""
+        return None if self.t_cmd is None else t - self.t_cmd
+
+    def command_fresh(self, t: float) -> bool:
+        return self.t_cmd is not None and t - self.t_cmd <= self.timeout_s
+
+    def commanded_spool(self, t: float) -> np.ndarray:
+        """The spool command in force at time ``t``: the last valid one, or neutral when it is
+        older than ``command_timeout_s`` (or there was none). The driver's own safety."""
+        if self.command_fresh(t):
+            return self.u
+        return np.zeros(len(self.names))
+
+    def step(self, u: np.ndarray, dt: float) -> None:
+        """Integrate ``dt`` s with spool ``u`` and sample the sensors (once per step)."""
+        self.state = self.plant.step(self.state, u, dt)
+        self.reading = self.sensors.read(self.state)
+
+
+class ValveSim(Node):
+    """The ``valve_sim`` node (see module docstring)."""
+
+    def __init__(self, **node_kwargs: Any) -> None:
+        overrides = [Parameter("use_sim_time", Parameter.Type.BOOL, False)]
+        super().__init__("valve_sim", parameter_overrides=overrides, **node_kwargs)
+        # parameters
+        self.params = p = declare_dataclass(self, ValveSimParams)
+        plant_path = resolve_config_path(p.plant_file, key="plant_file")
+        plant_params, arm_params = load_plant_params(plant_path)
+        self.lockstep = p.time_mode == "lockstep"
+        self.dt_ns = int(round(1e9 / p.sensor_rate_hz))
+        self.dt = self.dt_ns * 1e-9
+        self.true_every = max(1, int(round(p.sensor_rate_hz / p.true_state_rate_hz)))
+        # core objects
+        self.driver = self.make_driver(Plant(plant_params, arm_params), arm_params.joint_names,
+                                       p.command_timeout_s)
+        self.names = list(self.driver.names)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._throttle = ThrottledLog(self.get_logger(), period_s=2.0)
+        self._rate = RateMeter(window_s=2.0)
+        self.sequence = -1  # of the last published reading
+        self.t_ns: int | None = None  # time of the current state (= its reading's stamp)
+        self.counters = {"late_ticks": 0, "skipped_steps": 0, "lockstep_timeouts": 0,
+                         "lockstep_mismatched": 0, "lockstep_resends": 0}
+        self._diag_prev: dict[str, int] = {}
+        # lockstep state
+        self._started = False
+        self._answered_once = False
+        self._sent_wall = 0.0
+        self._resent_wall = 0.0
+        self._wait_log_wall = 0.0
+        self._wall0 = self._wall()
+        self._sim0_ns = 0
+        self._rtf_prev = (self._wall0, 0)
+        # realtime thread: the lock guards the driver (command callback vs. tick)
+        self._lock = threading.Lock()
+        self._stop_loop = threading.Event()
+        self._thread: threading.Thread | None = None
+        # publishers / subscriptions
+        self.pub_sensors = self.create_publisher(SensorReading, "/valve/sensors", SENSOR)
+        self.pub_true = self.create_publisher(TrueState, "/sim/true_state", SENSOR)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
+        self.pub_clock = (self.create_publisher(ClockMsg, "/clock", SENSOR)
+                          if self.lockstep else None)
+        self.sub_cmd = self.create_subscription(ValveCommand, "/valve/command", self._on_command,
+                                                COMMAND)
+        # timers
+        if self.lockstep:
+            self.t_ns = int(round(p.lockstep_start_time_s * 1e9))
+            self._sim0_ns = self.t_ns
+            period = min(0.01, p.lockstep_resend_s / 2, p.lockstep_timeout_s / 4)
+            self.create_timer(period, self._on_lockstep_timer, clock=self._steady)
+        elif not p.realtime_thread:
+            self.create_timer(1.0 / p.sensor_rate_hz, self._on_realtime_tick)
+        self.create_timer(1.0 / p.diagnostics_rate_hz, self._on_diagnostics, clock=self._steady)
+        if not self.lockstep and p.realtime_thread:
+            self._thread = threading.Thread(target=self._realtime_loop, name="valve_sim_tick",
+                                            daemon=True)
+            self._thread.start()
+        self.get_logger().info(
+            f"{p.time_mode}: plant {plant_path.name}, sensors at {p.sensor_rate_hz:g} Hz, "
+            f"joints {self.names}, command timeout {p.command_timeout_s:g} s"
+        )
+
+    # -- construction hook (tests subclass it to build deliberately broken drivers) -----
+    def make_driver(self, plant: Plant, joint_names: tuple[str, ...], timeout_s: float) -> SimDriver:
+        return SimDriver(plant, joint_names, timeout_s)
+
+    # -- helpers -------------------------------------------------------------------------
+    def _wall(self) -> float:
+        return time.monotonic()
+
+    def _now_s(self) -> float:
+        """Node clock (system time), s."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _publish_reading(self, resend: bool = False) -> None:
+        assert self.t_ns is not None
+        stamp = ns_to_time(self.t_ns)
+        if self.pub_clock is not None:
+            self.pub_clock.publish(ClockMsg(clock=stamp))
+        if not resend:
+            self.sequence += 1
+            self._rate.tick(self._wall())
+        counts, p_a, p_b = self.driver.reading
+        msg = SensorReading()
+        msg.header.stamp = stamp
+        msg.sequence = self.sequence
+        msg.joint_names = self.names
+        msg.encoder_counts = counts.tolist()
+        msg.pressure_a_pa = p_a.tolist()
+        msg.pressure_b_pa = p_b.tolist()
+        self.pub_sensors.publish(msg)
+        if not resend and self.sequence % self.true_every == 0:
+            self._publish_true_state(stamp)
+
+    def _publish_true_state(self, stamp: Any) -> None:
+        d = self.driver
+        s = d.state
+        msg = TrueState()
+        msg.header.stamp = stamp
+        msg.joint_names = self.names
+        msg.position_rad = s.q.tolist()
+        msg.velocity_rad_s = s.qd.tolist()
+        msg.actuator_position_rad = s.theta_a.tolist()
+        msg.actuator_velocity_rad_s = s.omega_a.tolist()
+        msg.hydraulic_torque_nm = s.tau_h.tolist()
+        msg.spring_torque_nm = d.plant.spring_torque(s).tolist()
+        msg.spool = s.spool.tolist()
+        msg.tip_pose = [float(x) for x in d.plant.arm.tip_pose(s.q)]
+        self.pub_true.publish(msg)
+
+    # -- commands ------------------------------------------------------------------------
+    def _on_command(self, msg: ValveCommand) -> None:
+        t_rx = self._now_s()
+        try:
+            with self._lock:
+                u = self.driver.set_command(t_rx, list(msg.joint_names),
+                                            np.asarray(msg.spool, dtype=float))
+        except CommandInvalid as exc:
+            reason = str(exc)
+            self._throttle.log("reject:" + reason[:12], f"ValveCommand rejected: {reason}",
+                               self._wall())
+            u = None
+        if not self.lockstep:
+            return
+        if self.t_ns is None or not self._started or time_to_ns(msg.sensor_stamp) != self.t_ns:
+            self.counters["lockstep_mismatched"] += 1
+            return
+        # the answer to the current reading (a rejected answer steps with the spool neutral)
+        self._answered_once = True
+        self._lockstep_advance(u if u is not None else np.zeros(len(self.names)))
+
+    # -- realtime ------------------------------------------------------------------------
+    def _realtime_loop(self) -> None:
+        """Tick at ``sensor_rate_hz`` on absolute (monotonic) deadlines until stopped."""
+        period = self.dt
+        wake = time.monotonic()
+        try:
+            while not self._stop_loop.is_set():
+                wake += period
+                delay = wake - time.monotonic()
+                if delay > 0:
+                    if self._stop_loop.wait(delay):
+                        break
+                elif delay < -period * self.params.max_catchup_steps:
+                    wake = time.monotonic()  # a long stall: re-phase instead of bursting
+                with self._lock:
+                    self._on_realtime_tick()
+        except Exception as exc:  # noqa: BLE001 - e.g. the context went away at shutdown
+            if not self._stop_loop.is_set():
+                self.get_logger().error(f"realtime loop stopped: {exc!r}")
+
+    def _on_realtime_tick(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        if self.t_ns is None:
+            # half a step behind now: one step per tick while the tick jitter is < dt / 2
+            self.t_ns = now_ns - self.dt_ns // 2
+            self._publish_reading()
+            return
+        n = (now_ns - self.t_ns) // self.dt_ns
+        if n <= 0:
+            return
+        if n > 1:
+            self.counters["late_ticks"] += 1
+        limit = self.params.max_catchup_steps
+        if n > limit:
+            skipped = n - limit
+            self.counters["skipped_steps"] += skipped
+            self.t_ns += skipped * self.dt_ns
+            self._throttle.log("skip", f"realtime: {skipped} steps behind: dropped "
+                               f"({self.counters['skipped_steps']} so far)", self._wall())
+            n = limit
+        for _ in range(n):
+            u = self.driver.commanded_spool(self.t_ns * 1e-9)
+            self.driver.step(u, self.dt)
+            self.t_ns += self.dt_ns
+        self._publish_reading()
+
+    # -- lockstep ------------------------------------------------------------------------
+    def _lockstep_advance(self, u: np.ndarray) -> None:
+        self.driver.step(u, self.dt)
+        assert self.t_ns is not None
+        self.t_ns += self.dt_ns
+        self._publish_reading()
+        self._sent_wall = self._resent_wall = self._wall()
+
+    def _on_lockstep_timer(self) -> None:
+        w = self._wall()
+        p = self.params
+        if not self._started:
+            self._started = True
+            self._publish_reading()
+            self._sent_wall = self._resent_wall = self._wait_log_wall = w
+            return
+        if not self._answered_once:
+            if w - self._resent_wall >= p.lockstep_resend_s:
+                self.counters["lockstep_resends"] += 1
+                self._publish_reading(resend=True)
+                self._resent_wall = w
+            if w - self._wait_log_wall >= 5.0:
+                self._wait_log_wall = w
+                self.get_logger().info(
+                    f"lockstep: waiting for the first ValveCommand answering sensor_stamp "
+                    f"{(self.t_ns or 0) * 1e-9:.3f} s (nothing advances until the graph is up)"
+                )
+            return
+        if w - self._sent_wall > p.lockstep_timeout_s:
+            self.counters["lockstep_timeouts"] += 1
+            self._throttle.log(
+                "lockstep_timeout",
+                f"lockstep: no ValveCommand for sensor_stamp {(self.t_ns or 0) * 1e-9:.3f} s "
+                f"within {p.lockstep_timeout_s:g} s: stepping with the spool neutral "
+                f"({self.counters['lockstep_timeouts']} timeouts)",
+                w,
+            )
+            self._lockstep_advance(np.zeros(len(self.names)))
+        elif w - self._resent_wall >= p.lockstep_resend_s:
+            self.counters["lockstep_resends"] += 1
+            self._publish_reading(resend=True)
+            self._resent_wall = w
+
+    # -- diagnostics ---------------------------------------------------------------------
+    def _on_diagnostics(self) -> None:
+        with self._lock:
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
+        w = self._wall()
+        d = self.driver
+        p = self.params
+        now = self._now_s()
+        level, msgs = OK, []
+        w_prev, t_prev = self._rtf_prev
+        t_now = self.t_ns or 0
+        rtf = (t_now - t_prev) * 1e-9 / max(w - w_prev, 1e-9) if t_prev else 0.0
+        self._rtf_prev = (w, t_now)
+        if self.lockstep:
+            age = None if not self._answered_once else w - self._sent_wall
+            if not self._answered_once:
+                msgs.append("waiting for the first command")
+        else:
+            age = d.command_age(now)
+            if d.t_cmd is None:
+                msgs.append("no command yet: spool neutral")
+            elif not d.command_fresh(now):
+                level = WARN
+                msgs.append(f"command timeout ({age:.3f} s > {p.command_timeout_s:g} s): spool neutral")
+        totals = {**self.counters, "rejected": d.counters["rejected"], "saturated": d.counters["saturated"]}
+        for key in ("late_ticks", "skipped_steps", "lockstep_timeouts", "rejected"):
+            if totals[key] > self._diag_prev.get(key, 0):
+                level = WARN
+                msgs.append(f"{key.replace('_', ' ')}: +{totals[key] - self._diag_prev.get(key, 0)}")
+        self._diag_prev = totals
+        values = {
+            "time_mode": p.time_mode,
+            "sensor_rate_hz": p.sensor_rate_hz,
+            "achieved_rate_hz": self._rate.rate(w),
+            "real_time_factor": rtf,
+            "sim_time_s": (self.t_ns or 0) * 1e-9,
+            "sequence": self.sequence,
+            "command_age_s": -1.0 if age is None else age,
+            "command_timeout_s": p.command_timeout_s,
+            "spool_command": d.commanded_spool(now).tolist() if not self.lockstep else d.u.tolist(),
+            "spool_position": d.state.spool.tolist(),
+            "commands_accepted": d.counters["accepted"],
+            "commands_rejected": d.counters["rejected"],
+            "last_reject_reason": d.last_reject_reason,
+            "commands_saturated": d.counters["saturated"],
+            "saturated_per_joint": d.saturated_per_joint,
+            **self.counters,
+        }
+        status = diagnostic_status("valve_sim: driver", level, "; ".join(msgs) or "ok", values,
+                                   hardware_id="valve_sim")
+        stamp = ns_to_time(self.t_ns) if self.lockstep and self.t_ns else self.get_clock().now().to_msg()
+        self.pub_diag.publish(diagnostic_array(stamp, [status]))
+
+    # -- shutdown ------------------------------------------------------------------------
+    def safe_stop(self) -> None:
+        """A driver going down leaves the valves closed (the sim just stops integrating)."""
+        self._stop_loop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        self.driver.u = np.zeros(len(self.names))
+        self.driver.t_cmd = None
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``valve_sim``."""
+    return run_node(ValveSim, args, name="valve_sim")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""excavator_conformance against valve_sim (passes) and a broken driver (fails, clearly).
+
+Each test runs the driver and the conformance tool as real processes on an isolated domain
+(tests/ros_helpers.py). The tool's rate tolerance is widened to 30 % here: valve_sim is Python
+on a shared 2-core test machine and loses ticks under load; a real driver is held to 10 %.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+from ros_helpers import RosGraph, ros_graph  # noqa: F401
+
+from excavator_control.tools.conformance import parse_args
+
+ROOT = Path(__file__).resolve().parents[1]
+BROKEN = ROOT / "tests" / "broken_valve_driver.py"
+FAST = ["--duration", "2", "--rate-tolerance", "0.3"]
+
+
+def _run_conformance(g: RosGraph, *extra: str, timeout: float = 90.0) -> tuple[int, str]:
+    proc = g.start("excavator_conformance", *FAST, *extra, name="conformance")
+    rc = proc.wait(timeout)
+    assert rc is not None, f"conformance did not finish in {timeout} s\n{g.outputs()}"
+    return rc, proc.output()
+
+
+def _lines(out: str, verdict: str) -> list[str]:
+    return [ln for ln in out.splitlines() if ln.startswith(verdict + "  ")]
+
+
+@pytest.mark.slow
+def test_conformance_passes_against_valve_sim(ros_graph: RosGraph) -> None:
+    sim = ros_graph.start("valve_sim", params_files=[ROOT / "config" / "valve_sim.yaml"])
+    rc, out = _run_conformance(ros_graph)
+    assert rc == 0, f"conformance failed against valve_sim:\n{out}\n{sim.output()}"
+    assert not _lines(out, "FAIL"), out
+    names = {ln.split()[1].rstrip(":") for ln in _lines(out, "PASS")}
+    for check in ("discovery", "sensor_rate", "stamps", "sequence", "fields", "pressures",
+                  "motion", "neutral_on_stale_commands", "bad_command[nan]",
+                  "bad_command[unknown_joint]", "bad_command[too_few_values]"):
+        assert check in names, f"check {check} missing:\n{out}"
+    assert sim.running, "valve_sim died during the conformance run"
+    # the sim logged its reasons for the bad commands
+    log = sim.output()
+    assert "ValveCommand rejected: non-finite spool" in log, log
+    assert "unknown joint names" in log, log
+
+
+@pytest.mark.slow
+def test_conformance_fails_against_driver_that_ignores_the_command_timeout(
+    ros_graph: RosGraph,
+) -> None:
+    drv = ros_graph.start([sys.executable, str(BROKEN)], name="broken_driver",
+                          params_files=[ROOT / "config" / "valve_sim.yaml"])
+    assert drv.wait_for_output("BROKEN DRIVER", 20), drv.output()
+    rc, out = _run_conformance(ros_graph)
+    assert rc == 1, out
+    fails = _lines(out, "FAIL")
+    assert len(fails) == 1 and fails[0].startswith("FAIL  neutral_on_stale_commands"), out
+    assert "does not go neutral when commands stop" in fails[0], out
+    # the rest of the contract holds: the motion check passed, so the failure is conclusive
+    assert any(ln.startswith("PASS  motion") for ln in out.splitlines()), out
+    assert out.rstrip().splitlines()[-1].startswith("FAIL:"), out
+
+
+def test_conformance_without_driver_fails_discovery(ros_graph: RosGraph) -> None:
+    rc, out = _run_conformance(ros_graph, "--discovery-timeout-s", "1.5", timeout=30)
+    assert rc == 1, out
+    assert "FAIL  discovery: no publisher of /valve/sensors" in out, out
+
+
+def test_conformance_refuses_to_run_beside_a_hardware_interface(ros_graph: RosGraph) -> None:
+    ros_graph.start("valve_sim")
+    ros_graph.start("hardware_interface")
+    probe = ros_graph.probe()
+    assert probe.wait_for_publishers("/valve/command", 1, 20), ros_graph.outputs()
+    rc, out = _run_conformance(ros_graph, timeout=40)
+    assert rc == 1, out
+    assert "other node(s) publish /valve/command" in out, out
+
+
+def test_parse_args() -> None:
+    a = parse_args(["--duration", "1", "--joint-names", "a", "b", "--ros-args", "-r", "x:=y"])
+    assert a.duration == 1.0 and a.joint_names == ["a", "b"] and a.pulse_joint == "a"
+    with pytest.raises(SystemExit):
+        parse_args(["--pulse-joint", "swing"])
+    with pytest.raises(SystemExit):
+        parse_args(["--joint-names", "a", "a"])
