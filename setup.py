@@ -31,7 +31,7 @@ CONSOLE_SCRIPTS = [
     "excavator_launch = excavator_control.tools.launch:main",
     "excavator_analyze = excavator_control.tools.analyze:main",
     "excavator_identify = excavator_control.tools.identify:main",
-    "excavator_experiments = excavator_control.tools.experiments:main",
+    "excavator_experiments = excavator_sim.tools.experiments:main",
     "excavator_conformance = excavator_control.tools.conformance:main",
     "excavator_bag_repair = excavator_control.tools.bag_repair:main",
 ]

@@ -135,3 +135,117 @@ def cache_trajectory(
         extra_units={"sim_joint_position_rad": "rad", "sim_tip_pose": "m, m, rad"},
         info={"friction_scale": model.friction_scale},
     )
+
+
+# --------------------------------------------------------------------------- batch jobs
+@dataclass(frozen=True)
+class CacherParams:
+    """Parameters of ``compensation_cacher`` (``config/compensation_cacher.yaml``).
+
+    Attributes:
+        model_file: the simple model (relative to the config directory, or absolute).
+        trajectories: trajectory names (``<trajectory_dir>/<name>.yaml``) or file paths;
+            empty = every ``*.yaml`` in ``trajectory_dir`` (the batch form).
+        trajectory_dir: where names are looked up; "" = the package's config/trajectories.
+        table_dir: the table library to write into (created if missing).
+        natural_frequency_hz / damping_ratio: the simulated controller's task-space PD.
+        rate_hz: simulated control rate = table rate, Hz.
+        settle_s: simulated time after the trajectory's end, s.
+        step_s: model integration step, s.
+        compliant: simulate the model's springs (False = the stiff model of Fig. 11).
+        elbow: IK branch of the start pose.
+        friction_scale: multiplies the model's friction_scale (mismatch studies).
+        joint_speed_margin: trajectories are validated against the machine's joint speed
+            limits times this before caching.
+    """
+
+    model_file: str = "model.yaml"
+    trajectories: tuple[str, ...] = ()
+    trajectory_dir: str = ""
+    table_dir: str = "tables"
+    natural_frequency_hz: float = 3.0
+    damping_ratio: float = 0.7
+    rate_hz: float = 500.0
+    settle_s: float = 1.0
+    step_s: float = 5e-4
+    compliant: bool = True
+    elbow: str = "down"
+    friction_scale: float = 1.0
+    joint_speed_margin: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.elbow not in ("down", "up"):
+            raise ValueError(f"elbow must be 'down' or 'up', got '{self.elbow}'")
+        if self.friction_scale < 0:
+            raise ValueError(f"friction_scale must be >= 0, got {self.friction_scale}")
+        if self.joint_speed_margin <= 0:
+            raise ValueError(f"joint_speed_margin must be > 0, got {self.joint_speed_margin}")
+        self.spec()  # validates the rest
+
+    def spec(self) -> CacheSpec:
+        return CacheSpec(TaskGains.uniform(self.natural_frequency_hz, self.damping_ratio), rate_hz=self.rate_hz,
+                         settle_s=self.settle_s, step_s=self.step_s, elbow=self.elbow, compliant=self.compliant)
+
+
+def trajectory_files(params: CacherParams) -> list:
+    """The trajectory files a job covers (names resolved, folder listed), sorted for a batch."""
+    from pathlib import Path
+
+    from .errors import ConfigError
+    from .paths import trajectory_dir
+
+    tdir = Path(params.trajectory_dir) if params.trajectory_dir else trajectory_dir()
+    if not params.trajectories:
+        files = sorted(tdir.glob("*.yaml"))
+        if not files:
+            raise ConfigError(f"trajectory_dir: no *.yaml trajectories in {tdir}", key="trajectory_dir")
+        return files
+    out = []
+    for i, t in enumerate(params.trajectories):
+        p = Path(t)
+        if p.suffix not in (".yaml", ".yml"):
+            p = tdir / f"{t}.yaml"
+        elif not p.is_absolute() and not p.exists():
+            p = tdir / p
+        if not p.is_file():
+            avail = ", ".join(sorted(f.stem for f in tdir.glob("*.yaml")))
+            raise ConfigError(f"trajectories[{i}]: no trajectory '{t}' ({p}); available: {avail}", key=f"trajectories[{i}]")
+        out.append(p)
+    return out
+
+
+def run_batch(params: CacherParams, progress=None, log=print) -> list:
+    """Cache every trajectory of the job into the table library; returns the written paths.
+
+    ``progress(name, fraction)`` is called during each forward simulation. Every trajectory
+    is validated (reach, limits, joint speeds) before it is simulated; the first invalid one
+    stops the job with its error (nothing half-written: each table is written atomically).
+    """
+    import time
+    from pathlib import Path
+
+    from .model import load_model_params
+    from .paths import resolve_config_path
+    from .table import TableLibrary
+    from .trajectory import load_trajectory, validate_trajectory
+
+    model, arm = load_model_params(resolve_config_path(params.model_file, key="model_file"))
+    model = model.with_(friction_scale=model.friction_scale * params.friction_scale)
+    kin = PlanarArmKinematics(tuple(arm.link_length_m), tuple(arm.lower_rad), tuple(arm.upper_rad))
+    limits = [v * params.joint_speed_margin for v in arm.joint_velocity_limit_rad_s]
+    spec = params.spec()
+    lib = TableLibrary(Path(params.table_dir))
+    written = []
+    for f in trajectory_files(params):
+        traj = load_trajectory(f)
+        validate_trajectory(traj, kin, limits, elbow=params.elbow)
+        t0 = time.perf_counter()
+        table = cache_trajectory(model, arm, traj, spec,
+                                 progress=(lambda x, n=traj.name: progress(n, x)) if progress else None)
+        wall = time.perf_counter() - t0
+        path = lib.save(table)
+        sim_s = table.end_time_s
+        log(f"{traj.name}: {table.n_samples} samples at {spec.rate_hz:g} Hz ({sim_s:.1f} s simulated in {wall:.2f} s, "
+            f"{sim_s / wall:.1f}x real time) -> {path}")
+        written.append(path)
+    return written

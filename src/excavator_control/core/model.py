@@ -168,10 +168,11 @@ class ModelSim:
         for _ in range(n):
             M, bias = self.arm.dynamics_terms(q, qd)
             if self.compliant:
-                tau_s = K * (th - q) + D * (om - qd)
+                stretch = th - q  # both sides see the same stretch (energy-consistent order)
+                tau_s = K * stretch + D * (om - qd)
                 qd = qd + h * np.linalg.solve(M, tau_s - bias)
                 q = q + h * qd
-                om = (I * om + h * (tau - K * (th - q) + D * qd)) / (I + h * (b + D))
+                om = (I * om + h * (tau - K * stretch + D * qd)) / (I + h * (b + D))
                 th = th + h * om
             else:
                 Mt = M + np.diag(I)

@@ -208,7 +208,9 @@ def run_all(setup: Setup, progress=None, gain_limit: bool = True) -> dict:
         say(f"cache excavation, friction {fs:.1f}")
         caches[fs] = make_cache(setup, exc, friction_scale=fs)
     for fs in FRICTION_SCALES:
-        run(f"E2_cached_open_loop_{fs:.1f}", exc, "cached", table=caches[fs], feedback=False)
+        r = run(f"E2_cached_open_loop_{fs:.1f}", exc, "cached", table=caches[fs], feedback=False)
+        # open loop: the question is boundedness (drift is expected), not staying near the path
+        r.metrics["stable"] = not r.metrics["diverged"]
     for fs in FRICTION_SCALES:
         run(f"E3_cached_feedback_{fs:.1f}", exc, "cached", table=caches[fs])
     run("E4_feedback_only", exc, "none")
@@ -221,6 +223,10 @@ def run_all(setup: Setup, progress=None, gain_limit: bool = True) -> dict:
     for name, mode, tab in (("E5_none", "none", None), ("E5_cache_3Hz", "cached", c3), ("E5_cache_12Hz_stiff", "cached", c12)):
         r = run(name, stp, mode, table=tab, settle_s=0.0)
         r.metrics.update(step_metrics(r.arrays, stp))
+        # a step starts with a 10 cm error by construction: judge stability on the last 2 s
+        late = r.arrays["t"] >= r.arrays["t"][-1] - 2.0
+        late_err = np.hypot(*(r.arrays["x_d"][late, :2] - r.arrays["x_true"][late, :2]).T)
+        r.metrics["stable"] = bool(not r.metrics["diverged"] and late_err.max() <= 0.03)
     summary = summarize(cases)
     if gain_limit:
         say("gain limit search (feedback only)")
