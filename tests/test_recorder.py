@@ -12,7 +12,6 @@ SIGKILL) in a fixture.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
 import os
 import re
@@ -28,21 +27,16 @@ import pytest
 import yaml
 
 from excavator_control.core import bagfile as bf
+from ros_helpers import reserve_domain_id  # tests/ is on sys.path under pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-_ids = itertools.count()
 
 
-def unique_domain_id() -> int:
-    """A ROS_DOMAIN_ID in 1..120, different for each call in this process and across pids."""
-    return 1 + (os.getpid() * 11 + next(_ids) * 37) % 120
-
-
-def ros_env(tmp_path: Path, **extra: str) -> dict[str, str]:
+def ros_env(tmp_path: Path, domain_id: int, **extra: str) -> dict[str, str]:
     env = dict(os.environ)
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
     env.update(
-        ROS_DOMAIN_ID=str(unique_domain_id()),
+        ROS_DOMAIN_ID=str(domain_id),
         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
         ROS_LOG_DIR=str(tmp_path / "ros_log"),
         PYTHONUNBUFFERED="1",
@@ -101,6 +95,17 @@ def wait_for(cond: Callable[[], bool], timeout: float, what: str, proc: Proc | N
         f"timed out after {timeout} s waiting for {what}"
         + (f"\n--- output:\n{proc.output}" if proc is not None else "")
     )
+
+
+@pytest.fixture
+def domain_id() -> Iterator[int]:
+    """A ROS_DOMAIN_ID reserved (lock file) for this test, so concurrent test runs on the
+    machine never share it."""
+    d, lock = reserve_domain_id()
+    try:
+        yield d
+    finally:
+        lock.close()
 
 
 @pytest.fixture
@@ -304,8 +309,10 @@ def test_import_message_type() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_record_then_signal_loses_nothing(tmp_path: Path, procs, sig: signal.Signals) -> None:
-    env = ros_env(tmp_path)
+def test_record_then_signal_loses_nothing(
+    tmp_path: Path, procs, domain_id: int, sig: signal.Signals
+) -> None:
+    env = ros_env(tmp_path, domain_id)
     extra: list[str] = []
     if sig == signal.SIGTERM:
         # auto-discovery mode (topics: [] in a params file), splitting by duration
@@ -348,9 +355,11 @@ def test_record_then_signal_loses_nothing(tmp_path: Path, procs, sig: signal.Sig
 
 
 @pytest.mark.slow
-def test_sigkill_then_repair_recovers_all_but_last_chunk(tmp_path: Path, procs) -> None:
+def test_sigkill_then_repair_recovers_all_but_last_chunk(
+    tmp_path: Path, procs, domain_id: int
+) -> None:
     # UDP only: a SIGKILLed Fast DDS participant would leave its /dev/shm segment behind
-    env = ros_env(tmp_path, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    env = ros_env(tmp_path, domain_id, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
     rec = start_recorder(procs, tmp_path, env)
     start_publisher(procs, tmp_path, env, 10.0)
     t_start = time.monotonic()

@@ -13,7 +13,6 @@ by the fixture (SIGINT, wait, SIGKILL).
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
 import os
 import re
@@ -31,25 +30,20 @@ import yaml
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from excavator_control.core import bagfile as bf
+from ros_helpers import reserve_domain_id  # tests/ is on sys.path under pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1_700_000_000_000_000_000  # bag start, ns
 JS_PERIOD_NS = 2_000_000  # 500 Hz
 SR_PERIOD_NS = 10_000_000  # 100 Hz
 SR_OFFSET_NS = 300_000
-_ids = itertools.count()
 
 
-def unique_domain_id() -> int:
-    """A ROS_DOMAIN_ID in 1..120, different for each call in this process and across pids."""
-    return 1 + (os.getpid() * 17 + next(_ids) * 41 + 60) % 120
-
-
-def ros_env(tmp_path: Path) -> dict[str, str]:
+def ros_env(tmp_path: Path, domain_id: int) -> dict[str, str]:
     env = dict(os.environ)
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
     env.update(
-        ROS_DOMAIN_ID=str(unique_domain_id()),
+        ROS_DOMAIN_ID=str(domain_id),
         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
         ROS_LOG_DIR=str(tmp_path / "ros_log"),
         PYTHONUNBUFFERED="1",
@@ -105,6 +99,17 @@ def wait_for(cond: Callable[[], bool], timeout: float, what: str, proc: Proc | N
         f"timed out after {timeout} s waiting for {what}"
         + (f"\n--- output:\n{proc.output}" if proc is not None else "")
     )
+
+
+@pytest.fixture
+def domain_id() -> Iterator[int]:
+    """A ROS_DOMAIN_ID reserved (lock file) for this test, so concurrent test runs on the
+    machine never share it."""
+    d, lock = reserve_domain_id()
+    try:
+        yield d
+    finally:
+        lock.close()
 
 
 @pytest.fixture
@@ -223,6 +228,7 @@ def bag_time(kind: str, i: int) -> int:
 
 def run_replay(
     procs,
+    domain_id: int,
     tmp_path: Path,
     bag: Path,
     expected: int,
@@ -231,7 +237,7 @@ def run_replay(
     sr_topic: str = "/valve/sensors",
     sim: bool = False,
 ) -> tuple[list[list], Proc]:
-    env = ros_env(tmp_path)
+    env = ros_env(tmp_path, domain_id)
     script = tmp_path / "recv.py"
     script.write_text(RECV_SCRIPT)
     out = tmp_path / "rows.json"
@@ -301,11 +307,13 @@ def test_yaml_keys_match_params() -> None:
 
 
 @pytest.mark.slow
-def test_replay_every_message_in_order_with_timing_and_clock(tmp_path: Path, procs) -> None:
+def test_replay_every_message_in_order_with_timing_and_clock(
+    tmp_path: Path, procs, domain_id: int
+) -> None:
     bag = tmp_path / "bag"
     n_js, n_sr = make_bag(bag, 3.0)
     rows, replay = run_replay(
-        procs, tmp_path, bag, n_js + n_sr, "-p", "publish_clock:=true", sim=True
+        procs, domain_id, tmp_path, bag, n_js + n_sr, "-p", "publish_clock:=true", sim=True
     )
     js = [r for r in rows if r[0] == "js"]
     sr = [r for r in rows if r[0] == "sr"]
@@ -332,7 +340,7 @@ def test_replay_every_message_in_order_with_timing_and_clock(tmp_path: Path, pro
 
 
 @pytest.mark.slow
-def test_replay_filter_remap_rate_offset(tmp_path: Path, procs) -> None:
+def test_replay_filter_remap_rate_offset(tmp_path: Path, procs, domain_id: int) -> None:
     bag = tmp_path / "bag"
     _, n_sr = make_bag(bag, 3.0)
     offset_s = 1.0
@@ -344,6 +352,7 @@ def test_replay_filter_remap_rate_offset(tmp_path: Path, procs) -> None:
     )
     rows, _ = run_replay(
         procs,
+        domain_id,
         tmp_path,
         bag,
         expected,
