@@ -1,0 +1,92 @@
+"""The paper's experiments E1-E5 as tests (offline, deterministic; DESIGN.md §2).
+
+One run of all cases per session (about 1-2 minutes on 2 cores); each test asserts one
+experiment's behaviour with margins. Figures of the same runs: `excavator_experiments`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from excavator_control.core.paths import config_dir
+from excavator_sim.core.experiments import load_setup, run_all
+
+
+@pytest.fixture(scope="module")
+def exp():
+    setup = load_setup(config_dir())
+    return run_all(setup, gain_limit=False)
+
+
+def m(exp, name):
+    return exp["cases"][name].metrics
+
+
+def test_e1_online_compensation_unstable_with_10_percent_excess_friction(exp):
+    # 0.9x and 1.0x track well; 1.1x leaves the 10 cm region (a growing oscillation that ends
+    # in a saturated limit cycle), as in the paper's Fig. 3.
+    for fs in ("0.9", "1.0"):
+        assert m(exp, f"E1_online_{fs}")["stable"]
+        assert m(exp, f"E1_online_{fs}")["max_tip_error_m"] < 0.05
+    bad = m(exp, "E1_online_1.1")
+    assert not bad["stable"]
+    assert bad["max_tip_error_m"] > 0.15
+    assert exp["summary"]["E1"]["holds"]
+
+
+def test_e2_cached_open_loop_bounded_and_alike(exp):
+    # Open loop the unmodelled stiction and the springs make the tip drift, but the input is
+    # bounded, so is the motion: no run diverges, and the three caches give similar paths
+    # (spread below 10 % of the 1.7 m path length).
+    for fs in ("0.9", "1.0", "1.1"):
+        r = m(exp, f"E2_cached_open_loop_{fs}")
+        assert not r["diverged"]
+        assert r["max_tip_error_m"] < 0.3
+    assert exp["summary"]["E2"]["spread_m"] < 0.17
+
+
+def test_e3_cached_with_feedback_stable_and_close(exp):
+    for fs in ("0.9", "1.0", "1.1"):
+        r = m(exp, f"E3_cached_feedback_{fs}")
+        assert r["stable"]
+        assert r["max_tip_error_m"] < 0.05
+    e3 = exp["summary"]["E3"]
+    # the same friction errors that split the online runs apart barely matter here
+    assert e3["spread_m"] < 0.2 * e3["e1_spread_m"]
+    assert e3["spread_m"] < 0.02
+
+
+def test_e4_cached_beats_feedback_only_and_feedback_gain_is_capped(exp):
+    e4 = exp["summary"]["E4"]
+    assert m(exp, "E4_feedback_only")["stable"]
+    assert e4["ratio"] <= 1.0 / 3.0
+    # raising the feedback gains instead is not possible: 12 Hz (the gains of E5's cache) is
+    # unstable on the compliant plant, so the limit lies between 3 and 12 Hz
+    assert not m(exp, "E4_feedback_only_12Hz")["stable"]
+
+
+def test_e5_step_rise_time_ranking(exp):
+    e5 = exp["summary"]["E5"]
+    t90 = {k: e5[k]["t90_s"] for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff")}
+    assert t90["E5_cache_12Hz_stiff"] < 0.95 * t90["E5_cache_3Hz"]
+    assert t90["E5_cache_3Hz"] < 0.85 * t90["E5_none"]
+    for k in t90:
+        assert e5[k]["stable"], k
+
+
+def test_e5_stiction_leaves_a_steady_state_error(exp):
+    # After the step the arm comes to rest (stiction holds it) with an error left that no
+    # integral action removes; the feedback-only case has the largest (its PD also carries
+    # gravity, which the caches contain).
+    res = {}
+    for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff"):
+        a = exp["cases"][k].arrays
+        last = a["t"] >= a["t"][-1] - 1.0
+        err = np.hypot(*(a["x_d"][last, :2] - a["x_true"][last, :2]).T)
+        speed = np.abs(np.diff(a["x_true"][last, 0])).max() * 200.0  # m/s at 200 Hz logging
+        assert speed < 0.01, f"{k} still moving at {speed:.4f} m/s"
+        assert err.mean() > 1e-4, k
+        res[k] = err.mean()
+    assert res["E5_none"] == max(res.values())
+    assert res["E5_none"] < 0.03  # the step settles within 3 cm (issue 3)
