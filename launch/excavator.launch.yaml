@@ -2,6 +2,7 @@
 #
 #   ros2 launch excavator_osc excavator.launch.yaml [name:=value ...]   (full ROS 2 install)
 #   excavator_launch [name:=value ...]                                    (pip/venv setup)
+#   e.g. excavator_launch lockstep:=true record:=false
 #
 # excavator_launch implements a strict subset of the format (docs/launch.md); keep this file
 # inside it. Attribute values are strings ('false', not false): launch_yaml does not convert
@@ -15,23 +16,20 @@
 # (hardware_interface watchdog -> neutral spool).
 launch:
   - arg:
-      name: use_sim_time
+      name: lockstep
       default: 'false'
-      description: Use /clock (published by valve_sim in lockstep mode) instead of the wall clock.
-  - arg:
-      name: time_mode
-      default: realtime
       description: >-
-        realtime - valve_sim integrates against the wall clock (like the machine);
-        lockstep - valve_sim owns /clock and advances one step only when the loop has
-        answered (use with use_sim_time:=true).
-      choice:
-        - value: realtime
-        - value: lockstep
+        false - real time: valve_sim integrates against the wall clock (like the machine);
+        true - lockstep: valve_sim owns /clock and advances one step only when the loop has
+        answered; every other node runs on sim time and answers every step (deterministic).
   - arg:
       name: config_dir
       default: $(find-pkg-share excavator_osc)/config
       description: Directory holding the nodes' parameter files (valve_sim.yaml, plant.yaml, ...).
+  - arg:
+      name: plant_file
+      default: plant.yaml
+      description: The simulated machine (relative to config_dir, or absolute).
   - arg:
       name: record
       default: 'true'
@@ -41,7 +39,10 @@ launch:
       default: ''
       description: Recording session name (empty - the recorder picks a timestamped one).
 
+  # valve_sim: one entry per time mode (the launch format has no expressions to turn the
+  # lockstep flag into the time_mode string). The sim always runs on its own clock.
   - node:
+      unless: $(var lockstep)
       pkg: excavator_osc
       exec: valve_sim
       name: valve_sim
@@ -49,13 +50,27 @@ launch:
       on_exit: shutdown
       param:
         - from: $(var config_dir)/valve_sim.yaml
-        - from: $(var config_dir)/plant.yaml
-        - name: time_mode
-          value: $(var time_mode)
+        - name: plant_file
+          value: $(var plant_file)
           type: str
-        - name: use_sim_time
-          value: $(var use_sim_time)
-          type: bool
+        - name: time_mode
+          value: realtime
+          type: str
+  - node:
+      if: $(var lockstep)
+      pkg: excavator_osc
+      exec: valve_sim
+      name: valve_sim
+      output: screen
+      on_exit: shutdown
+      param:
+        - from: $(var config_dir)/valve_sim.yaml
+        - name: plant_file
+          value: $(var plant_file)
+          type: str
+        - name: time_mode
+          value: lockstep
+          type: str
 
   - node:
       pkg: excavator_osc
@@ -65,8 +80,11 @@ launch:
       on_exit: shutdown
       param:
         - from: $(var config_dir)/hardware_interface.yaml
+        - name: lockstep
+          value: $(var lockstep)
+          type: bool
         - name: use_sim_time
-          value: $(var use_sim_time)
+          value: $(var lockstep)
           type: bool
 
   - node:
@@ -77,8 +95,11 @@ launch:
       on_exit: shutdown
       param:
         - from: $(var config_dir)/osc_controller.yaml
+        - name: lockstep
+          value: $(var lockstep)
+          type: bool
         - name: use_sim_time
-          value: $(var use_sim_time)
+          value: $(var lockstep)
           type: bool
 
   - node:
@@ -94,5 +115,5 @@ launch:
           value: $(var session)
           type: str
         - name: use_sim_time
-          value: $(var use_sim_time)
+          value: $(var lockstep)
           type: bool

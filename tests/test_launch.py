@@ -787,11 +787,10 @@ def shipped_env(tmp_path):
 def test_shipped_launch_file_arguments():
     desc = L.load_launch_file(SHIPPED)
     args = {a.name: a for a in desc.arguments}
-    assert list(args) == ["use_sim_time", "time_mode", "config_dir", "record", "session"]
-    assert args["use_sim_time"].default_source == "false"
-    assert args["time_mode"].default_source == "realtime"
-    assert args["time_mode"].choices == ("realtime", "lockstep")
+    assert list(args) == ["lockstep", "config_dir", "plant_file", "record", "session"]
+    assert args["lockstep"].default_source == "false"
     assert args["config_dir"].default_source == "$(find-pkg-share excavator_osc)/config"
+    assert args["plant_file"].default_source == "plant.yaml"
     assert args["record"].default_source == "true"
     assert args["session"].default_source == ""
 
@@ -817,13 +816,13 @@ def test_shipped_launch_file_commands(shipped_env):
         return cmd
 
     assert cmds["valve_sim"] == expected(
-        "valve_sim", ["valve_sim", "plant"], "time_mode:=realtime", "use_sim_time:=false"
+        "valve_sim", ["valve_sim"], "plant_file:=plant.yaml", "time_mode:=realtime"
     )
     assert cmds["hardware_interface"] == expected(
-        "hardware_interface", ["hardware_interface"], "use_sim_time:=false"
+        "hardware_interface", ["hardware_interface"], "lockstep:=false", "use_sim_time:=false"
     )
     assert cmds["osc_controller"] == expected(
-        "osc_controller", ["osc_controller"], "use_sim_time:=false"
+        "osc_controller", ["osc_controller"], "lockstep:=false", "use_sim_time:=false"
     )
     assert cmds["recorder"] == expected(
         "recorder", ["recorder"], "session:='007'", "use_sim_time:=false"
@@ -836,26 +835,23 @@ def test_shipped_launch_file_options(shipped_env):
     desc = L.load_launch_file(SHIPPED)
     result = L.evaluate(
         desc,
-        {"config_dir": str(config), "record": "false", "time_mode": "lockstep",
-         "use_sim_time": "true"},
+        {"config_dir": str(config), "record": "false", "lockstep": "true"},
         environ={"PATH": ""},
         ament=index,
-    )  # fmt: skip
+    )
     assert [n.label for n in result.nodes] == ["valve_sim", "hardware_interface", "osc_controller"]
     assert "time_mode:=lockstep" in result.nodes[0].cmd
-    assert all("use_sim_time:=true" in n.cmd for n in result.nodes)
-    with pytest.raises(L.LaunchFileError, match="'time_mode' = 'fast' is not one of"):
-        L.evaluate(desc, {"config_dir": str(config), "time_mode": "fast"}, environ={}, ament=index)
-    with pytest.raises(L.LaunchFileError, match="use_sim_time.*not a valid bool"):
-        L.evaluate(desc, {"config_dir": str(config), "use_sim_time": "on?"}, ament=index)
+    assert all("use_sim_time:=true" in n.cmd and "lockstep:=true" in n.cmd for n in result.nodes[1:])
+    with pytest.raises(L.LaunchFileError, match="lockstep.*evaluates to 'on?'"):
+        L.evaluate(desc, {"config_dir": str(config), "lockstep": "on?"}, ament=index)
 
 
 def test_shipped_launch_file_names_missing_config(shipped_env):
     config, index, _ = shipped_env
-    (config / "plant.yaml").unlink()
+    (config / "valve_sim.yaml").unlink()
     with pytest.raises(L.LaunchFileError) as info:
         L.evaluate(L.load_launch_file(SHIPPED), {"config_dir": str(config)}, ament=index)
-    assert f"parameter file not found: {config / 'plant.yaml'}" in str(info.value)
+    assert f"parameter file not found: {config / 'valve_sim.yaml'}" in str(info.value)
     assert "node 'valve_sim'" in str(info.value)
 
 
@@ -870,7 +866,7 @@ def test_main_list_args_and_dry_run(shipped_env, capsys, monkeypatch):
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(prefix))
     assert L.main(["--list-args"]) == 0
     out = capsys.readouterr().out
-    assert "'time_mode':" in out and "Valid choices are: ['realtime', 'lockstep']" in out
+    assert "'lockstep':" in out and "'plant_file':" in out
     assert L.main(["--dry-run", str(SHIPPED), f"config_dir:={config}", "record:=false"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in out] == ["[valve_sim]", "[hardware_interface]",
