@@ -32,6 +32,7 @@ CONSOLE_SCRIPTS = [
     "excavator_analyze = excavator_control.tools.analyze:main",
     "excavator_identify = excavator_control.tools.identify:main",
     "excavator_experiments = excavator_sim.tools.experiments:main",
+    "excavator_main_job = excavator_control.tools.main_job:main",
     "excavator_conformance = excavator_control.tools.conformance:main",
     "excavator_bag_repair = excavator_control.tools.bag_repair:main",
 ]

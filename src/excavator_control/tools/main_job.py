@@ -1,0 +1,172 @@
+"""excavator_main_job: the whole graph on the simulator, one trajectory with cached compensation
+and once with feedback only, both recorded, analysed, summarised (the README's main job).
+
+    excavator_main_job [--trajectory excavation] [--lockstep] [--out out/main_job]
+
+Steps: (1) cache the trajectory if the table osc_controller would look up is missing
+(compensation_cacher); (2) for each mode, launch the graph with the recorder
+(excavator_launch, session ``<stamp>_<trajectory>_<mode>``), send the goal (excavator_goal),
+stop the graph with SIGINT; (3) excavator_analyze on both bags; (4) print a summary with the
+bag and report paths. Exit code 0 only if both goals succeeded and the analysis ran.
+
+Runs on ROS_DOMAIN_ID from the environment, or a random private one (60-99) if unset, with
+localhost-only discovery unless ROS_AUTOMATIC_DISCOVERY_RANGE is set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from excavator_control.core.cacher import CacheSpec, controller_description
+from excavator_control.core.model import load_model_params
+from excavator_control.core.osc import TaskGains
+from excavator_control.core.paths import config_dir, resolve_config_path
+from excavator_control.core.table import TableLibrary, dict_hash
+from excavator_control.core.trajectory import load_trajectory
+
+
+def _say(msg: str) -> None:
+    print(f"[main_job] {msg}", flush=True)
+
+
+def _controller_params() -> dict:
+    data = yaml.safe_load((config_dir() / "osc_controller.yaml").read_text())
+    return data["/**"]["ros__parameters"]
+
+
+def table_present(trajectory: str, table_dir: Path) -> bool:
+    """Is the table osc_controller would look up for ``trajectory`` in ``table_dir``?"""
+    p = _controller_params()
+    model, arm = load_model_params(resolve_config_path(p.get("model_file", "model.yaml"), key="model_file"))
+    spec = CacheSpec(TaskGains.uniform(float(p.get("cache_natural_frequency_hz", 3.0)), float(p.get("cache_damping_ratio", 0.7))),
+                     rate_hz=float(p.get("cache_rate_hz", 500.0)), settle_s=float(p.get("cache_settle_s", 1.0)),
+                     step_s=float(p.get("cache_step_s", 5e-4)), compliant=bool(p.get("cache_compliant", True)))
+    traj = load_trajectory(config_dir() / "trajectories" / f"{trajectory}.yaml")
+    try:
+        TableLibrary(table_dir).find(traj.content_hash, dict_hash(model.identity(arm)), dict_hash(controller_description(spec, model)))
+        return True
+    except ValueError:
+        return False
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+    env.setdefault("ROS_DOMAIN_ID", str(random.Random().randint(60, 99)))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> int:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            return proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            return proc.wait()
+    return proc.returncode
+
+
+def run_session(trajectory: str, mode: str, session: str, lockstep: bool, table_dir: Path, log_dir: Path,
+                env: dict, timeout_s: float) -> dict:
+    """Launch the graph (recording), run one goal, stop. Returns the goal result dict."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    launch_log = open(log_dir / f"{session}.launch.log", "w")
+    cmd = ["excavator_launch", f"session:={session}", f"lockstep:={'true' if lockstep else 'false'}"]
+    launch = subprocess.Popen(cmd, stdout=launch_log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    try:
+        goal = ["excavator_goal", trajectory, "--mode", mode, "--json", "--timeout", str(timeout_s)]
+        r = subprocess.run(goal, capture_output=True, text=True, env=env, timeout=timeout_s + 60)
+        (log_dir / f"{session}.goal.log").write_text(r.stdout + r.stderr)
+        result = None
+        for line in reversed(r.stdout.strip().splitlines()):
+            try:
+                result = json.loads(line)
+                break
+            except json.JSONDecodeError:
+                continue
+        if launch.poll() is not None:
+            raise RuntimeError(f"the graph stopped during the goal (exit {launch.returncode}); see {launch_log.name}")
+        if r.returncode != 0 or result is None:
+            raise RuntimeError(f"goal '{trajectory}' ({mode}) failed: {(r.stderr or r.stdout).strip()[-500:]}")
+        return result
+    finally:
+        rc = _stop(launch)
+        launch_log.close()
+        if rc not in (0, None):
+            _say(f"warning: the launcher exited with {rc} (see {log_dir / (session + '.launch.log')})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="excavator_main_job", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--trajectory", default="excavation")
+    ap.add_argument("--lockstep", action="store_true", help="run the graph in lockstep (deterministic) instead of real time")
+    ap.add_argument("--out", default="out/main_job")
+    ap.add_argument("--table-dir", default="tables")
+    ap.add_argument("--timeout", type=float, default=120.0, help="per goal, s")
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = Path(a.out) / stamp
+    env = _env()
+    table_dir = Path(a.table_dir)
+    if table_present(a.trajectory, table_dir):
+        _say(f"feedforward table for '{a.trajectory}' found in {table_dir}/")
+    else:
+        _say(f"no table for '{a.trajectory}' in {table_dir}/: caching it")
+        r = subprocess.run(["compensation_cacher", "--ros-args", "-p", f"trajectories:=[{a.trajectory}]",
+                            "-p", f"table_dir:={table_dir}"], env=env)
+        if r.returncode != 0:
+            _say("compensation_cacher failed")
+            return 1
+    results, bags = {}, {}
+    for mode, label in (("cached", "cached"), ("none", "feedback-only")):
+        session = f"{stamp}_{a.trajectory}_{label}"
+        _say(f"{label}: launching the graph ({'lockstep' if a.lockstep else 'real time'}), recording bags/{session}/")
+        try:
+            results[label] = run_session(a.trajectory, mode, session, a.lockstep, table_dir, out / "logs", env, a.timeout)
+        except (RuntimeError, subprocess.TimeoutExpired) as exc:
+            _say(str(exc))
+            return 1
+        bags[label] = Path("bags") / session
+        _say(f"{label}: RMS tip error {results[label].get('rms_tip_error_m', float('nan')) * 1000:.1f} mm")
+    report = out / "report"
+    r = subprocess.run(["excavator_analyze", str(bags["cached"]), str(bags["feedback-only"]), "--out", str(report),
+                        "--label", "cached", "--label", "feedback-only"], capture_output=True, text=True, env=env)
+    if r.returncode != 0:
+        _say(f"excavator_analyze failed: {r.stderr.strip()[-800:]}")
+        return 1
+    c, f = results["cached"], results["feedback-only"]
+    lines = [
+        "",
+        f"Main job: '{a.trajectory}' on the simulator ({'lockstep' if a.lockstep else 'real time'}), {time.perf_counter() - t0:.0f} s",
+        f"  {'':16s} {'RMS tip error':>14s} {'max tip error':>14s}",
+        f"  {'cached':16s} {c['rms_tip_error_m'] * 1000:11.1f} mm {c['max_tip_error_m'] * 1000:11.1f} mm",
+        f"  {'feedback only':16s} {f['rms_tip_error_m'] * 1000:11.1f} mm {f['max_tip_error_m'] * 1000:11.1f} mm",
+        f"  cached / feedback only: {c['rms_tip_error_m'] / f['rms_tip_error_m']:.2f}",
+        f"  bags:   {bags['cached']}/  {bags['feedback-only']}/",
+        f"  report: {report / 'report.md'}",
+    ]
+    summary = "\n".join(lines)
+    print(summary)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.txt").write_text(summary + "\n")
+    (out / "results.json").write_text(json.dumps({"results": results, "bags": {k: str(v) for k, v in bags.items()},
+                                                   "report": str(report / "report.md")}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
