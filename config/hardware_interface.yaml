@@ -21,18 +21,19 @@
     cap_area_m2: [2.827e-3, 2.376e-3, 1.963e-3]
     rod_area_m2: [1.865e-3, 1.414e-3, 1.257e-3]
     moment_arm_m: [0.21, 0.19, 0.09]
-    # Valve flow gain k_q: joint speed at full spool, no load, rad/s (20 L/min rated / cap
-    # area / moment arm).
-    flow_gain_rad_s: [0.56, 0.74, 1.89]
+    # Valve flow gain k_q: joint speed at full spool, no load, rad/s (= plant.yaml valve:
+    # 50 L/min rated / cap area / moment arm).
+    flow_gain_rad_s: [1.4, 1.85, 4.7]
 
     # --- inner torque loop (paper footnote 1) ---------------------------------------------------
     # u = (qd + k_t (tau_d - tau_h)) / k_q. With the oil column dtau_h/dt = k_h (k_q u - qd),
-    # the loop is first order with bandwidth k_h k_t: 1.2e6 x 7.9e-5 = 95 rad/s (15 Hz) on
-    # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml), half the 30 Hz valve.
-    torque_loop_gain_rad_s_per_nm: [7.9e-5, 1.5e-4, 6.7e-4]
+    # the loop is first order with bandwidth k_h k_t: 1.2e6 x 1.309e-4 = 157 rad/s (25 Hz) on
+    # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml), below the 30 Hz valve.
+    torque_loop_gain_rad_s_per_nm: [1.309e-4, 2.454e-4, 1.122e-3]
     # Velocity estimate from the encoders: 2nd-order tracking filter, Hz and damping ratio.
-    # 15 Hz: 5x the 3 Hz task-space bandwidth; 0.1 deg counts at 500 Hz are noisy above that.
-    velocity_filter_hz: 15.0
+    # 30 Hz: 10x the 3 Hz task-space bandwidth, above the 2.5-5 Hz compliance modes; 0.1 deg
+    # counts at 500 Hz make it noisy much above that.
+    velocity_filter_hz: 30.0
     velocity_filter_damping: 0.8
 
     # --- output limits ----------------------------------------------------------------------------

@@ -2,7 +2,10 @@
 
 Use it from a test module (``tests/`` is on ``sys.path`` under pytest)::
 
-    from ros_helpers import ros_graph  # noqa: F401  (the fixture)
+    import ros_helpers
+    from ros_helpers import RosGraph
+
+    ros_graph = ros_helpers.ros_graph  # the fixture (an assignment: no ruff F401/F811)
 
     def test_something(ros_graph):
         sim = ros_graph.start("valve_sim", params={"time_mode": "lockstep"})
@@ -76,7 +79,8 @@ _LOCK_DIR = Path(tempfile.gettempdir()) / "excavator_osc_test_domains"
 
 # The test process's own rclpy (probes): localhost discovery, logs out of ~/.ros.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_LOG_DIR", str(Path(tempfile.gettempdir()) / "excavator_osc_test_ros_log"))
+os.environ.setdefault("ROS_LOG_DIR",
+                      str(Path(tempfile.gettempdir()) / "excavator_osc_test_ros_log"))
 
 
 # --------------------------------------------------------------------------------------------
@@ -337,7 +341,8 @@ class RosProbe:
         use_sim_time: run the probe's clock on ``/clock``.
     """
 
-    def __init__(self, domain_id: int, name: str = "test_probe", use_sim_time: bool = False) -> None:
+    def __init__(self, domain_id: int, name: str = "test_probe",
+                 use_sim_time: bool = False) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
@@ -408,7 +413,28 @@ class RosProbe:
         return self.spin_until(lambda: self.node.count_publishers(topic) >= n, timeout)
 
     def wait_for_subscribers(self, topic: str, n: int = 1, timeout: float = 10.0) -> bool:
+        """Graph discovery only: the subscription exists. Before publishing something that
+        must arrive, use :meth:`wait_matched` on the publisher."""
         return self.spin_until(lambda: self.node.count_subscribers(topic) >= n, timeout)
+
+    def wait_matched(self, publisher: Any, n: int = 1, timeout: float = 10.0) -> bool:
+        """Wait until ``publisher`` is matched with ``n`` subscriptions (so a reliable message
+        published now is delivered to them)."""
+        return self.spin_until(lambda: publisher.get_subscription_count() >= n, timeout)
+
+    def publish_until(self, publisher: Any, msg: Any, cond: Callable[[], Any], timeout: float,
+                      period: float = 0.05) -> bool:
+        """Publish ``msg`` every ``period`` s (spinning in between) until ``cond()`` is truthy
+        (True) or ``timeout`` s pass (False). For a message whose delivery must be certain:
+        right after discovery a keep-last-1 writer can lose its first sample to a reader that
+        has not matched it yet, even when the writer already counts the reader as matched."""
+        deadline = time.monotonic() + timeout
+        while True:
+            publisher.publish(msg)
+            if self.spin_until(cond, min(period, max(0.0, deadline - time.monotonic()))):
+                return True
+            if time.monotonic() >= deadline:
+                return bool(cond())
 
     def call_service(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
         """Call a service and spin until the answer (None on timeout)."""

@@ -11,10 +11,12 @@ import sys
 from pathlib import Path
 
 import pytest
-from ros_helpers import RosGraph, ros_graph  # noqa: F401
 
+import ros_helpers
 from excavator_control.tools.conformance import parse_args
+from ros_helpers import RosGraph
 
+ros_graph = ros_helpers.ros_graph  # the per-test graph fixture
 ROOT = Path(__file__).resolve().parents[1]
 BROKEN = ROOT / "tests" / "broken_valve_driver.py"
 FAST = ["--duration", "2", "--rate-tolerance", "0.3"]

@@ -177,7 +177,8 @@ class HardwareInterface(Node):
             raise ValueError(r)
         return r
 
-    def _publish_spool(self, u: np.ndarray, sensor_stamp: TimeMsg, stamp: TimeMsg | None = None) -> ValveCommand:
+    def _publish_spool(self, u: np.ndarray, sensor_stamp: TimeMsg,
+                       stamp: TimeMsg | None = None) -> ValveCommand:
         msg = ValveCommand()
         msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
         msg.sensor_stamp = sensor_stamp
@@ -216,7 +217,8 @@ class HardwareInterface(Node):
         try:
             idx = self._order(list(msg.joint_names))
             n = len(self.names)
-            if not (len(msg.encoder_counts) == len(msg.pressure_a_pa) == len(msg.pressure_b_pa) == n):
+            sizes = (len(msg.encoder_counts), len(msg.pressure_a_pa), len(msg.pressure_b_pa))
+            if sizes != (n, n, n):
                 raise ValueError(
                     f"field sizes {len(msg.encoder_counts)}/{len(msg.pressure_a_pa)}/"
                     f"{len(msg.pressure_b_pa)} (counts/p_a/p_b) for {n} joints"
@@ -276,7 +278,8 @@ class HardwareInterface(Node):
                 return
         self.counters["torque_commands"] += 1
         try:
-            self.core.set_command(self._now(), list(msg.joint_names), np.asarray(msg.effort, dtype=float))
+            self.core.set_command(self._now(), list(msg.joint_names),
+                                  np.asarray(msg.effort, dtype=float))
         except CommandRejected as exc:
             reason = str(exc)
             self._log.log("torque:" + reason[:12], f"JointTorqueCommand rejected: {reason}",
@@ -379,7 +382,8 @@ class HardwareInterface(Node):
             "last_reading_reject": self.last_reading_reject,
             "duplicate_readings": self.counters["duplicate_readings"],
             "stamp_offset_s": self._stamp_offset_s,
-            "last_reading_wall_age_s": -1.0 if self._last_reading_wall is None else w - self._last_reading_wall,
+            "last_reading_wall_age_s": (-1.0 if self._last_reading_wall is None
+                                        else w - self._last_reading_wall),
             "sensor_timeouts": core.counters["sensor_timeouts"],
             "sensor_timeout_s": hp.sensor_timeout_s,
         }

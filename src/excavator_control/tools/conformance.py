@@ -87,7 +87,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                     help="supply pressure, Pa (default 18e6 = 180 bar)")
     ap.add_argument("--pressure-margin-pa", type=float, default=2.0e6,
                     help="pressures may exceed supply by this (relief valve, noise), Pa")
-    ap.add_argument("--pulse-joint", default=None, help="joint for the motion pulses (default: first)")
+    ap.add_argument("--pulse-joint", default=None,
+                    help="joint for the motion pulses (default: the first)")
     ap.add_argument("--pulse-spool", type=float, default=0.1,
                     help="spool of the pulses, normalised (default 0.1)")
     ap.add_argument("--pulse-s", type=float, default=0.3, help="pulse length, s (default 0.3)")
@@ -264,6 +265,8 @@ class ConformanceRun:
         self.check_bad_commands()
         # the whole run: fields, pressures, stamps, sequence of every reading
         self.check_all_readings()
+        if self.check_alone("alone"):
+            self.add("alone", True, f"no other publisher of {a.command_topic} during the run")
         return self.results
 
     def check_discovery(self) -> bool:
@@ -280,23 +283,35 @@ class ConformanceRun:
             self.add("discovery", False, f"nobody subscribes to {a.command_topic}: the driver "
                      "must subscribe to the valve commands")
             return False
-        others = self.node.count_publishers(a.command_topic)
-        if others:
-            self.add("discovery", False, f"{others} other node(s) publish {a.command_topic} "
-                     "(a hardware_interface?): run the check against the driver alone")
-            return False
         ok = self.spin_until(lambda: len(self.readings) >= 2, a.discovery_timeout_s)
         if not ok:
             self.add("discovery", False, f"{a.sensors_topic} has a publisher but no reading "
                      f"arrived within {a.discovery_timeout_s:g} s (QoS mismatch? the contract "
                      "is best effort or reliable, volatile)")
             return False
+        self.spin_for(1.0)  # let discovery of the rest of the graph settle
+        if not self.check_alone("discovery"):
+            return False
         info = self.node.get_publishers_info_by_topic(a.sensors_topic)
         qos = info[0].qos_profile if info else None
         qtxt = (f", QoS {qos.reliability.name.lower()}/{qos.durability.name.lower()}"
                 f"/depth {qos.depth}" if qos is not None else "")
-        self.add("discovery", True, f"driver node '{info[0].node_name if info else '?'}' "
-                 f"publishes {a.sensors_topic}{qtxt} and subscribes {a.command_topic}")
+        who = info[0].node_name if info else ""
+        who = f"node '{who}'" if who and not who.startswith("_NODE_NAME_UNKNOWN") else "a node"
+        self.add("discovery", True, f"{who} publishes {a.sensors_topic}{qtxt} and subscribes "
+                 f"{a.command_topic}")
+        return True
+
+    def check_alone(self, name: str) -> bool:
+        """FAIL ``name`` if another node publishes the command topic (it would fight us)."""
+        topic = self.a.command_topic
+        others = self.node.count_publishers(topic) - (1 if self._pub is not None else 0)
+        if others > 0:
+            nodes = [i.node_name for i in self.node.get_publishers_info_by_topic(topic)
+                     if self._pub is None or i.node_name != self.node.get_name()]
+            self.add(name, False, f"{others} other node(s) publish {topic} ({nodes}; a "
+                     "hardware_interface?): run the check against the driver alone")
+            return False
         return True
 
     def check_stream_without_commands(self) -> None:
@@ -545,7 +560,8 @@ class ConformanceRun:
             detail = (f"{seq.size} readings, sequence {seq[0]}..{seq[-1]}, {lost} lost "
                       f"({frac * 100:.2f} %, bound {a.max_loss * 100:g} %)")
             if nonincr:
-                detail = f"{nonincr} sequence numbers not increasing (must be +1 per reading): " + detail
+                detail = (f"{nonincr} sequence numbers not increasing (must be +1 per "
+                          "reading): " + detail)
             elif frac > a.max_loss:
                 detail = "too many readings lost: " + detail
             self.add("sequence", ok, detail)

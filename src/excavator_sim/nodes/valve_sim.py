@@ -99,7 +99,8 @@ class ValveSimParams:
 
     def __post_init__(self) -> None:
         if self.time_mode not in TIME_MODES:
-            raise ValueError(f"time_mode: must be one of {list(TIME_MODES)}, got {self.time_mode!r}")
+            raise ValueError(
+                f"time_mode: must be one of {list(TIME_MODES)}, got {self.time_mode!r}")
         if not 1.0 <= self.sensor_rate_hz <= 5000.0:
             raise ValueError(f"sensor_rate_hz: must be in [1, 5000] Hz, got {self.sensor_rate_hz}")
         if not 0 < self.true_state_rate_hz <= self.sensor_rate_hz:
@@ -112,7 +113,8 @@ class ValveSimParams:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
         if self.lockstep_start_time_s < 0:
-            raise ValueError(f"lockstep_start_time_s: must be >= 0, got {self.lockstep_start_time_s}")
+            raise ValueError(
+                f"lockstep_start_time_s: must be >= 0, got {self.lockstep_start_time_s}")
         if self.max_catchup_steps < 1:
             raise ValueError(f"max_catchup_steps: must be >= 1, got {self.max_catchup_steps}")
 
@@ -130,7 +132,8 @@ class SimDriver:
         command_timeout_s: a command older than this (receive time) counts as none: neutral.
     """
 
-    def __init__(self, plant: Plant, joint_names: tuple[str, ...], command_timeout_s: float) -> None:
+    def __init__(self, plant: Plant, joint_names: tuple[str, ...],
+                 command_timeout_s: float) -> None:
         self.plant = plant
         self.sensors = SensorModel(plant)
         self.names = tuple(joint_names)
@@ -275,7 +278,8 @@ class ValveSim(Node):
         )
 
     # -- construction hook (tests subclass it to build deliberately broken drivers) -----
-    def make_driver(self, plant: Plant, joint_names: tuple[str, ...], timeout_s: float) -> SimDriver:
+    def make_driver(self, plant: Plant, joint_names: tuple[str, ...],
+                    timeout_s: float) -> SimDriver:
         return SimDriver(plant, joint_names, timeout_s)
 
     # -- helpers -------------------------------------------------------------------------
@@ -457,12 +461,15 @@ class ValveSim(Node):
                 msgs.append("no command yet: spool neutral")
             elif not d.command_fresh(now):
                 level = WARN
-                msgs.append(f"command timeout ({age:.3f} s > {p.command_timeout_s:g} s): spool neutral")
-        totals = {**self.counters, "rejected": d.counters["rejected"], "saturated": d.counters["saturated"]}
+                msgs.append(f"command timeout ({age:.3f} s > {p.command_timeout_s:g} s): "
+                            "spool neutral")
+        totals = {**self.counters, "rejected": d.counters["rejected"],
+                  "saturated": d.counters["saturated"]}
         for key in ("late_ticks", "skipped_steps", "lockstep_timeouts", "rejected"):
             if totals[key] > self._diag_prev.get(key, 0):
                 level = WARN
-                msgs.append(f"{key.replace('_', ' ')}: +{totals[key] - self._diag_prev.get(key, 0)}")
+                new = totals[key] - self._diag_prev.get(key, 0)
+                msgs.append(f"{key.replace('_', ' ')}: +{new}")
         self._diag_prev = totals
         values = {
             "time_mode": p.time_mode,
@@ -484,7 +491,10 @@ class ValveSim(Node):
         }
         status = diagnostic_status("valve_sim: driver", level, "; ".join(msgs) or "ok", values,
                                    hardware_id="valve_sim")
-        stamp = ns_to_time(self.t_ns) if self.lockstep and self.t_ns else self.get_clock().now().to_msg()
+        if self.lockstep and self.t_ns:
+            stamp = ns_to_time(self.t_ns)
+        else:
+            stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(diagnostic_array(stamp, [status]))
 
     # -- shutdown ------------------------------------------------------------------------
