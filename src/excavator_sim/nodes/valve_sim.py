@@ -60,6 +60,8 @@ from excavator_sim.core.sensors import SensorModel
 __all__ = ["CommandInvalid", "SimDriver", "ValveSim", "ValveSimParams", "main"]
 
 TIME_MODES = ("realtime", "lockstep")
+#: realtime thread: wake this long after a grid point (covers the sleep's wake-up latency)
+_WAKE_LEAD_NS = 100_000
 
 
 @dataclass(frozen=True)
@@ -349,20 +351,21 @@ class ValveSim(Node):
 
     # -- realtime ------------------------------------------------------------------------
     def _realtime_loop(self) -> None:
-        """Tick at ``sensor_rate_hz`` on absolute (monotonic) deadlines until stopped."""
-        period = self.dt
-        wake = time.monotonic()
+        """Tick just after each integration grid point (system clock) until stopped.
+
+        Waking ``_WAKE_LEAD_NS`` after the grid point ``t + dt`` makes each tick integrate one
+        step and publish the reading at most ~0.1 ms (+ wake-up jitter) after its stamp; a late
+        wake integrates several (bounded) steps.
+        """
+        clock = self.get_clock()
         try:
             while not self._stop_loop.is_set():
-                wake += period
-                delay = wake - time.monotonic()
-                if delay > 0:
-                    if self._stop_loop.wait(delay):
-                        break
-                elif delay < -period * self.params.max_catchup_steps:
-                    wake = time.monotonic()  # a long stall: re-phase instead of bursting
                 with self._lock:
                     self._on_realtime_tick()
+                    t_next = (self.t_ns or 0) + self.dt_ns + _WAKE_LEAD_NS
+                delay = (t_next - clock.now().nanoseconds) * 1e-9
+                if delay > 0 and self._stop_loop.wait(min(delay, 0.1)):
+                    break
         except Exception as exc:  # noqa: BLE001 - e.g. the context went away at shutdown
             if not self._stop_loop.is_set():
                 self.get_logger().error(f"realtime loop stopped: {exc!r}")
@@ -370,7 +373,8 @@ class ValveSim(Node):
     def _on_realtime_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
         if self.t_ns is None:
-            # half a step behind now: one step per tick while the tick jitter is < dt / 2
+            # half a step behind now: with the rclpy timer (fixed phase) one step per tick
+            # while its jitter is < dt / 2; the thread re-phases to just after the grid
             self.t_ns = now_ns - self.dt_ns // 2
             self._publish_reading()
             return
