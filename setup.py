@@ -35,6 +35,7 @@ CONSOLE_SCRIPTS = [
     "excavator_main_job = excavator_control.tools.main_job:main",
     "excavator_conformance = excavator_control.tools.conformance:main",
     "excavator_bag_repair = excavator_control.tools.bag_repair:main",
+    "excavator_goal = excavator_control.tools.goal:main",
 ]
 
 setup(

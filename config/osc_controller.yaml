@@ -1,0 +1,79 @@
+# osc_controller parameters:
+#   osc_controller --ros-args --params-file config/osc_controller.yaml [-p lockstep:=true -p use_sim_time:=true]
+# Keys = fields of excavator_control.nodes.osc_controller.OscControllerParams (tests check that
+# they match). Task axes are (x, y, theta) of the bucket tip; docs/controller.md has the details.
+/**:
+  ros__parameters:
+    # --- loop -------------------------------------------------------------------------------
+    # Control rate, Hz. realtime: a steady-clock timer; lockstep: steps per second of sim time
+    # (the sensors run at 500 Hz, so at 200 Hz every 2nd or 3rd joint state is stepped on and
+    # every one is answered). The loop holds 500 Hz on this machine (bench/bench_graph.py).
+    rate_hz: 200.0
+    # Lockstep with valve_sim (time_mode: lockstep) and hardware_interface (lockstep: true);
+    # run with use_sim_time: true. Every /joint_states message is answered: deterministic runs.
+    lockstep: false
+
+    # --- live task-space PD (eqs. 3-4: kp = (2 pi f_n)^2, kd = 2 zeta 2 pi f_n per axis) -------
+    # Per axis x, y, theta. Hz. 3 Hz is the paper's real controller; the whole-arm resonance
+    # near 3 Hz caps it (feedback alone goes unstable between 8 and 12 Hz on this plant).
+    # These two may be changed while running (ros2 param set); the rest needs a restart.
+    natural_frequency_hz: [3.0, 3.0, 3.0]
+    # Per axis x, y, theta; dimensionless.
+    damping_ratio: [0.7, 0.7, 0.7]
+    # Mode "none" is the paper's pure PD (no model terms); true adds gravity g(q) to it.
+    # Idle hold always has gravity compensation.
+    gravity_compensation: false
+
+    # --- model, trajectories, tables ------------------------------------------------------------
+    # The controller's simple model (online compensation, table matching). Relative to the
+    # package's config directory.
+    model_file: model.yaml
+    # Named trajectories (<name>.yaml). "" = the package's config/trajectories; relative paths
+    # are taken from the working directory.
+    trajectory_dir: ""
+    # Feedforward table library (*.fftable.npz, written by compensation_cacher). Relative to the
+    # working directory; absolute allowed.
+    table_dir: tables
+
+    # --- which cache to look up (mode "cached") ------------------------------------------------
+    # The simulated controller the cacher ran. Together with the model they give the
+    # controller hash a table must carry: change them to select another cache (e.g. the 12 Hz
+    # stiff-model cache of Fig. 11: cache_natural_frequency_hz: 12.0, cache_compliant: false).
+    # Simulated PD natural frequency (all axes), Hz.
+    cache_natural_frequency_hz: 3.0
+    # Simulated PD damping ratio (all axes).
+    cache_damping_ratio: 0.7
+    # Simulated control rate = table rate, Hz (must be >= rate_hz).
+    cache_rate_hz: 500.0
+    # Simulated time after the trajectory's end, s.
+    cache_settle_s: 1.0
+    # Model integration step, s.
+    cache_step_s: 5.0e-4
+    # Model simulated with its compliance springs (false = the stiff model).
+    cache_compliant: true
+
+    # --- goals ------------------------------------------------------------------------------------
+    # After the trajectory's end, keep tracking its final pose this long before the goal
+    # succeeds (the result's final_error is taken then), s.
+    settle_s: 1.0
+    # IK branch for feasibility checks: down (normal excavator configuration) or up.
+    elbow: down
+    # Trajectories are checked against machine.yaml joint_velocity_limit_rad_s x this, (0, 1].
+    joint_speed_margin: 1.0
+    # A goal's first pose must be within this of the measured tip (no implicit approach move):
+    # m and deg.
+    start_tolerance_m: 0.05
+    start_tolerance_deg: 5.0
+
+    # --- safety and monitoring -------------------------------------------------------------------
+    # realtime: no new /joint_states for this long (wall clock) -> stop commanding (the
+    # hardware_interface watchdog then goes neutral and latches) and abort the goal. s.
+    joint_state_timeout_s: 0.1
+    # /osc/status rate (wall clock), Hz.
+    status_rate_hz: 10.0
+    # Action feedback rate (wall clock), Hz.
+    feedback_rate_hz: 10.0
+    # /diagnostics rate (wall clock), Hz.
+    diagnostics_rate_hz: 2.0
+    # Window of the period-deviation / compute-time statistics (p50/p99/max), s of cycles.
+    stats_window_s: 5.0

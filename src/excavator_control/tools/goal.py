@@ -1,0 +1,303 @@
+"""excavator_goal: send a FollowTrajectory goal to osc_controller and report how it went.
+
+    excavator_goal excavation --mode cached [--table PATH] [--timeout 60] [--json]
+    excavator_goal --waypoints '0,1.90,-0.40,-120; 2,1.95,-0.40,-120' --mode online
+
+Prints feedback lines while the goal runs (progress, time, tip error) and the result (RMS / max
+tip error, per axis, final error, duration). osc_controller accepts every goal and aborts
+invalid ones at once with ``result.message = "rejected: <reason>"`` (docs/controller.md); this
+tool prints that reason.
+
+Exit status: 0 the goal succeeded; 1 rejected, aborted or canceled by the controller (the
+reason is printed); 2 usage error (bad arguments or waypoints); 3 no action server, or
+``--timeout`` expired (the goal is then canceled); 130 interrupted by Ctrl-C (the goal is
+canceled first).
+
+With ``--json`` every feedback line is a JSON object ``{"feedback": {...}}`` and the last line
+is ``{"status": "succeeded"|"aborted"|"canceled"|"rejected"|"timeout", "result": {...}}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from typing import Any
+
+__all__ = ["main", "parse_args", "parse_waypoints"]
+
+ACTION = "/osc/follow_trajectory"
+MODES = ("none", "online", "cached")
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_TIMEOUT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class UsageError(ValueError):
+    """Bad command-line input; ``str()`` says what."""
+
+
+def parse_waypoints(text: str) -> list[tuple[float, float, float, float]]:
+    """``'t,x,y,theta_deg; ...'`` -> ``[(t_s, x_m, y_m, theta_rad), ...]``.
+
+    Raises:
+        UsageError: naming the waypoint (1-based) and what is wrong.
+    """
+    out = []
+    items = [s for s in (p.strip() for p in text.split(";")) if s]
+    if not items:
+        raise UsageError("--waypoints: no waypoints given (format 't,x,y,theta_deg;...')")
+    for i, item in enumerate(items, 1):
+        fields = [f.strip() for f in item.split(",")]
+        if len(fields) != 4:
+            raise UsageError(
+                f"--waypoints: waypoint {i} '{item}': expected 4 values t,x,y,theta_deg, "
+                f"got {len(fields)}"
+            )
+        try:
+            t, x, y, th = (float(f) for f in fields)
+        except ValueError:
+            raise UsageError(f"--waypoints: waypoint {i} '{item}': not a number") from None
+        if not all(math.isfinite(v) for v in (t, x, y, th)):
+            raise UsageError(f"--waypoints: waypoint {i} '{item}': values must be finite")
+        out.append((t, x, y, math.radians(th)))
+    return out
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(
+        prog="excavator_goal",
+        description="Send a FollowTrajectory goal to osc_controller; print feedback and result.",
+        epilog="Exit status: 0 succeeded, 1 rejected/aborted/canceled, 2 usage, 3 no server or "
+        "timeout, 130 Ctrl-C.",
+    )
+    ap.add_argument(
+        "trajectory",
+        nargs="?",
+        default="",
+        help="name of a trajectory in the controller's trajectory_dir (e.g. excavation)",
+    )
+    ap.add_argument(
+        "--mode",
+        required=True,
+        choices=MODES,
+        help="compensation: none (feedback only), online (model, eq. 2), cached (table)",
+    )
+    ap.add_argument("--table", default="", help="explicit feedforward table file (mode cached)")
+    ap.add_argument(
+        "--waypoints",
+        default="",
+        help="inline trajectory 't,x,y,theta_deg;...' (s, m, m, deg) instead of a name",
+    )
+    ap.add_argument(
+        "--timeout",
+        type=float,
+        default=0.0,
+        help="give up (and cancel the goal) after this many seconds; 0 = wait forever",
+    )
+    ap.add_argument(
+        "--server-timeout",
+        type=float,
+        default=10.0,
+        help="wait this long for the action server, s (default 10)",
+    )
+    ap.add_argument("--json", action="store_true", help="JSON lines instead of text")
+    ap.add_argument("--quiet", action="store_true", help="no feedback lines")
+    ns = ap.parse_args(argv)
+    if bool(ns.trajectory) == bool(ns.waypoints):
+        ap.error("give a trajectory name or --waypoints (exactly one)")
+    if ns.timeout < 0 or ns.server_timeout <= 0:
+        ap.error("--timeout must be >= 0 and --server-timeout > 0")
+    try:
+        ns.waypoint_list = parse_waypoints(ns.waypoints) if ns.waypoints else []
+    except UsageError as exc:
+        ap.error(str(exc))
+    return ns
+
+
+def _result_dict(res: Any) -> dict[str, Any]:
+    return {
+        "success": bool(res.success),
+        "message": res.message,
+        "rms_tip_error_m": res.rms_tip_error_m,
+        "max_tip_error_m": res.max_tip_error_m,
+        "rms_error": [float(v) for v in res.rms_error],
+        "max_abs_error": [float(v) for v in res.max_abs_error],
+        "final_error": [float(v) for v in res.final_error],
+        "duration_s": res.duration_s,
+    }
+
+
+def _axes(e: Any, scale_mm: bool = True) -> str:
+    return (
+        f"x {e[0] * 1e3:+.1f} mm, y {e[1] * 1e3:+.1f} mm, theta {math.degrees(e[2]):+.2f} deg"
+        if scale_mm
+        else str(list(e))
+    )
+
+
+def _print_feedback(fb: Any, as_json: bool) -> None:
+    if as_json:
+        print(
+            json.dumps(
+                {
+                    "feedback": {
+                        "progress": fb.progress,
+                        "time_from_start_s": fb.time_from_start_s,
+                        "error": [float(v) for v in fb.error],
+                        "tip_error_m": fb.tip_error_m,
+                    }
+                }
+            ),
+            flush=True,
+        )
+    else:
+        print(
+            f"feedback: {fb.progress * 100:5.1f} %  t {fb.time_from_start_s:6.2f} s  tip error "
+            f"{fb.tip_error_m * 1e3:6.1f} mm  ({_axes(fb.error)})",
+            flush=True,
+        )
+
+
+def _print_result(status: str, res: Any, as_json: bool) -> None:
+    if as_json:
+        print(
+            json.dumps(
+                {"status": status, "result": _result_dict(res) if res is not None else None}
+            ),
+            flush=True,
+        )
+        return
+    if res is None:
+        print(f"result: {status.upper()}", flush=True)
+        return
+    print(f"result: {status.upper()}: {res.message}", flush=True)
+    if res.message.startswith("rejected:"):
+        return
+    print(
+        f"  tip error RMS {res.rms_tip_error_m * 1e3:.1f} mm, "
+        f"max {res.max_tip_error_m * 1e3:.1f} mm, "
+        f"final {math.hypot(res.final_error[0], res.final_error[1]) * 1e3:.1f} mm\n"
+        f"  RMS   {_axes(res.rms_error)}\n  max   {_axes(res.max_abs_error)}\n"
+        f"  final {_axes(res.final_error)}\n  duration {res.duration_s:.2f} s",
+        flush=True,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console script ``excavator_goal``."""
+    ns = parse_args(sys.argv[1:] if argv is None else argv)
+    import rclpy
+    from action_msgs.msg import GoalStatus
+    from rclpy.action import ActionClient
+
+    from excavator_msgs.action import FollowTrajectory
+    from excavator_msgs.msg import TaskSpaceWaypoint
+
+    kwargs: dict[str, Any] = {}
+    try:
+        from rclpy.signals import SignalHandlerOptions
+
+        kwargs["signal_handler_options"] = SignalHandlerOptions.NO  # Ctrl-C -> KeyboardInterrupt
+    except ImportError:  # pragma: no cover
+        pass
+    rclpy.init(args=None, **kwargs)
+    node = rclpy.create_node(f"excavator_goal_{os.getpid()}", start_parameter_services=False)
+    client = ActionClient(node, FollowTrajectory, ACTION)
+    goal_handle = None
+
+    def spin_until(cond, timeout: float | None) -> bool:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not cond():
+            if deadline is not None and time.monotonic() >= deadline:
+                return bool(cond())
+            rclpy.spin_once(node, timeout_sec=0.05)
+        return True
+
+    def cancel_and_report(status: str, code: int) -> int:
+        if goal_handle is not None:
+            fut = goal_handle.cancel_goal_async()
+            spin_until(fut.done, 5.0)
+            res_fut = goal_handle.get_result_async()
+            spin_until(res_fut.done, 5.0)
+            res = res_fut.result().result if res_fut.done() else None
+            _print_result(status, res, ns.json)
+        else:
+            _print_result(status, None, ns.json)
+        return code
+
+    try:
+        if not client.wait_for_server(timeout_sec=ns.server_timeout):
+            print(
+                f"excavator_goal: no action server {ACTION} after {ns.server_timeout:g} s "
+                "(is osc_controller running, on this ROS_DOMAIN_ID?)",
+                file=sys.stderr,
+            )
+            return EXIT_TIMEOUT
+        goal = FollowTrajectory.Goal()
+        goal.trajectory_name = ns.trajectory
+        goal.waypoints = [
+            TaskSpaceWaypoint(time_from_start_s=t, x_m=x, y_m=y, theta_rad=th)
+            for t, x, y, th in ns.waypoint_list
+        ]
+        goal.compensation_mode = ns.mode
+        goal.table_path = os.path.abspath(ns.table) if ns.table else ""
+        t0 = time.monotonic()
+        send = client.send_goal_async(
+            goal,
+            feedback_callback=None
+            if ns.quiet
+            else (lambda m: _print_feedback(m.feedback, ns.json)),
+        )
+        if not spin_until(send.done, ns.server_timeout):
+            print("excavator_goal: no answer to the goal request", file=sys.stderr)
+            return EXIT_TIMEOUT
+        goal_handle = send.result()
+        if not goal_handle.accepted:
+            _print_result("rejected", None, ns.json)
+            print(
+                "excavator_goal: goal rejected by the controller (see its log / /osc/status)",
+                file=sys.stderr,
+            )
+            return EXIT_FAILED
+        res_fut = goal_handle.get_result_async()
+        left = None if ns.timeout == 0 else max(0.0, ns.timeout - (time.monotonic() - t0))
+        if not spin_until(res_fut.done, left):
+            print(
+                f"excavator_goal: no result within --timeout {ns.timeout:g} s: canceling",
+                file=sys.stderr,
+            )
+            return cancel_and_report("timeout", EXIT_TIMEOUT)
+        wrapped = res_fut.result()
+        res = wrapped.result
+        status = {
+            GoalStatus.STATUS_SUCCEEDED: "succeeded",
+            GoalStatus.STATUS_CANCELED: "canceled",
+            GoalStatus.STATUS_ABORTED: "aborted",
+        }.get(wrapped.status, f"status {wrapped.status}")
+        if status == "aborted" and res.message.startswith("rejected:"):
+            status = "rejected"
+        _print_result(status, res, ns.json)
+        if status != "succeeded":
+            why = res.message.removeprefix("rejected: ") if status == "rejected" else res.message
+            print(f"excavator_goal: goal {status}: {why}", file=sys.stderr)
+            return EXIT_FAILED
+        return EXIT_OK
+    except KeyboardInterrupt:
+        print("excavator_goal: interrupted: canceling the goal", file=sys.stderr)
+        try:
+            return cancel_and_report("canceled", EXIT_INTERRUPTED)
+        except KeyboardInterrupt:
+            return EXIT_INTERRUPTED
+    finally:
+        try:
+            client.destroy()
+            node.destroy_node()
+        except Exception:  # noqa: BLE001
+            pass
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
