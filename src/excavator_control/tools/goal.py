@@ -38,6 +38,10 @@ class UsageError(ValueError):
     """Bad command-line input; ``str()`` says what."""
 
 
+#: The controller's rejection while it has no joint state yet (transient: retried).
+NOT_READY = "no joint state received yet"
+
+
 def parse_waypoints(text: str) -> list[tuple[float, float, float, float]]:
     """``'t,x,y,theta_deg; ...'`` -> ``[(t_s, x_m, y_m, theta_rad), ...]``.
 
@@ -243,32 +247,42 @@ def main(argv: list[str] | None = None) -> int:
         ]
         goal.compensation_mode = ns.mode
         goal.table_path = os.path.abspath(ns.table) if ns.table else ""
-        t0 = time.monotonic()
-        send = client.send_goal_async(
-            goal,
-            feedback_callback=None
-            if ns.quiet
-            else (lambda m: _print_feedback(m.feedback, ns.json)),
-        )
-        if not spin_until(send.done, ns.server_timeout):
-            print("excavator_goal: no answer to the goal request", file=sys.stderr)
-            return EXIT_TIMEOUT
-        goal_handle = send.result()
-        if not goal_handle.accepted:
-            _print_result("rejected", None, ns.json)
-            print(
-                "excavator_goal: goal rejected by the controller (see its log / /osc/status)",
-                file=sys.stderr,
+        # A controller that has just started may not have its first joint state yet: that
+        # rejection is transient, so retry it until --server-timeout (any other is final).
+        ready_deadline = time.monotonic() + ns.server_timeout
+        while True:
+            t0 = time.monotonic()
+            send = client.send_goal_async(
+                goal,
+                feedback_callback=None
+                if ns.quiet
+                else (lambda m: _print_feedback(m.feedback, ns.json)),
             )
-            return EXIT_FAILED
-        res_fut = goal_handle.get_result_async()
-        left = None if ns.timeout == 0 else max(0.0, ns.timeout - (time.monotonic() - t0))
-        if not spin_until(res_fut.done, left):
-            print(
-                f"excavator_goal: no result within --timeout {ns.timeout:g} s: canceling",
-                file=sys.stderr,
-            )
-            return cancel_and_report("timeout", EXIT_TIMEOUT)
+            if not spin_until(send.done, ns.server_timeout):
+                print("excavator_goal: no answer to the goal request", file=sys.stderr)
+                return EXIT_TIMEOUT
+            goal_handle = send.result()
+            if not goal_handle.accepted:
+                _print_result("rejected", None, ns.json)
+                print(
+                    "excavator_goal: goal rejected by the controller (see its log / /osc/status)",
+                    file=sys.stderr,
+                )
+                return EXIT_FAILED
+            res_fut = goal_handle.get_result_async()
+            left = None if ns.timeout == 0 else max(0.0, ns.timeout - (time.monotonic() - t0))
+            if not spin_until(res_fut.done, left):
+                print(
+                    f"excavator_goal: no result within --timeout {ns.timeout:g} s: canceling",
+                    file=sys.stderr,
+                )
+                return cancel_and_report("timeout", EXIT_TIMEOUT)
+            msg = res_fut.result().result.message
+            if NOT_READY in msg and time.monotonic() < ready_deadline:
+                goal_handle = None
+                spin_until(lambda: False, 0.2)
+                continue
+            break
         wrapped = res_fut.result()
         res = wrapped.result
         status = {

@@ -93,10 +93,12 @@ def run_session(trajectory: str, mode: str, session: str, lockstep: bool, table_
         result = None
         for line in reversed(r.stdout.strip().splitlines()):
             try:
-                result = json.loads(line)
-                break
+                last = json.loads(line)
             except json.JSONDecodeError:
                 continue
+            if last.get("status") == "succeeded" and last.get("result"):
+                result = last["result"]
+            break
         if launch.poll() is not None:
             raise RuntimeError(f"the graph stopped during the goal (exit {launch.returncode}); see {launch_log.name}")
         if r.returncode != 0 or result is None:
