@@ -1,0 +1,600 @@
+"""Recorded sessions -> metrics. ROS-free (bags decoded with ``rosbags`` from the definitions
+embedded in the bag itself).
+
+What a session is made of (the topics the recorder writes, docs/bags.md):
+
+- ``/osc/tracking`` (``excavator_msgs/TaskSpaceTracking``, every control cycle): reference and
+  measured tip pose, the error, the torque parts. A **goal** is a contiguous stretch of samples
+  with ``mode != "hold"``; a new goal starts where ``time_from_start_s`` resets (goes back) or
+  the mode changes.
+- ``/joint_torque_command`` / ``/osc/tracking`` header stamps: the controller's cycle times, for
+  period statistics (deviation from the nominal period ``1 / rate_hz`` of ``/osc/status``).
+- ``/osc/status`` (``ControllerStatus``): configured rate, cycles, overruns, the controller's own
+  period-deviation figures.
+- ``/diagnostics``: level changes of every status (``hardware_interface: watchdog`` ERROR is the
+  latched watchdog fault, ``hardware_interface: sensors`` ERROR a sensor timeout, ...).
+- ``/sim/true_state`` (simulator only): the true tip pose, for the true tracking error.
+
+Times in results are seconds from the first ``/osc/tracking`` header stamp (``t_s``) unless
+named otherwise; tip errors are ``desired - actual`` as the controller measured them (from the
+quantised encoders), in m and rad.
+
+Main entry points: :func:`load_topics` (decode topics of a bag), :func:`analyze_bag`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .bagfile import BagError, BagReader, DefinitionSource, MessageDefinitionError
+
+__all__ = [
+    "AnalysisError",
+    "BagAnalysis",
+    "BagTopics",
+    "Goal",
+    "JOINT_STATES",
+    "JointStates",
+    "TORQUE_CMD",
+    "TRACKING",
+    "Tracking",
+    "analyze_bag",
+    "diagnostics_events",
+    "goal_metrics",
+    "load_topics",
+    "period_stats",
+    "read_joint_states",
+    "read_tracking",
+    "split_goals",
+    "stamp_ns",
+]
+
+TRACKING = "/osc/tracking"
+TORQUE_CMD = "/joint_torque_command"
+STATUS = "/osc/status"
+DIAGNOSTICS = "/diagnostics"
+TRUE_STATE = "/sim/true_state"
+JOINT_STATES = "/joint_states"
+
+LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+class AnalysisError(ValueError):
+    """A bag cannot be analysed: missing, not a bag, or lacking a topic. The message names the
+    file and, where it applies, the topic."""
+
+
+# --------------------------------------------------------------------------------------------
+# Decoding
+# --------------------------------------------------------------------------------------------
+
+
+def stamp_ns(stamp: Any) -> int:
+    """``builtin_interfaces/Time`` -> integer ns."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+@dataclass
+class BagTopics:
+    """Decoded messages of some topics of one bag.
+
+    Attributes:
+        path: the bag as given.
+        topics: every topic of the bag -> its type.
+        messages: requested topic -> list of ``(log_time_ns, message)`` in bag order.
+        custom_data: ``metadata.yaml`` ``custom_data`` (e.g. what an offline bag decimated).
+    """
+
+    path: str
+    topics: dict[str, str]
+    messages: dict[str, list[tuple[int, Any]]]
+    custom_data: dict[str, str] = field(default_factory=dict)
+
+    def get(self, topic: str) -> list[tuple[int, Any]]:
+        return self.messages.get(topic, [])
+
+    def decimation(self, topic: str) -> int:
+        """N if the bag's ``custom_data`` says the topic kept every N-th message, else 1."""
+        spec = self.custom_data.get("excavator_osc.decimate", "")
+        for item in spec.split(","):
+            t, _, n = item.rpartition("=")
+            if t == topic:
+                try:
+                    return max(1, int(n))
+                except ValueError:
+                    return 1
+        return 1
+
+
+def load_topics(
+    path: str | Path,
+    topics: Iterable[str],
+    *,
+    required: Iterable[str] = (),
+) -> BagTopics:
+    """Decode ``topics`` of the bag at ``path`` (directory or ``.mcap`` file).
+
+    Raises:
+        AnalysisError: no such path, not a bag / not MCAP, a ``required`` topic missing or
+            empty, a definition that cannot be parsed. The message names the file and topic.
+    """
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    p = Path(path)
+    if not p.exists():
+        raise AnalysisError(f"{p}: no such bag directory or file")
+    want = list(dict.fromkeys(list(topics) + list(required)))
+    try:
+        reader = BagReader(p)
+    except BagError as exc:
+        raise AnalysisError(f"{p}: not a rosbag2 MCAP bag ({exc})") from exc
+    except OSError as exc:
+        raise AnalysisError(f"{p}: cannot read ({exc})") from exc
+    all_topics = {name: info.type for name, info in reader.topics.items()}
+    for t in required:
+        if t not in all_topics:
+            have = ", ".join(sorted(all_topics)) or "none"
+            raise AnalysisError(f"{p}: no {t} topic in this bag (topics: {have})")
+    store = get_typestore(Stores.EMPTY)
+    defs: DefinitionSource | None = None
+    registered: set[str] = set()
+    for t in want:
+        info = reader.topics.get(t)
+        if info is None or info.type in registered:
+            continue
+        text = info.msgdef
+        if not text:
+            defs = defs or DefinitionSource()
+            try:
+                text = defs.full_text(info.type)
+            except MessageDefinitionError as exc:
+                raise AnalysisError(
+                    f"{p}: topic {t}: no message definition in the bag and none installed ({exc})"
+                ) from exc
+        try:
+            store.register(get_types_from_msg(text, info.type))
+        except Exception as exc:  # noqa: BLE001 - rosbags raises various parse errors
+            raise AnalysisError(
+                f"{p}: topic {t}: cannot parse the definition of {info.type}: {exc}"
+            ) from exc
+        registered.add(info.type)
+    out: dict[str, list[tuple[int, Any]]] = {t: [] for t in want if t in all_topics}
+    try:
+        for m in reader.messages(topics=list(out)):
+            out[m.topic].append(
+                (m.timestamp_ns, store.deserialize_cdr(m.data, all_topics[m.topic]))
+            )
+    except BagError as exc:
+        raise AnalysisError(f"{p}: not a readable MCAP bag ({exc})") from exc
+    except Exception as exc:  # noqa: BLE001 - a CDR payload that does not match its type
+        raise AnalysisError(f"{p}: cannot decode messages ({type(exc).__name__}: {exc})") from exc
+    for t in required:
+        if not out.get(t):
+            raise AnalysisError(f"{p}: topic {t} has no messages")
+    custom = {str(k): str(v) for k, v in (reader.metadata.get("custom_data") or {}).items()}
+    return BagTopics(str(path), all_topics, out, custom)
+
+
+# --------------------------------------------------------------------------------------------
+# Tracking and goals
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Tracking:
+    """``/osc/tracking`` as arrays (N samples, sorted by header stamp).
+
+    Attributes:
+        stamp_ns: header stamps, int ns, (N,).
+        t_s: seconds from the first stamp, (N,).
+        mode: control mode per sample, list of N str.
+        time_from_start_s: (N,).
+        desired, actual, error: task-space poses (x m, y m, theta rad), (N, 3).
+        effort_ff, effort_fb, effort_total: joint torques N m, (N, J).
+        joint_names: J names.
+    """
+
+    stamp_ns: np.ndarray
+    t_s: np.ndarray
+    mode: list[str]
+    time_from_start_s: np.ndarray
+    desired: np.ndarray
+    actual: np.ndarray
+    error: np.ndarray
+    effort_ff: np.ndarray
+    effort_fb: np.ndarray
+    effort_total: np.ndarray
+    joint_names: list[str]
+
+    @property
+    def t0_ns(self) -> int:
+        return int(self.stamp_ns[0])
+
+    def __len__(self) -> int:
+        return len(self.mode)
+
+
+def _rows(msgs: Sequence[Any], field_name: str, width: int | None = None) -> np.ndarray:
+    rows = [np.asarray(getattr(m, field_name), dtype=float) for m in msgs]
+    if width is None:
+        width = max((r.size for r in rows), default=0)
+    out = np.full((len(rows), width), np.nan)
+    for i, r in enumerate(rows):
+        n = min(r.size, width)
+        out[i, :n] = r[:n]
+    return out
+
+
+def read_tracking(bt: BagTopics) -> Tracking:
+    """``/osc/tracking`` of a decoded bag (must be among its topics)."""
+    items = bt.get(TRACKING)
+    if not items:
+        raise AnalysisError(f"{bt.path}: topic {TRACKING} has no messages")
+    msgs = [m for _, m in items]
+    st = np.array([stamp_ns(m.header.stamp) for m in msgs], dtype=np.int64)
+    order = np.argsort(st, kind="stable")
+    msgs = [msgs[i] for i in order]
+    st = st[order]
+    names = list(msgs[-1].joint_names) or ["boom", "arm", "bucket"]
+    J = len(names)
+    return Tracking(
+        stamp_ns=st,
+        t_s=(st - st[0]) * 1e-9,
+        mode=[str(m.mode) for m in msgs],
+        time_from_start_s=np.array([float(m.time_from_start_s) for m in msgs]),
+        desired=_rows(msgs, "desired_pose", 3),
+        actual=_rows(msgs, "actual_pose", 3),
+        error=_rows(msgs, "error", 3),
+        effort_ff=_rows(msgs, "effort_feedforward", J),
+        effort_fb=_rows(msgs, "effort_feedback", J),
+        effort_total=_rows(msgs, "effort_total", J),
+        joint_names=names,
+    )
+
+
+@dataclass(frozen=True)
+class Goal:
+    """One goal: samples ``[start, stop)`` of the tracking arrays; ``ended_by`` is ``hold``
+    (the controller went back to hold: finished or canceled), ``reset`` (a new goal started
+    directly), ``mode change`` or ``end of bag`` (cut off: the metrics cover a part only)."""
+
+    index: int
+    start: int
+    stop: int
+    mode: str
+    ended_by: str
+
+
+def split_goals(tr: Tracking) -> list[Goal]:
+    """Contiguous stretches with ``mode != "hold"``, split where ``time_from_start_s`` goes back
+    or the mode changes."""
+    goals: list[Goal] = []
+    start: int | None = None
+    for i in range(len(tr) + 1):
+        end_here = i == len(tr)
+        if not end_here:
+            active = tr.mode[i] != "hold"
+            new = (
+                start is not None
+                and active
+                and (
+                    tr.mode[i] != tr.mode[start]
+                    or tr.time_from_start_s[i] < tr.time_from_start_s[i - 1] - 1e-9
+                )
+            )
+        if start is not None and (end_here or not active or new):
+            if end_here:
+                why = "end of bag"
+            elif not active:
+                why = "hold"
+            elif tr.mode[i] != tr.mode[start]:
+                why = "mode change"
+            else:
+                why = "reset"
+            goals.append(Goal(len(goals), start, i, tr.mode[start], why))
+            start = None
+        if not end_here and active and start is None:
+            start = i
+    return goals
+
+
+def _rms(a: np.ndarray, axis: int = 0) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(a), axis=axis))
+
+
+def goal_metrics(
+    tr: Tracking, g: Goal, true_state: Sequence[tuple[int, Any]] = ()
+) -> dict[str, Any]:
+    """Metrics of one goal (JSON-able). Tip error = norm of the (x, y) error, m; per axis x, y
+    (m) and theta (rad); torques RMS per joint, N m. With ``true_state`` (the simulator's
+    ``/sim/true_state`` messages) also the error against the TRUE tip pose, with the reference
+    interpolated at the truth's stamps."""
+    sl = slice(g.start, g.stop)
+    e = tr.error[sl]
+    n = np.hypot(e[:, 0], e[:, 1])
+    tfs = tr.time_from_start_s[sl]
+    out: dict[str, Any] = {
+        "index": g.index,
+        "mode": g.mode,
+        "ended_by": g.ended_by,
+        "complete": g.ended_by != "end of bag",
+        "samples": int(g.stop - g.start),
+        "start_s": float(tr.t_s[g.start]),
+        "end_s": float(tr.t_s[g.stop - 1]),
+        "duration_s": float(tfs[-1] - tfs[0]) if len(tfs) else 0.0,
+        "time_from_start_first_s": float(tfs[0]),
+        "rms_tip_error_m": float(math.sqrt(np.mean(n**2))),
+        "max_tip_error_m": float(n.max()),
+        "rms_error": [float(v) for v in _rms(e)],
+        "max_abs_error": [float(v) for v in np.abs(e).max(axis=0)],
+        "final_error": [float(v) for v in e[-1]],
+        "rms_effort_feedforward_nm": [float(v) for v in _rms(tr.effort_ff[sl])],
+        "rms_effort_feedback_nm": [float(v) for v in _rms(tr.effort_fb[sl])],
+        "max_abs_effort_total_nm": [float(v) for v in np.abs(tr.effort_total[sl]).max(axis=0)],
+    }
+    if true_state:
+        a, b = int(tr.stamp_ns[g.start]), int(tr.stamp_ns[g.stop - 1])
+        ts = [(stamp_ns(m.header.stamp), m) for _, m in true_state]
+        ts = [(s, m) for s, m in ts if a <= s <= b]
+        if len(ts) >= 2:
+            s_arr = np.array([s for s, _ in ts], dtype=np.int64)
+            tip = np.array([np.asarray(m.tip_pose, dtype=float) for _, m in ts])
+            xs = (tr.stamp_ns[sl] - a) * 1e-9
+            xq = (s_arr - a) * 1e-9
+            des = np.column_stack([np.interp(xq, xs, tr.desired[sl, k]) for k in range(3)])
+            et = des - tip
+            et[:, 2] = (et[:, 2] + math.pi) % (2 * math.pi) - math.pi
+            nt = np.hypot(et[:, 0], et[:, 1])
+            out["true_tip"] = {
+                "samples": len(ts),
+                "rms_tip_error_m": float(math.sqrt(np.mean(nt**2))),
+                "max_tip_error_m": float(nt.max()),
+                "rms_error": [float(v) for v in _rms(et)],
+            }
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Controller timing and status
+# --------------------------------------------------------------------------------------------
+
+
+def period_stats(stamps_ns: np.ndarray, nominal_s: float | None) -> dict[str, Any]:
+    """Deviation of consecutive stamp differences from the nominal period.
+
+    Returns ``nominal_s`` (given, or the median period if None), ``samples``, ``mean_period_s``,
+    ``dev_p50_s``, ``dev_p99_s``, ``dev_max_s`` (|dt - nominal|), ``late`` (dt > 1.5 nominal:
+    at least one cycle missed or badly late), ``non_increasing`` (dt <= 0).
+    """
+    st = np.asarray(stamps_ns, dtype=np.int64)
+    if st.size < 3:
+        return {"samples": int(max(st.size - 1, 0)), "nominal_s": nominal_s}
+    d = np.diff(st) * 1e-9
+    nom = float(np.median(d)) if nominal_s is None else float(nominal_s)
+    dev = np.abs(d - nom)
+    return {
+        "nominal_s": nom,
+        "samples": int(d.size),
+        "mean_period_s": float(d.mean()),
+        "dev_p50_s": float(np.percentile(dev, 50)),
+        "dev_p99_s": float(np.percentile(dev, 99)),
+        "dev_max_s": float(dev.max()),
+        "late": int(np.sum(d > 1.5 * nom)),
+        "non_increasing": int(np.sum(d <= 0)),
+    }
+
+
+def status_summary(bt: BagTopics, t0_ns: int) -> dict[str, Any]:
+    """``/osc/status``: rate, cycles, overruns (and when they increased), the controller's own
+    period-deviation figures (max over the session)."""
+    items = bt.get(STATUS)
+    if not items:
+        return {"messages": 0}
+    msgs = [m for _, m in items]
+    last = msgs[-1]
+    events = []
+    prev = int(msgs[0].overruns)
+    for m in msgs[1:]:
+        o = int(m.overruns)
+        if o > prev:
+            events.append(
+                {"t_s": (stamp_ns(m.header.stamp) - t0_ns) * 1e-9, "overruns": o, "new": o - prev}
+            )
+        prev = o
+    return {
+        "messages": len(msgs),
+        "rate_hz": float(last.rate_hz),
+        "cycles": int(last.cycles),
+        "overruns": int(last.overruns),
+        "overruns_at_start": int(msgs[0].overruns),
+        "overrun_events": events,
+        "reported_period_dev_p50_s_max": float(max(m.period_dev_p50_s for m in msgs)),
+        "reported_period_dev_p99_s_max": float(max(m.period_dev_p99_s for m in msgs)),
+        "reported_period_dev_max_s": float(max(m.period_dev_max_s for m in msgs)),
+        "fault_states": int(sum(1 for m in msgs if int(m.state) == 2)),
+        "last_message": str(last.message),
+    }
+
+
+def _level(v: Any) -> int:
+    if isinstance(v, (bytes, bytearray)):
+        return v[0] if v else 0
+    return int(v)
+
+
+def diagnostics_events(items: Sequence[tuple[int, Any]], t0_ns: int) -> list[dict[str, Any]]:
+    """Level changes of every ``/diagnostics`` status (by name), in time order.
+
+    An event is the first report of a status at a level other than OK, or any later level
+    change (back to OK included: the fault was cleared). Each event: ``t_s`` (from the array's
+    header stamp, relative to ``t0_ns``), ``name``, ``level`` (OK/WARN/ERROR/STALE),
+    ``previous`` (level before, or None), ``message``, ``values`` (the status's key/values).
+    """
+    last: dict[str, int] = {}
+    out = []
+    for log_ns, arr in items:
+        st = stamp_ns(arr.header.stamp) or log_ns
+        for s in arr.status:
+            lvl = _level(s.level)
+            prev = last.get(s.name)
+            last[s.name] = lvl
+            if (prev is None and lvl != 0) or (prev is not None and lvl != prev):
+                out.append(
+                    {
+                        "t_s": (st - t0_ns) * 1e-9,
+                        "name": str(s.name),
+                        "level": LEVELS.get(lvl, str(lvl)),
+                        "previous": None if prev is None else LEVELS.get(prev, str(prev)),
+                        "message": str(s.message),
+                        "values": {str(kv.key): str(kv.value) for kv in s.values},
+                    }
+                )
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Joint states (shared with identification and re-simulation)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class JointStates:
+    """``/joint_states`` as arrays, sorted by header stamp (duplicates dropped).
+
+    Attributes:
+        stamp_ns: (N,) int ns; ``t_s`` seconds from the first.
+        position (rad), velocity (rad/s, the hardware interface's filtered estimate),
+        effort (N m, hydraulic torque from the chamber pressures): (N, J), in ``names`` order.
+    """
+
+    stamp_ns: np.ndarray
+    t_s: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+    names: list[str]
+
+
+def read_joint_states(bt: BagTopics, names: Sequence[str] | None = None) -> JointStates:
+    """``/joint_states`` of a decoded bag, columns reordered to ``names`` (default: as recorded)."""
+    items = bt.get(JOINT_STATES)
+    if not items:
+        raise AnalysisError(f"{bt.path}: topic {JOINT_STATES} has no messages")
+    first = list(items[0][1].name)
+    names = list(names) if names is not None else first
+    rows_p, rows_v, rows_e, st = [], [], [], []
+    for _, m in items:
+        nm = list(m.name)
+        try:
+            idx = [nm.index(n) for n in names]
+        except ValueError:
+            raise AnalysisError(
+                f"{bt.path}: {JOINT_STATES}: joint names {nm} do not contain {list(names)}"
+            ) from None
+        p, v, e = (np.asarray(x, dtype=float) for x in (m.position, m.velocity, m.effort))
+        if p.size != len(nm) or v.size != len(nm) or e.size != len(nm):
+            raise AnalysisError(
+                f"{bt.path}: {JOINT_STATES}: position, velocity and effort must all "
+                f"have one value per joint (got {p.size}/{v.size}/{e.size} for {len(nm)})"
+            )
+        rows_p.append(p[idx])
+        rows_v.append(v[idx])
+        rows_e.append(e[idx])
+        st.append(stamp_ns(m.header.stamp))
+    stamps = np.asarray(st, dtype=np.int64)
+    order = np.argsort(stamps, kind="stable")
+    stamps = stamps[order]
+    keep = np.concatenate([[True], np.diff(stamps) > 0])
+    sel = order[keep]
+    stamps = stamps[keep]
+    return JointStates(
+        stamps,
+        (stamps - stamps[0]) * 1e-9,
+        np.asarray(rows_p)[sel],
+        np.asarray(rows_v)[sel],
+        np.asarray(rows_e)[sel],
+        names,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# One bag
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class BagAnalysis:
+    """Everything :func:`analyze_bag` found: ``metrics`` (JSON-able) and the arrays for plots."""
+
+    path: str
+    label: str
+    tracking: Tracking
+    goals: list[Goal]
+    metrics: dict[str, Any]
+
+
+def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
+    """Metrics of one recorded session (see module docstring). Raises AnalysisError."""
+    bt = load_topics(path, [TORQUE_CMD, STATUS, DIAGNOSTICS, TRUE_STATE], required=[TRACKING])
+    tr = read_tracking(bt)
+    goals = split_goals(tr)
+    truth = bt.get(TRUE_STATE)
+    status = status_summary(bt, tr.t0_ns)
+    nominal = 1.0 / status["rate_hz"] if status.get("rate_hz", 0) > 0 else None
+    timing: dict[str, Any] = {}
+    for topic, stamps in (
+        (TRACKING, tr.stamp_ns),
+        (
+            TORQUE_CMD,
+            np.sort(
+                np.array([stamp_ns(m.header.stamp) for _, m in bt.get(TORQUE_CMD)], dtype=np.int64)
+            ),
+        ),
+    ):
+        if topic not in bt.topics:
+            continue
+        n = bt.decimation(topic)
+        if n > 1:
+            timing[topic] = {"skipped": f"topic decimated (every {n}th message kept) in this bag"}
+            continue
+        nom = nominal
+        note = ""
+        if stamps.size >= 3 and nominal:
+            med = float(np.median(np.diff(stamps))) * 1e-9
+            if abs(med / nominal - 1.0) > 0.25:
+                # e.g. in lockstep osc_controller answers every joint state (500 Hz), not
+                # only the control steps: its stamps then say nothing about the control period
+                nom = med
+                note = (
+                    f"published every {med * 1000:.3g} ms, not at the control rate "
+                    f"({1000 * nominal:.3g} ms): timed against its own median period"
+                )
+        timing[topic] = period_stats(stamps, nom)
+        if note:
+            timing[topic]["note"] = note
+    events = diagnostics_events(bt.get(DIAGNOSTICS), tr.t0_ns)
+    metrics = {
+        "path": str(path),
+        "label": label or Path(path).name,
+        "topics": dict(sorted(bt.topics.items())),
+        "custom_data": bt.custom_data,
+        "t0_stamp_ns": tr.t0_ns,
+        "tracking_samples": len(tr),
+        "span_s": float(tr.t_s[-1]),
+        "joint_names": tr.joint_names,
+        "goals": [goal_metrics(tr, g, truth) for g in goals],
+        "controller_period": timing,
+        "controller_status": status,
+        "diagnostics_messages": len(bt.get(DIAGNOSTICS)),
+        "events": events,
+        "watchdog_faults": [
+            e for e in events if e["name"].endswith("watchdog") and e["level"] == "ERROR"
+        ],
+    }
+    return BagAnalysis(str(path), metrics["label"], tr, goals, metrics)

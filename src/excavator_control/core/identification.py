@@ -1,0 +1,561 @@
+"""Least-squares identification of joint friction from recorded motion. ROS-free.
+
+The data are what a real machine has: ``/joint_states`` (encoder angles, the hardware
+interface's filtered velocity, the hydraulic torque from the chamber pressures), never the
+simulator's ``/sim/true_state``. The rigid-body terms come from the controller's model
+(``config/model.yaml``: the arm's ``M(q)``, ``v(q, qd)``, ``g(q)`` and the actuator inertia
+``I_a``).
+
+Method, per recorded stretch (resampled onto a uniform grid, split at gaps):
+
+1. Zero-phase smoothing and differentiation (Savitzky-Golay, window ``window_s``, order 3):
+   velocity ``qd`` from the encoder position (default) or from the recorded velocity shifted by
+   its estimated filter delay; acceleration ``qdd`` = derivative of that velocity; the torque
+   ``tau`` smoothed with the same filter (same bandwidth and zero phase for every signal, so
+   only the low-frequency content of the motion is fitted).
+2. The friction acts on the ACTUATOR side of the compliance spring (plant: ``I_a dw_a/dt =
+   tau_h - tau_f(w_a) - tau_s``, link: ``M qdd + v + g = tau_s``) but the encoders measure the
+   link. With the model's springs (``compliance.enabled``; ``springs=True``) the link-side
+   torque ``tau_s = M qdd + v + g`` (pinocchio RNEA) gives the spring stretch ``s`` from
+   ``K s + D ds/dt = tau_s`` and the actuator velocity ``w_a = qd + ds/dt``; the regression is
+   ``tau - tau_s - I_a dw_a/dt = b w_a [+ Fc sign(w_a)]``. Without springs it is the rigid
+   ``tau - (M + I_a) qdd - v - g = b qd [+ Fc sign(qd)]``.
+3. Only samples with ``|w| > velocity_threshold_rad_s`` are used (the stiction regime is
+   excluded; the paper: viscous friction dominates path tracking). Ordinary least squares per
+   joint; standard errors from the OLS covariance ``sigma^2 (X^T X)^-1`` with the residual
+   variance ``sigma^2 = RSS / (n - p)``. Those assume independent residuals; the smoothed
+   residuals are correlated over about one window, so :attr:`JointFit.se_window` also gives the
+   standard error for one independent sample per window (``se * sqrt(window_s / dt)``).
+
+Main entry points: :func:`identify`, :func:`fitted_model_yaml`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .analysis import JointStates
+from .arm import ArmModel, ArmParams
+from .model import ModelParams, compliance_gains
+
+__all__ = [
+    "IdentConfig",
+    "IdentificationError",
+    "IdentResult",
+    "JointFit",
+    "Segment",
+    "estimate_delay",
+    "fitted_model_yaml",
+    "identify",
+    "regression_data",
+    "segments",
+]
+
+VELOCITY_SOURCES = ("position", "recorded")
+
+
+class IdentificationError(ValueError):
+    """Not enough (or unusable) data to fit."""
+
+
+@dataclass(frozen=True)
+class IdentConfig:
+    """Settings of the fit.
+
+    Attributes:
+        window_s: Savitzky-Golay window, s (0.3 s: ~4 Hz bandwidth, below the 2.5-5 Hz
+            compliance modes, above the trajectory's content).
+        polyorder: its polynomial order.
+        velocity_threshold_rad_s: samples with |velocity| at or below this are not used.
+        coulomb: also fit a Coulomb level ``Fc sign(w)``.
+        velocity_source: ``position`` (derivative of the encoder angle) or ``recorded`` (the
+            /joint_states velocity, shifted by its estimated filter delay).
+        springs: reconstruct the actuator velocity through the model's compliance springs
+            (only if the model has them enabled).
+        max_gap_s: a gap in the stamps longer than this splits the data into segments.
+        min_samples: joints with fewer usable samples are not fitted (prior kept).
+    """
+
+    window_s: float = 0.3
+    polyorder: int = 3
+    velocity_threshold_rad_s: float = 0.03
+    coulomb: bool = False
+    velocity_source: str = "position"
+    springs: bool = True
+    max_gap_s: float = 0.05
+    min_samples: int = 200
+
+    def __post_init__(self) -> None:
+        if self.window_s <= 0:
+            raise ValueError(f"window_s must be > 0, got {self.window_s}")
+        if not 2 <= self.polyorder <= 6:
+            raise ValueError(f"polyorder must be in [2, 6], got {self.polyorder}")
+        if self.velocity_threshold_rad_s < 0:
+            raise ValueError(
+                f"velocity_threshold_rad_s must be >= 0, got {self.velocity_threshold_rad_s}"
+            )
+        if self.velocity_source not in VELOCITY_SOURCES:
+            raise ValueError(
+                f"velocity_source must be one of {VELOCITY_SOURCES}, got {self.velocity_source!r}"
+            )
+        if self.max_gap_s <= 0 or self.min_samples < 3:
+            raise ValueError("max_gap_s must be > 0 and min_samples >= 3")
+
+
+@dataclass
+class Segment:
+    """A gap-free stretch on a uniform grid: ``t`` (N,) s, ``q``, ``qd``, ``tau`` (N, J)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    source: str = ""
+
+    @property
+    def dt(self) -> float:
+        return float(self.t[1] - self.t[0])
+
+
+def segments(js: JointStates, max_gap_s: float = 0.05, source: str = "") -> list[Segment]:
+    """Split ``/joint_states`` at stamp gaps > ``max_gap_s`` and resample each piece onto a
+    uniform grid at the median sample period (linear interpolation across lost samples)."""
+    t = js.t_s
+    if t.size < 3:
+        return []
+    dt = float(np.median(np.diff(t)))
+    if dt <= 0:
+        return []
+    cuts = np.nonzero(np.diff(t) > max(max_gap_s, 3 * dt))[0] + 1
+    out = []
+    for a, b in zip(np.r_[0, cuts], np.r_[cuts, t.size], strict=True):
+        if b - a < 3:
+            continue
+        tt = t[a:b]
+        n = int(math.floor((tt[-1] - tt[0]) / dt + 1e-9)) + 1
+        grid = tt[0] + dt * np.arange(n)
+        res = [
+            np.column_stack([np.interp(grid, tt, x[a:b, j]) for j in range(x.shape[1])])
+            for x in (js.position, js.velocity, js.effort)
+        ]
+        out.append(Segment(grid, res[0], res[1], res[2], source))
+    return out
+
+
+def _savgol(x: np.ndarray, n: int, order: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    from scipy.signal import savgol_filter
+
+    return savgol_filter(x, n, order, deriv=deriv, delta=delta, axis=0, mode="interp")
+
+
+def _window(dt: float, window_s: float, order: int) -> int:
+    n = int(round(window_s / dt))
+    n = max(n, order + 2)
+    return n if n % 2 == 1 else n + 1
+
+
+def estimate_delay(seg: Segment, window_s: float = 0.1, max_delay_s: float = 0.05) -> float:
+    """Delay (s) of the recorded velocity behind the zero-phase derivative of the position,
+    from a least-squares fit over fractional shifts (the hardware interface's velocity filter
+    is causal: ~8.5 ms for the default 30 Hz, zeta 0.8 filter)."""
+    n = _window(seg.dt, window_s, 3)
+    if seg.t.size <= n:
+        return 0.0
+    v_pos = _savgol(seg.q, n, 3, deriv=1, delta=seg.dt)
+    moving = np.abs(v_pos) > 0.01
+    if not moving.any():
+        return 0.0
+    best, best_err = 0.0, math.inf
+    for d in np.arange(0.0, max_delay_s, seg.dt / 10):
+        shifted = np.column_stack(
+            [np.interp(seg.t + d, seg.t, seg.qd[:, j]) for j in range(seg.qd.shape[1])]
+        )
+        err = float(np.sum(((shifted - v_pos)[moving]) ** 2))
+        if err < best_err:
+            best, best_err = float(d), err
+    return best
+
+
+@dataclass
+class RegressionData:
+    """Stacked regression rows of all segments: velocity regressor ``w`` and left-hand side
+    ``y`` (N, J) with the usable-sample ``mask``; ``delays_s`` per segment (recorded source)."""
+
+    w: np.ndarray
+    y: np.ndarray
+    mask: np.ndarray
+    dt: float
+    delays_s: list[float] = field(default_factory=list)
+    segments: int = 0
+    samples_total: int = 0
+
+
+def regression_data(
+    segs: Sequence[Segment], mp: ModelParams, arm: ArmParams, cfg: IdentConfig
+) -> RegressionData:
+    """Build the regression (see module docstring) from the segments."""
+    import pinocchio as pin
+
+    am = ArmModel(arm)
+    I_a = np.asarray(mp.actuator_inertia_kgm2, dtype=float)
+    use_springs = cfg.springs and mp.compliance.enabled
+    if use_springs:
+        K, D = compliance_gains(mp.compliance, am)
+    ws, ys, ms, delays = [], [], [], []
+    dts = []
+    total = 0
+    for seg in segs:
+        dt = seg.dt
+        n = _window(dt, cfg.window_s, cfg.polyorder)
+        trim = n // 2 + 1
+        if seg.t.size <= 2 * trim + 3:
+            continue
+        total += seg.t.size
+        dts.append(dt)
+        q = _savgol(seg.q, n, cfg.polyorder)
+        if cfg.velocity_source == "position":
+            qd = _savgol(seg.q, n, cfg.polyorder, deriv=1, delta=dt)
+        else:
+            d = estimate_delay(seg)
+            delays.append(d)
+            v = np.column_stack(
+                [np.interp(seg.t + d, seg.t, seg.qd[:, j]) for j in range(seg.qd.shape[1])]
+            )
+            qd = _savgol(v, n, cfg.polyorder)
+        qdd = _savgol(qd, n, cfg.polyorder, deriv=1, delta=dt)
+        tau = _savgol(seg.tau, n, cfg.polyorder)
+        link = np.array(
+            [pin.rnea(am.model, am.data, q[i], qd[i], qdd[i]) for i in range(q.shape[0])]
+        )
+        if use_springs:
+            # stretch s: K s + D s' = tau_s, exact for tau_s held over each step
+            a = np.exp(-K / D * dt)
+            s = np.empty_like(link)
+            s[0] = link[0] / K
+            for k in range(1, s.shape[0]):
+                s[k] = a * s[k - 1] + (1.0 - a) * link[k - 1] / K
+            sd = (link - K * s) / D
+            sdd = np.gradient(sd, dt, axis=0)
+            w = qd + sd
+            y = tau - link - I_a * (qdd + sdd)
+        else:
+            w = qd
+            y = tau - link - I_a * qdd
+        sl = slice(trim, q.shape[0] - trim)
+        w, y = w[sl], y[sl]
+        ws.append(w)
+        ys.append(y)
+        ms.append(np.abs(w) > cfg.velocity_threshold_rad_s)
+    if not ws:
+        raise IdentificationError(
+            f"no segment long enough for a {cfg.window_s:g} s window (need more than "
+            f"~{2 * cfg.window_s:g} s of gap-free /joint_states)"
+        )
+    return RegressionData(
+        np.vstack(ws), np.vstack(ys), np.vstack(ms), float(np.median(dts)), delays, len(ws), total
+    )
+
+
+@dataclass
+class JointFit:
+    """Fit of one joint. Units: viscous N m s/rad, Coulomb N m, residual N m.
+
+    ``fitted`` False = not enough usable samples (``reason`` says why); the other figures are
+    then NaN and the prior is kept.
+    """
+
+    name: str
+    fitted: bool
+    samples: int
+    prior_viscous_nm_s_rad: float
+    viscous_nm_s_rad: float = math.nan
+    se: float = math.nan
+    ci95: tuple[float, float] = (math.nan, math.nan)
+    se_window: float = math.nan
+    ci95_window: tuple[float, float] = (math.nan, math.nan)
+    coulomb_nm: float | None = None
+    coulomb_se: float | None = None
+    coulomb_ci95: tuple[float, float] | None = None
+    r2: float = math.nan
+    residual_rms_nm: float = math.nan
+    lhs_rms_nm: float = math.nan
+    velocity_range_rad_s: tuple[float, float] = (math.nan, math.nan)
+    reason: str = ""
+    #: viscous-only fits: b of the same data fitted jointly with a Coulomb term (a check: a large
+    #: difference means the Coulomb friction is absorbed into b; fit with ``coulomb=True``).
+    viscous_with_coulomb_nm_s_rad: float | None = None
+
+    @property
+    def value(self) -> float:
+        """The viscous friction to use: fitted, else the prior."""
+        return self.viscous_nm_s_rad if self.fitted else self.prior_viscous_nm_s_rad
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["value"] = self.value
+        return d
+
+
+def _t975(dof: int) -> float:
+    from scipy.stats import t as student_t
+
+    return float(student_t.ppf(0.975, max(dof, 1)))
+
+
+def fit_joint(
+    name: str,
+    w: np.ndarray,
+    y: np.ndarray,
+    prior: float,
+    *,
+    coulomb: bool,
+    dt: float,
+    window_s: float,
+    min_samples: int,
+) -> JointFit:
+    """OLS of ``y = b w [+ Fc sign(w)]`` on the usable samples of one joint."""
+    n = int(w.size)
+    if n < min_samples:
+        return JointFit(
+            name,
+            False,
+            n,
+            prior,
+            reason=f"only {n} samples with |velocity| above the threshold (need {min_samples})",
+        )
+    X = w[:, None] if not coulomb else np.column_stack([w, np.sign(w)])
+    p = X.shape[1]
+    XtX = X.T @ X
+    try:
+        cov_unscaled = np.linalg.inv(XtX)
+    except np.linalg.LinAlgError:
+        return JointFit(name, False, n, prior, reason="singular regression (no velocity variation)")
+    if coulomb and np.linalg.cond(XtX) > 1e12:
+        return JointFit(
+            name,
+            False,
+            n,
+            prior,
+            reason="viscous and Coulomb terms not separable (velocity of one sign and magnitude)",
+        )
+    theta = cov_unscaled @ (X.T @ y)
+    r = y - X @ theta
+    rss = float(r @ r)
+    dof = n - p
+    sigma2 = rss / max(dof, 1)
+    se = np.sqrt(np.diag(cov_unscaled) * sigma2)
+    t = _t975(dof)
+    inflate = math.sqrt(max(window_s / dt, 1.0))
+    n_win = max(int(n / inflate**2), p + 1)
+    t_win = _t975(n_win - p)
+    tss = float(np.sum((y - y.mean()) ** 2))
+    fit = JointFit(
+        name=name,
+        fitted=True,
+        samples=n,
+        prior_viscous_nm_s_rad=prior,
+        viscous_nm_s_rad=float(theta[0]),
+        se=float(se[0]),
+        ci95=(float(theta[0] - t * se[0]), float(theta[0] + t * se[0])),
+        se_window=float(se[0] * inflate),
+        ci95_window=(
+            float(theta[0] - t_win * se[0] * inflate),
+            float(theta[0] + t_win * se[0] * inflate),
+        ),
+        r2=1.0 - rss / tss if tss > 0 else math.nan,
+        residual_rms_nm=math.sqrt(rss / n),
+        lhs_rms_nm=float(np.sqrt(np.mean(y**2))),
+        velocity_range_rad_s=(float(w.min()), float(w.max())),
+    )
+    if coulomb:
+        fit.coulomb_nm = float(theta[1])
+        fit.coulomb_se = float(se[1])
+        fit.coulomb_ci95 = (float(theta[1] - t * se[1]), float(theta[1] + t * se[1]))
+    if fit.viscous_nm_s_rad <= 0:
+        fit.fitted = False
+        fit.reason = f"non-physical estimate {fit.viscous_nm_s_rad:.4g} N m s/rad (<= 0)"
+    return fit
+
+
+@dataclass
+class IdentResult:
+    """All joints' fits plus what the data were."""
+
+    joints: list[JointFit]
+    config: IdentConfig
+    springs_used: bool
+    sources: list[str]
+    segments: int
+    samples_total: int
+    dt_s: float
+    delays_s: list[float]
+
+    def viscous(self) -> list[float]:
+        return [j.value for j in self.joints]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "joints": [j.as_dict() for j in self.joints],
+            "config": dict(self.config.__dict__),
+            "springs_used": self.springs_used,
+            "sources": self.sources,
+            "segments": self.segments,
+            "samples_total": self.samples_total,
+            "dt_s": self.dt_s,
+            "velocity_delay_s": self.delays_s,
+        }
+
+
+def identify(
+    data: Sequence[JointStates],
+    mp: ModelParams,
+    arm: ArmParams,
+    cfg: IdentConfig = IdentConfig(),
+    sources: Sequence[str] | None = None,
+) -> IdentResult:
+    """Fit viscous (and with ``cfg.coulomb`` Coulomb) friction per joint from recorded joint
+    states (one :class:`JointStates` per bag; their joint order must be the arm's)."""
+    sources = list(sources) if sources is not None else [f"data{i}" for i in range(len(data))]
+    segs: list[Segment] = []
+    for js, src in zip(data, sources, strict=True):
+        if list(js.names) != list(arm.joint_names):
+            raise IdentificationError(
+                f"{src}: joint names {js.names} do not match the model's {list(arm.joint_names)}"
+            )
+        segs += segments(js, cfg.max_gap_s, src)
+    if not segs:
+        raise IdentificationError("no usable /joint_states data (fewer than 3 samples per segment)")
+    rd = regression_data(segs, mp, arm, cfg)
+    prior = mp.b
+    fits = []
+    for j, name in enumerate(arm.joint_names):
+        m = rd.mask[:, j]
+        f = fit_joint(
+            name,
+            rd.w[m, j],
+            rd.y[m, j],
+            float(prior[j]),
+            coulomb=cfg.coulomb,
+            dt=rd.dt,
+            window_s=cfg.window_s,
+            min_samples=cfg.min_samples,
+        )
+        if not cfg.coulomb and f.fitted:
+            chk = fit_joint(
+                name,
+                rd.w[m, j],
+                rd.y[m, j],
+                float(prior[j]),
+                coulomb=True,
+                dt=rd.dt,
+                window_s=cfg.window_s,
+                min_samples=cfg.min_samples,
+            )
+            if chk.fitted:
+                f.viscous_with_coulomb_nm_s_rad = chk.viscous_nm_s_rad
+        fits.append(f)
+    return IdentResult(
+        fits,
+        cfg,
+        bool(cfg.springs and mp.compliance.enabled),
+        list(sources),
+        rd.segments,
+        rd.samples_total,
+        rd.dt,
+        rd.delays_s,
+    )
+
+
+def _machine_file_for(out_path: Path, model_path: Path, mp: ModelParams) -> str:
+    """The machine file as the output YAML must name it (relative to the output's directory
+    when it sits in the same directory, else absolute)."""
+    mf = Path(mp.machine_file)
+    if not mf.is_absolute():
+        mf = (model_path.parent / mf).resolve()
+    if mf.parent == out_path.resolve().parent:
+        return mf.name
+    return str(mf)
+
+
+def _num(x: float) -> str:
+    """A float as YAML reads it back as a float: 6 significant digits, always with a '.'
+    (PyYAML reads ``1e-05`` as a string and ``1`` as an int)."""
+    s = f"{float(x):.6g}"
+    mant, e, exp = s.partition("e")
+    if "." not in mant:
+        mant += ".0"
+    return mant + (e + exp if e else "")
+
+
+def _flow(v: Sequence[float]) -> str:
+    return "[" + ", ".join(_num(x) for x in v) + "]"
+
+
+def fitted_model_yaml(
+    res: IdentResult,
+    mp: ModelParams,
+    model_path: str | Path,
+    out_path: str | Path,
+    header: Sequence[str] = (),
+) -> str:
+    """Text of a model YAML (``config/model.yaml`` format, loadable by ``load_model_params``):
+    the input model with ``viscous_nm_s_rad`` replaced by the fitted values (prior kept for
+    joints that could not be fitted) and ``friction_scale`` 1.0, under a header comment that
+    says where it came from and gives the fit figures."""
+    model_path, out_path = Path(model_path), Path(out_path)
+    c = mp.compliance
+    lines = ["# Fitted by excavator_identify (excavator_control.core.identification)."]
+    lines += [f"# {h}" for h in header]
+    lines.append(
+        f"# Base model: {model_path} (rigid body, actuator inertia and springs taken from it)."
+    )
+    lines.append(
+        f"# Data: {', '.join(res.sources)}; {res.segments} segment(s), {res.samples_total} samples "
+        f"at {res.dt_s * 1000:.2f} ms."
+    )
+    cfg = res.config
+    coul = " + Fc sign(w)" if cfg.coulomb else ""
+    w_is = "actuator velocity via the model springs" if res.springs_used else "link velocity"
+    lines += [
+        f"# Method: OLS of tau - M qdd - v - g - I_a dw/dt = b w{coul}, w = {w_is},",
+        f"#   velocity from {cfg.velocity_source}, Savitzky-Golay {cfg.window_s:g} s order "
+        f"{cfg.polyorder}, |w| > {cfg.velocity_threshold_rad_s:g} rad/s.",
+    ]
+    for j in res.joints:
+        if j.fitted:
+            lines.append(
+                f"# {j.name}: b = {j.viscous_nm_s_rad:.5g} N m s/rad, SE {j.se:.3g} "
+                f"(per-window {j.se_window:.3g}), 95 % CI [{j.ci95[0]:.5g}, {j.ci95[1]:.5g}],"
+            )
+            s = (
+                f"#   R^2 {j.r2:.4f}, residual RMS {j.residual_rms_nm:.3g} N m, "
+                f"n {j.samples}, prior {j.prior_viscous_nm_s_rad:.5g}"
+            )
+            if j.coulomb_nm is not None:
+                s += f"; Coulomb {j.coulomb_nm:.3g} N m (SE {j.coulomb_se:.2g}; not in the model)"
+            lines.append(s)
+        else:
+            lines.append(
+                f"# {j.name}: NOT fitted ({j.reason}); prior {j.prior_viscous_nm_s_rad:.5g} kept"
+            )
+    lines += [
+        "model:",
+        f"  machine_file: {_machine_file_for(out_path, model_path, mp)}",
+        f"  mass_scale: {_num(mp.mass_scale)}",
+        f"  actuator_inertia_kgm2: {_flow(mp.actuator_inertia_kgm2)}",
+        f"  viscous_nm_s_rad: {_flow(res.viscous())}",
+        "  friction_scale: 1.0",
+        "  compliance:",
+        f"    enabled: {'true' if c.enabled else 'false'}",
+        f"    natural_frequency_hz: {_flow(c.natural_frequency_hz)}",
+        f"    damping_ratio: {_flow(c.damping_ratio)}",
+        f"    reference_joint_deg: {_flow(c.reference_joint_deg)}",
+        "",
+    ]
+    return "\n".join(lines)
