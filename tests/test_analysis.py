@@ -403,7 +403,17 @@ def test_commands_faster_than_the_control_rate_are_timed_against_their_own_perio
     assert "note" not in out[False]["/joint_torque_command"]
     assert out[False]["/joint_torque_command"]["nominal_s"] == pytest.approx(0.005)
     fast = out[True]["/joint_torque_command"]
-    assert "not at the control rate" in fast["note"]
+    assert "faster than the control rate" in fast["note"]
     assert fast["nominal_s"] == pytest.approx(0.002) and fast["dev_max_s"] < 1e-9
     # the control period itself (tracking) is the same either way
     assert out[True]["/osc/tracking"] == out[False]["/osc/tracking"]
+
+
+def test_cycle_timing_rebases_only_faster_topics():
+    fast = np.arange(0, 100, dtype=np.int64) * 2_000_000  # 500 Hz against a 5 ms period
+    f = analysis.cycle_timing(fast, 0.005)
+    assert f["nominal_s"] == pytest.approx(0.002) and "note" in f
+    slow = np.cumsum(np.r_[0, np.full(50, 29_000_000)]).astype(np.int64)  # an overloaded loop
+    sl = analysis.cycle_timing(slow, 0.005)
+    assert sl["nominal_s"] == pytest.approx(0.005) and "note" not in sl
+    assert sl["late"] == 50 and sl["dev_p50_s"] == pytest.approx(0.024)

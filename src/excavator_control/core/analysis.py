@@ -45,6 +45,7 @@ __all__ = [
     "TRACKING",
     "Tracking",
     "analyze_bag",
+    "cycle_timing",
     "diagnostics_events",
     "goal_metrics",
     "load_topics",
@@ -390,6 +391,27 @@ def period_stats(stamps_ns: np.ndarray, nominal_s: float | None) -> dict[str, An
     }
 
 
+def cycle_timing(stamps_ns: np.ndarray, nominal_s: float | None) -> dict[str, Any]:
+    """:func:`period_stats` of a per-cycle topic against the control period ``nominal_s``.
+
+    A topic published clearly FASTER than the control rate (median period < 0.75 nominal: in
+    lockstep osc_controller answers every 500 Hz joint state with a torque command) is timed
+    against its own median period instead, with a ``note``; a slower one is late, and stays
+    timed against the nominal period.
+    """
+    st = np.asarray(stamps_ns, dtype=np.int64)
+    if st.size >= 3 and nominal_s:
+        med = float(np.median(np.diff(st))) * 1e-9
+        if med < 0.75 * nominal_s:
+            out = period_stats(st, med)
+            out["note"] = (
+                f"published every {med * 1000:.3g} ms, faster than the control rate "
+                f"({1000 * nominal_s:.3g} ms): timed against its own median period"
+            )
+            return out
+    return period_stats(st, nominal_s)
+
+
 def status_summary(bt: BagTopics, t0_ns: int) -> dict[str, Any]:
     """``/osc/status``: rate, cycles, overruns (and when they increased), the controller's own
     period-deviation figures (max over the session)."""
@@ -563,21 +585,7 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
         if n > 1:
             timing[topic] = {"skipped": f"topic decimated (every {n}th message kept) in this bag"}
             continue
-        nom = nominal
-        note = ""
-        if stamps.size >= 3 and nominal:
-            med = float(np.median(np.diff(stamps))) * 1e-9
-            if abs(med / nominal - 1.0) > 0.25:
-                # e.g. in lockstep osc_controller answers every joint state (500 Hz), not
-                # only the control steps: its stamps then say nothing about the control period
-                nom = med
-                note = (
-                    f"published every {med * 1000:.3g} ms, not at the control rate "
-                    f"({1000 * nominal:.3g} ms): timed against its own median period"
-                )
-        timing[topic] = period_stats(stamps, nom)
-        if note:
-            timing[topic]["note"] = note
+        timing[topic] = cycle_timing(stamps, nominal)
     events = diagnostics_events(bt.get(DIAGNOSTICS), tr.t0_ns)
     metrics = {
         "path": str(path),

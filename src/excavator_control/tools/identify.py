@@ -75,8 +75,16 @@ def run(
     res: IdentResult = identify(data, mp, arm, cfg, sources=[str(b) for b in bags])
     if not any(j.fitted for j in res.joints):
         reasons = "; ".join(f"{j.name}: {j.reason}" for j in res.joints)
+        span = " / ".join(
+            f"{np.degrees(np.ptp(np.concatenate([d.position[:, k] for d in data]))):.1f}"
+            for k in range(len(arm.joint_names))
+        )
+        n = sum(d.t_s.size for d in data)
+        dur = sum(float(d.t_s[-1]) for d in data)
         raise IdentificationError(
-            f"{', '.join(map(str, bags))}: no joint could be fitted ({reasons}); did the arm move?"
+            f"{', '.join(map(str, bags))}: no joint could be fitted ({reasons}); did the arm "
+            f"move? (joint ranges {span} deg; {n} joint states over {dur:.1f} s, "
+            f"{res.segments} gap-free segment(s) usable)"
         )
     doc = res.as_dict()
     doc["model"] = str(model_path)
