@@ -510,10 +510,12 @@ def fitted_model_yaml(
     says where it came from and gives the fit figures."""
     model_path, out_path = Path(model_path), Path(out_path)
     c = mp.compliance
+    same_dir = model_path.resolve().parent == out_path.resolve().parent
+    base_name = model_path.name if same_dir else str(model_path)
     lines = ["# Fitted by excavator_identify (excavator_control.core.identification)."]
     lines += [f"# {h}" for h in header]
     lines.append(
-        f"# Base model: {model_path} (rigid body, actuator inertia and springs taken from it)."
+        f"# Base model: {base_name} (rigid body, actuator inertia and springs taken from it)."
     )
     lines.append(
         f"# Data: {', '.join(res.sources)}; {res.segments} segment(s), {res.samples_total} samples "
