@@ -87,6 +87,7 @@ def test_viscous_only_absorbs_coulomb_and_says_so(excavation_bag, tmp_path, caps
     rc = identify_tool.main(
         [
             str(excavation_bag),
+            "--viscous-only",
             "--out",
             str(tmp_path / "v.yaml"),
             "--plant",

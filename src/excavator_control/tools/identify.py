@@ -1,8 +1,9 @@
 """excavator_identify: fit the model's joint friction to recorded sessions.
 
-``excavator_identify BAG [BAG...] [--model model.yaml] [--out fitted_model.yaml] [--coulomb]``
+``excavator_identify BAG [BAG...] [--model model.yaml] [--out fitted_model.yaml] [--viscous-only]``
 
-Least squares per joint of the viscous friction (and with ``--coulomb`` a Coulomb level) from
+Least squares per joint of the viscous friction and a Coulomb level (``--viscous-only``: viscous
+alone, which absorbs the Coulomb level into b and over-estimates it) from
 ``/joint_states`` (position, velocity, effort = hydraulic torque from the pressures) and the
 model's rigid-body terms; see :mod:`excavator_control.core.identification` for the method.
 Prints per joint the estimate, its standard error, 95 % confidence interval, R^2, residual RMS
@@ -189,7 +190,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "taken from the package's config directory (default model.yaml)",
     )
     ap.add_argument("--out", default="fitted_model.yaml", help="model YAML to write ('' = none)")
-    ap.add_argument("--coulomb", action="store_true", help="also fit a Coulomb level per joint")
+    ap.add_argument("--viscous-only", action="store_true",
+                    help="fit the viscous coefficient alone (default: viscous + a Coulomb level per joint)")
+    ap.add_argument("--coulomb", action="store_true", help=argparse.SUPPRESS)  # the default; kept for old scripts
     ap.add_argument(
         "--velocity-source",
         choices=("position", "recorded"),
@@ -225,7 +228,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = IdentConfig(
             window_s=a.window_s,
             velocity_threshold_rad_s=a.threshold,
-            coulomb=a.coulomb,
+            coulomb=not a.viscous_only,
             velocity_source=a.velocity_source,
             springs=not a.no_springs,
         )
@@ -246,8 +249,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{100 * (j['viscous_nm_s_rad'] / alt - 1):+.0f} % off the b = {alt:.5g} of a fit "
                 "with a Coulomb term: Coulomb friction is absorbed into b. That b predicts "
                 "open-loop motion (and caches) better, but over-estimates the viscous friction, "
-                "which destabilises ONLINE compensation (E1: +10 % is unstable); --coulomb "
-                "fits both",
+                "which destabilises ONLINE compensation (E1: +10 % is unstable); the default "
+                "(without --viscous-only) fits both",
                 file=sys.stderr,
             )
     bad = [j["name"] for j in doc["joints"] if not j["fitted"]]
