@@ -31,7 +31,10 @@ EXPECTED_SCRIPTS = {
     "excavator_launch": "excavator_control.tools.launch:main",
     "excavator_analyze": "excavator_control.tools.analyze:main",
     "excavator_identify": "excavator_control.tools.identify:main",
-    "excavator_experiments": "excavator_control.tools.experiments:main",
+    "excavator_experiments": "excavator_sim.tools.experiments:main",
+    "excavator_main_job": "excavator_control.tools.main_job:main",
+    "excavator_goal": "excavator_control.tools.goal:main",
+    "excavator_resimulate": "excavator_control.tools.resimulate:main",
     "excavator_conformance": "excavator_control.tools.conformance:main",
     "excavator_bag_repair": "excavator_control.tools.bag_repair:main",
 }
@@ -144,25 +147,18 @@ def test_setup_py_layout():
 
 
 def test_console_scripts_declared():
-    assert console_scripts() == EXPECTED_SCRIPTS
+    # the nodes and tools the README documents are all declared (others may be added)
+    declared = console_scripts()
+    missing = {k: v for k, v in EXPECTED_SCRIPTS.items() if declared.get(k) != v}
+    assert not missing, f"not declared (or pointing elsewhere) in setup.py: {missing}"
 
 
 def test_console_script_modules_import():
-    """Every entry point whose module exists imports and has its function; list the rest."""
-    missing = []
+    """Every declared entry point's module imports and has its function."""
     for name, target in sorted(console_scripts().items()):
         module_name, func = target.split(":")
-        try:
-            spec = importlib.util.find_spec(module_name)
-        except ModuleNotFoundError:
-            spec = None
-        if spec is None:
-            missing.append(f"{name} ({module_name})")
-            continue
         module = importlib.import_module(module_name)
-        assert callable(getattr(module, func, None)), f"{target}: no callable {func}"
-    if missing:
-        pytest.skip("entry-point modules not written yet: " + ", ".join(missing))
+        assert callable(getattr(module, func, None)), f"{name} = {target}: no callable {func}"
 
 
 # --- the pip (venv) layout made by scripts/setup.sh -------------------------------------------
