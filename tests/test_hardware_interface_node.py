@@ -20,7 +20,12 @@ import yaml
 import ros_helpers
 from excavator_control.core.hardware import HardwareParams
 from excavator_control.nodes.hardware_interface import HardwareInterfaceParams
-from excavator_control.nodes.params import ParameterError, declare_dataclass, field_names
+from excavator_control.nodes.params import (
+    ParameterError,
+    declare_dataclass,
+    field_names,
+    reject_unknown_parameters,
+)
 from excavator_sim.core.plant import load_plant_params
 from ros_helpers import RosGraph, RosProbe, stamp_ns
 
@@ -80,7 +85,7 @@ def test_calibration_matches_the_simulated_machine() -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def _declare(cls, overrides: dict):
+def _declare(cls, overrides: dict, strict: bool = False):
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -92,7 +97,10 @@ def _declare(cls, overrides: dict):
             parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
         )
         try:
-            return declare_dataclass(node, cls)
+            out = declare_dataclass(node, cls)
+            if strict:
+                reject_unknown_parameters(node)
+            return out
         finally:
             node.destroy_node()
     finally:
@@ -115,9 +123,9 @@ def test_params_helper_defaults_and_overrides() -> None:
         ({"encoder_sign": [1, 1]}, "'encoder_sign': expected a list of 3 integers, got 2"),
         ({"watchdog_timeout_s": "fast"}, "'watchdog_timeout_s': expected a number"),
         ({"encoder_sign": [1.0, 1.0, 1.0]}, "'encoder_sign': expected a list of 3 integers"),
-        ({"watchdog_timeout_s": -1.0}, "'watchdog_timeout_s': watchdog_timeout_s: out of range"),
+        ({"watchdog_timeout_s": -1.0}, "'watchdog_timeout_s': out of range"),
         ({"lockstep": 1}, "'lockstep': expected a boolean"),
-        ({"joint_names": ["a", "a", "b"]}, "'joint_names': joint_names: need 3 distinct"),
+        ({"joint_names": ["a", "a", "b"]}, "'joint_names': need 3 distinct"),
     ],
 )
 def test_params_helper_errors_name_node_and_parameter(overrides: dict, match: str) -> None:
@@ -127,6 +135,12 @@ def test_params_helper_errors_name_node_and_parameter(overrides: dict, match: st
     msg = str(ei.value)
     assert msg.startswith("hardware_interface: parameter '"), msg
     assert match in msg, msg
+
+
+def test_params_helper_rejects_unknown_parameters() -> None:
+    with pytest.raises(ParameterError, match="'watchdog_timout_s': unknown parameter"):
+        _declare(HardwareParams, {"watchdog_timout_s": 0.5}, strict=True)
+    _declare(HardwareParams, {"use_sim_time": True}, strict=True)  # rclpy's own: fine
 
 
 # --------------------------------------------------------------------------------------------

@@ -26,19 +26,23 @@ one line naming the file/parameter and returns 1, without a traceback.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import rclpy
-from builtin_interfaces.msg import Time as TimeMsg
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
+# Light at import time on purpose (no rclpy here): a node module imports this first and calls
+# early_stop_handlers() before its heavy imports (rclpy, numpy, pinocchio: ~0.5 s), so that a
+# Ctrl-C during them ends the process cleanly too. ROS imports are inside the functions.
+if TYPE_CHECKING:
+    from builtin_interfaces.msg import Time as TimeMsg
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.node import Node
 
 __all__ = [
+    "early_stop_handlers",
     "OK",
     "WARN",
     "ERROR",
@@ -53,10 +57,11 @@ __all__ = [
     "time_to_s",
 ]
 
-OK = DiagnosticStatus.OK
-WARN = DiagnosticStatus.WARN
-ERROR = DiagnosticStatus.ERROR
-STALE = DiagnosticStatus.STALE
+#: DiagnosticStatus levels (the values of diagnostic_msgs/DiagnosticStatus.OK, ...).
+OK = b"\x00"
+WARN = b"\x01"
+ERROR = b"\x02"
+STALE = b"\x03"
 
 #: Executor wait timeout of :func:`run_node`, s: the bound on the reaction to SIGINT/SIGTERM in
 #: an otherwise idle node (Python runs signal handlers only between executor waits).
@@ -80,6 +85,8 @@ def time_to_s(t: TimeMsg) -> float:
 
 def ns_to_time(ns: int) -> TimeMsg:
     """Integer nanoseconds (>= 0) -> ``builtin_interfaces/Time``."""
+    from builtin_interfaces.msg import Time as TimeMsg
+
     ns = int(ns)
     return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
@@ -174,6 +181,8 @@ def diagnostic_status(
 
     ``level`` is one of :data:`OK`, :data:`WARN`, :data:`ERROR`, :data:`STALE` (bytes or int).
     """
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
     lvl = level if isinstance(level, bytes) else bytes([int(level)])
     return DiagnosticStatus(
         level=lvl,
@@ -186,6 +195,8 @@ def diagnostic_status(
 
 def diagnostic_array(stamp: TimeMsg, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
     """A ``diagnostic_msgs/DiagnosticArray`` with ``header.stamp`` = ``stamp``."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
     msg = DiagnosticArray()
     msg.header.stamp = stamp
     msg.status = list(statuses)
@@ -218,6 +229,30 @@ class _StopFlag:
         self.event.set()
 
 
+#: The stop flag installed by early_stop_handlers() (run_node() takes it over).
+_EARLY: _StopFlag | None = None
+
+
+def early_stop_handlers(script: str) -> None:
+    """Install the SIGINT/SIGTERM stop flag now, if this process runs node ``script``.
+
+    Call it at the top of a node module, before the heavy imports: a stop signal during them
+    then ends the node cleanly in :func:`run_node` (no traceback, rc 0) instead of raising
+    ``KeyboardInterrupt`` in an import. Does nothing unless ``__main__`` is ``script`` (its
+    console script, ``lib/<pkg>/<script>``, or ``python -m ...<script>``), so importing the
+    module elsewhere (tests, other tools) leaves the process's handlers alone.
+    """
+    global _EARLY
+    main_file = getattr(sys.modules.get("__main__"), "__file__", None) or ""
+    stem = os.path.splitext(os.path.basename(main_file))[0]
+    if _EARLY is not None or stem != script:
+        return
+    flag = _StopFlag()
+    signal.signal(signal.SIGINT, flag.handler)
+    signal.signal(signal.SIGTERM, flag.handler)
+    _EARLY = flag
+
+
 def _disable_rclpy_signal_handlers() -> dict[str, Any]:
     try:
         from rclpy.signals import SignalHandlerOptions
@@ -230,7 +265,7 @@ def _disable_rclpy_signal_handlers() -> dict[str, Any]:
 def _make_executor() -> Any:
     """SingleThreadedExecutor; ``EXCAVATOR_EXECUTOR=events`` selects rclpy's experimental
     EventsExecutor where it exists (less CPU per wake-up; always spun with a timeout here)."""
-    import os
+    from rclpy.executors import SingleThreadedExecutor
 
     if os.environ.get("EXCAVATOR_EXECUTOR", "") == "events":
         try:
@@ -260,16 +295,26 @@ def run_node(
     Returns:
         Process exit code: 0 on a normal stop, 1 on a configuration error or a crash.
     """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
     label = name or getattr(factory, "__name__", "node")
-    stop = _StopFlag()
+    stop = _EARLY if _EARLY is not None else _StopFlag()
     old_int = old_term = None
     node: Node | None = None
-    executor: SingleThreadedExecutor | None = None
+    executor: Any = None
     rc = 0
     try:
         old_int = signal.signal(signal.SIGINT, stop.handler)
         old_term = signal.signal(signal.SIGTERM, stop.handler)
-        rclpy.init(args=args if args is not None else sys.argv, **_disable_rclpy_signal_handlers())
+        if stop.event.is_set():  # stopped while importing
+            return 0
+        try:
+            rclpy.init(args=args if args is not None else sys.argv,
+                       **_disable_rclpy_signal_handlers())
+        except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file
+            print(f"{label}: cannot initialise ROS: {exc}", file=sys.stderr)
+            return 1
         node = factory()
         label = node.get_name()
         executor = _make_executor()
@@ -281,7 +326,8 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # configuration: ConfigError, ParameterError, ...
-        print(f"{label}: {exc}", file=sys.stderr)
+        text = str(exc)
+        print(text if text.startswith(f"{label}:") else f"{label}: {text}", file=sys.stderr)
         rc = 1
     except Exception as exc:  # noqa: BLE001 - report, then still end through the safe output
         import traceback

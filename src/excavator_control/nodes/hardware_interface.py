@@ -28,6 +28,11 @@
 
 from __future__ import annotations
 
+# ruff: noqa: E402  (the stop-signal handlers go in before the heavy imports)
+from excavator_control.nodes.common import early_stop_handlers
+
+early_stop_handlers("hardware_interface")  # a Ctrl-C during the imports below still ends cleanly
+
 import sys
 import time
 from dataclasses import dataclass
@@ -55,7 +60,7 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import declare_dataclass
+from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
 
@@ -104,6 +109,7 @@ class HardwareInterface(Node):
         # parameters
         self.hw_params = declare_dataclass(self, HardwareParams)
         self.params = p = declare_dataclass(self, HardwareInterfaceParams)
+        reject_unknown_parameters(self)
         # core objects
         self.core = HardwareCore(self.hw_params)
         self.names = list(self.hw_params.joint_names)

@@ -34,7 +34,13 @@ from typing import Any, TypeVar
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-__all__ = ["ParameterError", "declare_dataclass", "field_names", "flat_value"]
+__all__ = [
+    "ParameterError",
+    "declare_dataclass",
+    "field_names",
+    "flat_value",
+    "reject_unknown_parameters",
+]
 
 T = TypeVar("T")
 
@@ -209,4 +215,26 @@ def declare_dataclass(
         msg = str(exc)
         first = msg.split(":", 1)[0].strip().split(" ")[0]
         name = prefix + first if first in values else None
+        if name is not None and msg.startswith(first + ":"):
+            msg = msg[len(first) + 1:].strip()  # the parameter is named once, in front
         raise ParameterError(node_name, name, msg) from exc
+
+
+def reject_unknown_parameters(
+    node: Node, *, allowed_prefixes: tuple[str, ...] = ("qos_overrides.",)
+) -> None:
+    """Raise :class:`ParameterError` for a parameter given to the node (``--params-file``,
+    ``-p``) that it never declared: a typo such as ``watchdog_timout_s`` would otherwise be
+    ignored silently and the default used. Call after every ``declare_*``.
+    """
+    overrides = getattr(node, "_parameter_overrides", None) or {}
+    declared = set(node._parameters) if hasattr(node, "_parameters") else set()
+    unknown = sorted(
+        n for n in overrides if n not in declared and not n.startswith(allowed_prefixes)
+    )
+    if unknown:
+        known = sorted(n for n in declared if not n.startswith(allowed_prefixes))
+        raise ParameterError(
+            node.get_name(), unknown[0],
+            f"unknown parameter (typo?); this node's parameters are: {', '.join(known)}",
+        )

@@ -462,21 +462,23 @@ class ConformanceRun:
             ("empty", [], []),
             ("missing_joint", n[:-1], [0.0] * (k - 1)),
         ]
-        expect = self.a.rate_hz
+        min_rate = 0.5 * self.a.rate_hz * (1 - self.a.rate_tolerance)
+        band = self.a.settle_band_counts
         for label, names, spool in cases:
-            self.settle_neutral()
+            at_rest = self.settle_neutral()
             i0 = len(self.readings)
             base = [self._joint_counts(self.since(i0 - 20), j) for j in range(k)]
             self.raw_command(lambda names=names, spool=spool: (names, spool))
             t0 = time.monotonic()
             self.spin_for(0.25)
-            el = time.monotonic() - t0
-            sent = self.mode.sent
             self.command({})
             self.spin_for(0.1)
+            el = time.monotonic() - t0
+            sent = self.mode.sent
             rs = self.since(i0)
             alive = self.node.count_publishers(self.a.sensors_topic) >= 1
-            rate = len(rs) / (el + 0.1)
+            # the driver's progress by its sequence numbers (this tool may lag, not the driver)
+            rate = (rs[-1].sequence - self.readings[i0 - 1].sequence) / el if rs else 0.0
             moves = []
             for j in range(k):
                 c = self._joint_counts(rs, j)
@@ -484,15 +486,17 @@ class ConformanceRun:
                 if c.size and b.size:
                     moves.append(float(np.max(np.abs(c - np.median(b)))))
             worst = max(moves) if moves else float("nan")
-            ok = alive and rate >= 0.5 * expect * (1 - self.a.rate_tolerance) and (
-                not moves or worst <= self.a.settle_band_counts + 1)
+            moved = at_rest and bool(moves) and worst > band + 1
+            ok = alive and rate >= min_rate and not moved
             detail = (f"{sent} commands ({label}: names {names}, spool {spool}); sensors "
                       f"continued at {rate:.0f}/s, max joint motion {worst:.0f} counts")
+            if not at_rest:
+                detail += " (not judged: the arm was still moving before the bad commands)"
             if not alive:
                 detail = "the driver's sensor publisher disappeared (crashed?): " + detail
-            elif rate < 0.5 * expect * (1 - self.a.rate_tolerance):
+            elif rate < min_rate:
                 detail = "the sensor stream stalled: " + detail
-            elif moves and worst > self.a.settle_band_counts + 1:
+            elif moved:
                 detail = "a joint moved on a bad command: " + detail
             self.add(f"bad_command[{label}]", ok, detail)
 

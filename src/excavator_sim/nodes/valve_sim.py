@@ -26,6 +26,11 @@ The sim itself always runs with ``use_sim_time = false`` (it owns the clock).
 
 from __future__ import annotations
 
+# ruff: noqa: E402  (the stop-signal handlers go in before the heavy imports)
+from excavator_control.nodes.common import early_stop_handlers
+
+early_stop_handlers("valve_sim")  # a Ctrl-C during the imports below still ends cleanly
+
 import sys
 import threading
 import time
@@ -51,7 +56,7 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import declare_dataclass
+from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
 from excavator_sim.core.plant import Plant, PlantState, load_plant_params
@@ -222,6 +227,7 @@ class ValveSim(Node):
         super().__init__("valve_sim", parameter_overrides=overrides, **node_kwargs)
         # parameters
         self.params = p = declare_dataclass(self, ValveSimParams)
+        reject_unknown_parameters(self)
         plant_path = resolve_config_path(p.plant_file, key="plant_file")
         plant_params, arm_params = load_plant_params(plant_path)
         self.lockstep = p.time_mode == "lockstep"
