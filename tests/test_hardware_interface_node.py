@@ -204,14 +204,18 @@ def _torque_publisher(probe: RosProbe):
     return pub, send
 
 
-def _command_for(probe: RosProbe, send, effort, seconds: float, period: float = 0.002) -> int:
-    """Publish ``effort`` every ``period`` for ``seconds``; the time of the last publish."""
+def _command_for(probe: RosProbe, send, effort, seconds: float, period: float = 0.002,
+                 log: list[int] | None = None) -> int:
+    """Publish ``effort`` every ``period`` for ``seconds``; the time of the last publish
+    (all publish times appended to ``log`` if given)."""
     import time
 
     end = time.monotonic() + seconds
     last = 0
     while time.monotonic() < end:
         last = send(effort)
+        if log is not None:
+            log.append(last)
         probe.spin_for(period)
     return last
 
@@ -270,20 +274,24 @@ def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
     effort = hold + np.array([0.0, 0.0, 150.0])  # bucket: spool ~ +0.04
     vc = s["vc"]
     vc.clear()
-    t_last = _command_for(probe, send, effort, 0.5)
+    sent: list[int] = []
+    t_last = _command_for(probe, send, effort, 0.5, log=sent)
     ok = [m for m in vc if stamp_ns(m) <= t_last]
-    assert ok and any(m.spool[2] > 0.005 for m in ok[-20:]), [list(m.spool) for m in ok[-5:]]
-    assert not any(list(m.spool) == [0.0, 0.0, 0.0] for m in ok[len(ok) // 2:]), (
-        "watchdog tripped while commands were flowing (probe hiccup?)")
+    assert ok and any(m.spool[2] > 0.005 for m in ok), [list(m.spool) for m in ok[-5:]]
     # commands stop: neutral within the watchdog timeout (+ one reading / check period)
     assert probe.spin_until(lambda: _status(s["dg"], "watchdog") is not None
                             and _level(_status(s["dg"], "watchdog")) == 2, 5), ros_graph.outputs()
-    after = [m for m in vc if stamp_ns(m) > t_last]
+    moving = next(i for i, m in enumerate(vc) if m.spool[2] > 0.005)
+    after = vc[moving:]
     first_neutral = next(m for m in after if list(m.spool) == [0.0, 0.0, 0.0])
-    reaction = (stamp_ns(first_neutral) - t_last) * 1e-9
+    # the reaction counts from the last torque command published before the neutral one (if
+    # this Python probe stalled for longer than the timeout while commanding, that stall is
+    # what the watchdog caught)
+    t_cmd = max(t for t in sent if t < stamp_ns(first_neutral))
+    reaction = (stamp_ns(first_neutral) - t_cmd) * 1e-9
     print(f"\nwatchdog {wd} s: first neutral ValveCommand {reaction * 1e3:.1f} ms after the "
-          "last torque command (stamps)")
-    assert wd - 0.002 <= reaction <= wd + 0.015, reaction
+          f"last torque command (stamps){'' if t_cmd == t_last else ' (probe stall)'}")
+    assert wd - 0.001 <= reaction <= wd + 0.015, reaction
     i = after.index(first_neutral)
     assert all(list(m.spool) == [0.0, 0.0, 0.0] for m in after[i:])
     st = _status(s["dg"], "watchdog")
@@ -379,7 +387,8 @@ def test_sim_killed_sensor_timeout_and_neutral(ros_graph: RosGraph) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_stop_signal_publishes_neutral_before_exit(ros_graph: RosGraph, sig: int) -> None:
-    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": 0.1})
+    # a long watchdog: the neutral must come from the shutdown path, not from a probe stall
+    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": 2.0})
     probe = ros_graph.probe()
     s = _subs(probe)
     pub, send = _torque_publisher(probe)
