@@ -15,7 +15,11 @@
   - lockstep (``lockstep: true``, run with ``use_sim_time: true``): after publishing
     ``joint_states(t_k)`` the node waits (without blocking) for the JointTorqueCommand with
     ``state_stamp == t_k`` and answers the reading then, or after ``lockstep_wait_s`` of wall
-    time, or at once when no node publishes ``/joint_torque_command``.
+    time, or at once when no node publishes ``/joint_torque_command``. Only a command for the
+    pending stamp counts (others are counted as unmatched and ignored). When the sim re-sends
+    an unanswered reading (same stamp and sequence), the HI re-publishes the same
+    ``joint_states`` while it still waits for the controller (so a controller must answer each
+    stamp once: de-duplicate by stamp), or its ValveCommand if it has already answered.
 
 - Safety: a check timer (``check_rate_hz``, wall clock) latches the watchdog fault (no valid
   torque command for ``watchdog_timeout_s``: spool neutral until ``~/reset``, a
