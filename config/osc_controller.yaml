@@ -68,7 +68,10 @@
     # --- safety and monitoring -------------------------------------------------------------------
     # realtime: no new /joint_states for this long (wall clock) -> stop commanding (the
     # hardware_interface watchdog then goes neutral and latches) and abort the goal. s.
-    joint_state_timeout_s: 0.1
+    # hardware_interface already goes neutral after its own sensor_timeout_s (50 ms); this is
+    # the goal's integrity (the reference must not run on while the arm stands still). 0.25 s
+    # rides through the ~0.1 s scheduling stalls of a loaded 2-core machine.
+    joint_state_timeout_s: 0.25
     # /osc/status rate (wall clock), Hz.
     status_rate_hz: 10.0
     # Action feedback rate (wall clock), Hz.

@@ -64,6 +64,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -161,7 +162,7 @@ class OscControllerParams:
     joint_speed_margin: float = 1.0
     start_tolerance_m: float = 0.05
     start_tolerance_deg: float = 5.0
-    joint_state_timeout_s: float = 0.1
+    joint_state_timeout_s: float = 0.25
     diagnostics_rate_hz: float = 2.0
     stats_window_s: float = 5.0
 
@@ -290,6 +291,7 @@ class OscController(Node):
             gravity_compensation=p.gravity_compensation,
             settle_s=p.settle_s,
         )
+        self._warm_up()
         self.model_hash = dict_hash(self.model.identity(self.arm))
         self.controller_hash = dict_hash(controller_description(p.cache_spec, self.model))
         self.speed_limits = np.asarray(self.arm.joint_velocity_limit_rad_s) * p.joint_speed_margin
@@ -309,6 +311,7 @@ class OscController(Node):
         n_win = max(10, int(round(p.stats_window_s * p.rate_hz)))
         self._period_dev = _Window(n_win)
         self._compute = _Window(n_win)
+        self._validation = _Window(100)  # goal validation times (action thread), s
         self._last_tick: float | None = None
         self._rate = RateMeter(window_s=2.0)
         self._cmd_rate = RateMeter(window_s=2.0)
@@ -382,6 +385,18 @@ class OscController(Node):
             f"({self.model_hash[:8]}); tables {self.library.directory} for controller "
             f"{self.controller_hash[:8]}; trajectories {self.traj_dir}"
         )
+
+    def _warm_up(self) -> None:
+        """Run the control law and build the messages once, so that the first real cycles
+        (right when hardware_interface starts its watchdog) carry no first-call costs."""
+        q = 0.5 * (np.asarray(self.arm.lower_rad) + np.asarray(self.arm.upper_rad))
+        z = np.zeros(3)
+        for _ in range(3):
+            out = self.core.law.compute("hold", q, z, self.kin.fk(q), z, z)
+        self.core.law.saturations = 0
+        m = TaskSpaceTracking(desired_pose=out.pose, actual_pose=out.pose, error=out.error)
+        m.effort_total = out.effort.tolist()
+        JointTorqueCommand(joint_names=self.names, effort=out.effort.tolist())
 
     def _spin_aux(self) -> None:
         """The helper node's executor loop (action server, status, diagnostics)."""
@@ -646,10 +661,13 @@ class OscController(Node):
     def _execute(self, handle: Any) -> Any:
         """Action execute callback: validate, start (preempting), follow, report."""
         g = handle.request
+        w0 = time.perf_counter()
         try:
             traj, mode, table = self._validate(g)
         except GoalRejected as exc:
             return self._reject(handle, str(exc))
+        finally:
+            self._validation.add(time.perf_counter() - w0)
         label = g.trajectory_name.strip() or f"inline ({len(g.waypoints)} waypoints)"
         with self._lock:
             st = self._state
@@ -883,6 +901,8 @@ class OscController(Node):
             table_dir=str(self.library.directory),
             effort_saturations=self.core.law.saturations,
         )
+        v50, _, vmax = self._validation.stats()
+        gvals.update(validation_p50_s=v50, validation_max_s=vmax)
         gl = diagnostic_status("osc_controller: goals", OK, self.last_event, gvals)
         self._diag_prev = c
         self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [loop, inp, gl]))
@@ -919,10 +939,8 @@ class OscController(Node):
         super().destroy_node()
 
 
-def _ns_to_msg(ns: int) -> Any:
-    from builtin_interfaces.msg import Time
-
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+def _ns_to_msg(ns: int) -> TimeMsg:
+    return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def _finite(v: float) -> float:

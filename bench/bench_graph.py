@@ -1,0 +1,335 @@
+#!/usr/bin/env python3
+"""Benchmark of the whole graph in real time (a script, not a test).
+
+Starts valve_sim (realtime, 500 Hz sensors), hardware_interface and osc_controller as
+processes on an isolated ROS domain (tests/ros_helpers.py) and, for each controller rate
+(default 200 and 500 Hz), measures two phases of ``--duration`` s each:
+
+- ``idle``: the arm holding;
+- ``goals``: a goal every ``--goal-period`` s whose validation loads a large feedforward table
+  (``--table-s`` s at 2 kHz, ~10 MB: tens of ms to load) and is then rejected (start pose far
+  away); goal validation runs in the controller's action thread, beside the control path.
+
+Per phase it prints:
+
+- controller period deviation ``|dt - T|`` p50/p99/max and overruns (compute > period), from
+  the controller's own statistics (``stats_window_s`` = the phase length) and its status;
+- compute time per cycle p50/p99/max;
+- latency from stamps: sensor reading stamp -> torque command computed (``header.stamp`` -
+  ``state_stamp``) and sensor reading stamp -> the first valve command computed after that
+  torque command (the whole graph, sensor to spool), p50/p99;
+- CPU (% of one core, from /proc) and RSS per node;
+- in ``goals``: goal validation time p50/max (the controller's diagnostics).
+
+Usage (repo root, venv active): ``python bench/bench_graph.py [--duration 10] [--rates 200 500]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for p in (ROOT / "src", ROOT / "tests"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+from ros_helpers import RosGraph, cpu_seconds, stamp_ns  # noqa: E402
+
+CONFIG = ROOT / "config"
+
+
+def rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def pct(a, q) -> float:
+    return float(np.percentile(a, q)) if len(a) else math.nan
+
+
+def make_long_trajectory(directory: Path, table_s: float) -> tuple[str, Path]:
+    """A trajectory far from the arm's start pose and a matching 2 kHz table for it."""
+    from excavator_control.core.arm import ArmModel
+    from excavator_control.core.cacher import controller_description
+    from excavator_control.core.model import load_model_params
+    from excavator_control.core.table import FeedforwardTable
+    from excavator_control.core.trajectory import load_trajectory
+    from excavator_control.nodes.osc_controller import OscControllerParams
+
+    for f in (CONFIG / "trajectories").glob("*.yaml"):
+        shutil.copy(f, directory / f.name)
+    name = "bench_long"
+    (directory / f"{name}.yaml").write_text(
+        f"name: {name}\ntype: waypoints\ntheta_unit: deg\nwaypoints:\n"
+        "  - {t: 0.0, x: 1.90, y: -0.40, theta: -120.0}\n"
+        f"  - {{t: {table_s:.1f}, x: 1.95, y: -0.40, theta: -120.0}}\n"
+    )
+    traj = load_trajectory(directory / f"{name}.yaml")
+    model, arm = load_model_params(CONFIG / "model.yaml")
+    rate = 2000.0
+    params = OscControllerParams(cache_rate_hz=rate, cache_step_s=5e-4)
+    n = int(round(table_s * rate)) + 1
+    g = ArmModel(arm).gravity(np.radians([16.3, -52.3, -84.0]))
+    extras = {"sim_joint_position_rad": np.zeros((n, 3)), "sim_tip_pose": np.zeros((n, 3))}
+    table = FeedforwardTable.create(
+        np.tile(g, (n, 1)),
+        rate_hz=rate,
+        joint_names=list(arm.joint_names),
+        trajectory_name=name,
+        trajectory_hash=traj.content_hash,
+        model=model.identity(arm),
+        controller=controller_description(params.cache_spec, model),
+        creator_tool="bench",
+        creator_version="0",
+        extras=extras,
+        extra_units={"sim_joint_position_rad": "rad", "sim_tip_pose": "m, m, rad"},
+    )
+    path = table.save(directory / f"{name}.fftable.npz")
+    return name, path
+
+
+class Recorder:
+    """Raw (undeserialized) subscriptions on the probe: cheap enough at 500 Hz."""
+
+    def __init__(self, probe) -> None:
+        from excavator_control.nodes.qos import COMMAND, STATUS
+        from excavator_msgs.msg import ControllerStatus, JointTorqueCommand, ValveCommand
+
+        self.probe = probe
+        self.raw = {"cmd": [], "valve": []}
+        self.types = {"cmd": JointTorqueCommand, "valve": ValveCommand}
+        self.recording = False
+        node = probe.node
+        node.create_subscription(
+            JointTorqueCommand,
+            "/joint_torque_command",
+            lambda m: self._on("cmd", m),
+            COMMAND,
+            raw=True,
+        )
+        node.create_subscription(
+            ValveCommand, "/valve/command", lambda m: self._on("valve", m), COMMAND, raw=True
+        )
+        self.status = probe.subscribe("/osc/status", ControllerStatus, STATUS, maxlen=100)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.diags = probe.subscribe("/diagnostics", DiagnosticArray, STATUS, maxlen=100)
+
+    def _on(self, key: str, data: bytes) -> None:
+        if self.recording:
+            self.raw[key].append(data)
+
+    def take(self) -> dict:
+        from rclpy.serialization import deserialize_message
+
+        out = {k: [deserialize_message(b, self.types[k]) for b in v] for k, v in self.raw.items()}
+        for v in self.raw.values():
+            v.clear()
+        return out
+
+    def controller_diag(self, after_ns: int) -> dict | None:
+        from excavator_control.nodes.common import level_int  # noqa: F401
+
+        for arr in reversed(list(self.diags)):
+            if stamp_ns(arr) < after_ns:
+                break
+            vals = {}
+            for s in arr.status:
+                if s.name.startswith("osc_controller"):
+                    vals.update({kv.key: kv.value for kv in s.values})
+            if vals:
+                return vals
+        return None
+
+
+def latency(msgs: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(sensor -> torque command, sensor -> valve command) latencies in s."""
+    cmds = msgs["cmd"]
+    valves = sorted(msgs["valve"], key=stamp_ns)
+    v_stamps = np.array([stamp_ns(v) for v in valves], dtype=np.int64)
+    to_cmd, to_valve = [], []
+    for c in cmds:
+        t_s, t_c = stamp_ns(c.state_stamp), stamp_ns(c)
+        to_cmd.append((t_c - t_s) * 1e-9)
+        i = int(np.searchsorted(v_stamps, t_c, side="right"))
+        if i < len(v_stamps):
+            to_valve.append((v_stamps[i] - t_s) * 1e-9)
+    return np.array(to_cmd), np.array(to_valve)
+
+
+def run_rate(rate: float, args, work: Path, traj_name: str, table: Path) -> list[dict]:
+    from rclpy.action import ActionClient
+
+    from excavator_msgs.action import FollowTrajectory
+
+    g = RosGraph(work / f"rate_{int(rate)}", cwd=ROOT)
+    results = []
+    try:
+        procs = {
+            "valve_sim": g.start("valve_sim", params_files=[CONFIG / "valve_sim.yaml"]),
+            "hardware_interface": g.start(
+                "hardware_interface", params_files=[CONFIG / "hardware_interface.yaml"]
+            ),
+            "osc_controller": g.start(
+                "osc_controller",
+                params_files=[CONFIG / "osc_controller.yaml"],
+                params={
+                    "rate_hz": float(rate),
+                    "stats_window_s": float(args.duration),
+                    "trajectory_dir": str(work / "trajectories"),
+                    "table_dir": str(work / "tables"),
+                },
+            ),
+        }
+        probe = g.probe("bench_probe")
+        rec = Recorder(probe)
+        client = ActionClient(probe.node, FollowTrajectory, "/osc/follow_trajectory")
+        if not probe.spin_until(lambda: client.server_is_ready() and len(rec.status) > 0, 30.0):
+            raise RuntimeError("graph did not come up:\n" + g.outputs()[-3000:])
+        probe.spin_for(args.warmup)
+        for phase in ("idle", "goals"):
+            if phase == "goals" and args.goal_period <= 0:
+                continue
+            cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
+            st0 = rec.status.last
+            t0 = time.monotonic()
+            t0_ns = probe.now_ns()
+            rec.recording = True
+            next_goal = t0
+            sent = 0
+            while (now := time.monotonic()) - t0 < args.duration:
+                if phase == "goals" and now >= next_goal:
+                    goal = FollowTrajectory.Goal(
+                        trajectory_name=traj_name, compensation_mode="cached", table_path=str(table)
+                    )
+                    client.send_goal_async(goal)
+                    sent += 1
+                    next_goal += args.goal_period
+                probe.spin_once(0.005)
+            rec.recording = False
+            wall = time.monotonic() - t0
+            cpu = {k: (cpu_seconds(p.pid) - cpu0[k]) / wall * 100.0 for k, p in procs.items()}
+            rss = {k: rss_mb(p.pid) for k, p in procs.items()}
+            # the controller's statistics over (about) this phase
+            probe.spin_until(
+                lambda t=t0_ns: rec.controller_diag(t + int(args.duration * 1e9)) is not None, 5.0
+            )
+            diag = rec.controller_diag(t0_ns) or {}
+            st1 = rec.status.last
+            msgs = rec.take()
+            to_cmd, to_valve = latency(msgs)
+            results.append(
+                dict(
+                    rate=rate,
+                    phase=phase,
+                    wall=wall,
+                    cpu=cpu,
+                    rss=rss,
+                    diag=diag,
+                    sent=sent,
+                    cycles=st1.cycles - st0.cycles,
+                    overruns=st1.overruns - st0.overruns,
+                    to_cmd=to_cmd,
+                    to_valve=to_valve,
+                    n_cmd=len(msgs["cmd"]),
+                    n_valve=len(msgs["valve"]),
+                )
+            )
+        for p in procs.values():
+            p.stop()
+    finally:
+        g.close()
+    return results
+
+
+def report(r: dict) -> None:
+    d = r["diag"]
+
+    def ms(key: str) -> str:
+        try:
+            return f"{float(d[key]) * 1e3:.3f}"
+        except (KeyError, ValueError):
+            return "n/a"
+
+    title = f"rate {r['rate']:.0f} Hz, {r['phase']}" + (
+        f" ({r['sent']} goals validated, each loading the table: validation p50 "
+        f"{ms('validation_p50_s')} ms, max {ms('validation_max_s')} ms)"
+        if r["phase"] == "goals"
+        else ""
+    )
+    print(title)
+    print(
+        f"  controller period deviation |dt - T| (ms): p50 {ms('period_dev_p50_s')}, p99 "
+        f"{ms('period_dev_p99_s')}, max {ms('period_dev_max_s')}; overruns {r['overruns']} "
+        f"of {r['cycles']} cycles ({r['cycles'] / r['wall']:.1f} Hz achieved)"
+    )
+    print(
+        f"  compute per cycle (ms): p50 {ms('compute_p50_s')}, p99 {ms('compute_p99_s')}, "
+        f"max {ms('compute_max_s')}"
+    )
+    for label, a in (
+        ("sensor stamp -> torque command computed", r["to_cmd"]),
+        ("sensor stamp -> valve command out (graph)", r["to_valve"]),
+    ):
+        print(
+            f"  latency {label} (ms): p50 {pct(a, 50) * 1e3:.2f}, p99 {pct(a, 99) * 1e3:.2f}, "
+            f"max {np.max(a) * 1e3 if len(a) else math.nan:.2f}  (n = {len(a)})"
+        )
+    print(
+        "  CPU % of one core / RSS MB: "
+        + ", ".join(f"{k} {r['cpu'][k]:.0f} % / {r['rss'][k]:.0f} MB" for k in r["cpu"])
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=10.0, help="s per phase (default 10)")
+    ap.add_argument("--warmup", type=float, default=2.0, help="s before measuring (default 2)")
+    ap.add_argument("--rates", type=float, nargs="+", default=[200.0, 500.0])
+    ap.add_argument(
+        "--goal-period",
+        type=float,
+        default=0.25,
+        help="s between goals in the 'goals' phase; 0 = skip it (default 0.25)",
+    )
+    ap.add_argument(
+        "--table-s",
+        type=float,
+        default=60.0,
+        help="length of the bench table at 2 kHz, s (default 60: ~10 MB, loads in "
+        "tens of ms; a real 13 s excavation table at 500 Hz is ~0.5 MB)",
+    )
+    args = ap.parse_args(argv)
+    work = Path(tempfile.mkdtemp(prefix="bench_graph_"))
+    try:
+        (work / "trajectories").mkdir()
+        (work / "tables").mkdir()
+        name, table = make_long_trajectory(work / "trajectories", args.table_s)
+        print(
+            f"bench_graph: {os.cpu_count()} cores, load average "
+            f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; {args.duration:g} s per phase; "
+            f"table {table.stat().st_size / 1e6:.1f} MB"
+        )
+        for rate in args.rates:
+            for r in run_rate(rate, args, work, name, table):
+                report(r)
+        print(f"load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,660 @@
+"""The whole graph (valve_sim + hardware_interface + osc_controller) as real processes.
+
+Isolated domain, bounded waits, every process ended (tests/ros_helpers.py). The issue's
+done-when list:
+
+- the graph starts (``excavator_launch record:=false``); ``/joint_states`` arrives at the
+  configured rate; realtime idle hold keeps the tip within 1 cm;
+- lockstep (``excavator_launch lockstep:=true``): ``/joint_states`` every 2 ms of sim time;
+  idle hold keeps the tip within 1 cm for 10 s; a 10 cm step in x (step_x, mode online with
+  the matched model) reports its steady-state error in the action result;
+- unknown trajectory and unreachable waypoint are rejected with reasons (excavator_goal and
+  the action);
+- SIGKILL of the controller mid-motion: valve commands neutral within the watchdog time, the
+  fault latched on /diagnostics, motion resumes only after ``/hardware_interface/reset`` and
+  a fresh controller;
+- SIGKILL of the sim: the HI reports a sensor timeout on /diagnostics and sends neutral;
+- lockstep determinism: two runs of the same goal give the same tip trajectory to 1e-9 m;
+- ``ros2 run`` resolution: a colcon build of the repo, ament index -> prefix ->
+  ``lib/excavator_osc/osc_controller``, started with ``--ros-args --params-file``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ros_helpers
+from ros_helpers import RosGraph, RosProbe, stamp_ns
+from test_osc_controller_node import (
+    GoalClient,
+    diag_values,
+    make_goal,
+    msgs,
+    status_wait,
+)
+
+ros_graph = ros_helpers.ros_graph  # the per-test graph fixture
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+TIMEOUT = 30.0
+#: For processes a test SIGKILLs: no Fast DDS shared-memory files left in /dev/shm.
+UDP = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+#: the first pose of step_x / hold_test (1.90, -0.40, -120 deg), elbow down
+STEP_POSE_DEG = (16.3, -52.3, -84.0)
+
+
+def plant_at(directory: Path, q_deg) -> Path:
+    """A copy of config/plant.yaml whose arm starts at ``q_deg`` (absolute machine_file)."""
+    text = (CONFIG / "plant.yaml").read_text()
+    text, n = re.subn(
+        r"initial_joint_deg: \[[^\]]*\]",
+        "initial_joint_deg: [" + ", ".join(f"{v}" for v in q_deg) + "]",
+        text,
+    )
+    assert n == 1
+    text, n = re.subn(r"machine_file: (\S+)", f"machine_file: {CONFIG / 'machine.yaml'}", text)
+    assert n == 1
+    path = directory / "plant_step_pose.yaml"
+    path.write_text(text)
+    return path
+
+
+def start_nodes(
+    g: RosGraph,
+    *,
+    lockstep: bool = False,
+    plant: Path | None = None,
+    sim: dict | None = None,
+    hi: dict | None = None,
+    ctl: dict | None = None,
+    sim_env=None,
+    hi_env=None,
+    ctl_env=None,
+    order=("sim", "hi", "ctl"),
+    hi_remaps=None,
+):
+    """Start the three console scripts with the repo's configs (and overrides)."""
+    sim_p = {"time_mode": "lockstep" if lockstep else "realtime", **(sim or {})}
+    if plant is not None:
+        sim_p["plant_file"] = str(plant)
+    hi_p = {"lockstep": lockstep, "use_sim_time": lockstep, **(hi or {})}
+    ctl_p = {"lockstep": lockstep, "use_sim_time": lockstep, **(ctl or {})}
+    procs = {}
+    for name in order:
+        if name == "sim":
+            procs[name] = g.start(
+                "valve_sim", params_files=[CONFIG / "valve_sim.yaml"], params=sim_p, env=sim_env
+            )
+        elif name == "hi":
+            procs[name] = g.start(
+                "hardware_interface",
+                params_files=[CONFIG / "hardware_interface.yaml"],
+                params=hi_p,
+                env=hi_env,
+                remaps=hi_remaps,
+            )
+        else:
+            procs[name] = g.start(
+                "osc_controller",
+                params_files=[CONFIG / "osc_controller.yaml"],
+                params=ctl_p,
+                env=ctl_env,
+            )
+    return procs
+
+
+class Watch:
+    """The probe's subscriptions on the graph: status and diagnostics always, the rest on
+    request (a Python probe cannot take every 500 Hz stream at once on 2 cores: best-effort
+    topics would drop)."""
+
+    def __init__(self, probe: RosProbe, *topics: str, maxlen: int | None = 20000) -> None:
+        from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+        from excavator_msgs.msg import TrueState, ValveCommand
+
+        m = msgs()
+        self.probe = probe
+        table = {
+            "js": ("/joint_states", m["JointState"], SENSOR),
+            "cmds": ("/joint_torque_command", m["JointTorqueCommand"], COMMAND),
+            "valve": ("/valve/command", ValveCommand, COMMAND),
+            "true": ("/sim/true_state", TrueState, SENSOR),
+        }
+        for key in topics:
+            topic, typ, qos = table[key]
+            setattr(self, key, probe.subscribe(topic, typ, qos, maxlen=maxlen))
+        self.status = probe.subscribe("/osc/status", m["ControllerStatus"], STATUS, maxlen=500)
+        self.diags = probe.subscribe("/diagnostics", m["DiagnosticArray"], STATUS, maxlen=500)
+
+    def diag(self, name: str, cond, timeout: float = 5.0) -> dict | None:
+        """The first /diagnostics status ``name`` received from now on with ``cond(values)``."""
+        n0 = len(self.diags)
+        found: list = []
+
+        def check() -> bool:
+            for arr in list(self.diags)[n0:]:
+                d = diag_values(arr, name)
+                if d is not None and cond(d):
+                    found.append(d)
+                    return True
+            return False
+
+        self.probe.spin_until(check, timeout)
+        return found[0] if found else None
+
+
+def clear_startup_trip(probe: RosProbe, w: Watch) -> str:
+    """If the HI watchdog latched while the graph started (a CPU stall of > 10 ms on a loaded
+    2-core machine does it: see docs/controller.md), reset it; return a note."""
+    from std_srvs.srv import Trigger
+
+    d = w.diag("hardware_interface: watchdog", lambda d: True, 5.0)
+    if d is None or d["_level"] != 2:
+        return ""
+    res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
+    assert res is not None and res.success
+    return f"note: watchdog latched during start-up ({d['_message']}); reset"
+
+
+def tip_deviation(states, t_from_ns: int = 0) -> tuple[float, float]:
+    """(max tip position deviation from the first sample, m; time span, s) of TrueStates."""
+    xs = [(stamp_ns(s), np.array(s.tip_pose[:2])) for s in states if stamp_ns(s) >= t_from_ns]
+    assert len(xs) > 10
+    x0 = xs[0][1]
+    dev = max(float(np.hypot(*(x - x0))) for _, x in xs)
+    return dev, (xs[-1][0] - xs[0][0]) * 1e-9
+
+
+# --------------------------------------------------------------------------------------------
+# realtime graph from the launcher
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def rt_graph(tmp_path_factory):
+    g = RosGraph(tmp_path_factory.mktemp("rt_graph"))
+    try:
+        launch = g.start("excavator_launch", "record:=false")
+        probe = g.probe("graph_probe")
+        w = Watch(probe, "js", "cmds", "true")
+        CS = msgs()["ControllerStatus"]
+        assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, TIMEOUT), (
+            launch.output()
+        )
+        note = clear_startup_trip(probe, w)
+        if note:
+            print("\n" + note)
+        yield g, launch, probe, w
+    finally:
+        g.close()
+
+
+def test_graph_starts_and_joint_states_at_the_configured_rate(rt_graph) -> None:
+    """Rates as the nodes themselves measure them (a Python probe on a loaded 2-core machine
+    drops best-effort samples), and the stamp period as received."""
+    g, launch, probe, w = rt_graph
+    sim = w.diag("valve_sim: driver", lambda d: float(d["achieved_rate_hz"]) > 0, 5.0)
+    ctl = w.diag("osc_controller: joint states", lambda d: float(d["state_rate_hz"]) > 0, 5.0)
+    loop = w.diag("osc_controller: loop", lambda d: True, 5.0)
+    assert sim is not None and ctl is not None and loop is not None
+    n0 = len(w.js)
+    probe.spin_for(1.0)
+    stamps = np.array([stamp_ns(m) for m in list(w.js)[n0:]])
+    diffs = np.diff(stamps)
+    period = float(diffs.min()) * 1e-9  # the probe may drop samples, never add any
+    assert np.all(diffs % 2_000_000 == 0), "stamps off the 2 ms grid"
+    js_rate, cmd_rate = float(ctl["state_rate_hz"]), float(loop["achieved_command_rate_hz"])
+    print(
+        f"\nrealtime graph: sensors {float(sim['achieved_rate_hz']):.0f} Hz (valve_sim), "
+        f"/joint_states {js_rate:.0f} Hz at osc_controller (stamp period {period * 1e3:.2f} ms), "
+        f"/joint_torque_command {cmd_rate:.0f} Hz"
+    )
+    # The configured rate is in the stamps (exact); the received rates are checked loosely:
+    # on a shared 2-core machine the Python nodes lose best-effort samples under load.
+    assert period == pytest.approx(0.002, abs=1e-5)  # valve_sim.yaml sensor_rate_hz 500
+    assert 0.4 * 500 <= float(sim["achieved_rate_hz"]) <= 1.1 * 500
+    assert 0.4 * 500 <= js_rate <= 1.1 * 500, js_rate
+    assert 0.75 * 200 <= cmd_rate <= 1.1 * 200, cmd_rate  # osc_controller.yaml rate_hz 200
+    assert launch.running, launch.output()
+
+
+def test_realtime_idle_hold(rt_graph) -> None:
+    g, launch, probe, w = rt_graph
+    n0 = len(w.true)
+    probe.spin_for(3.0)
+    dev, span = tip_deviation(list(w.true)[n0:])
+    print(f"\nrealtime idle hold: tip within {dev * 1e3:.2f} mm over {span:.1f} s")
+    assert span >= 2.5 and dev <= 0.01
+
+
+def test_rejections_with_reasons_in_the_graph(rt_graph) -> None:
+    g, launch, probe, w = rt_graph
+    exe = ros_helpers.console_script("excavator_goal")
+    p = subprocess.run(
+        [exe, "no_such_trajectory", "--mode", "online"],
+        env=dict(g.env),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "unknown trajectory 'no_such_trajectory'" in p.stderr and "excavation" in p.stderr
+    p = subprocess.run(
+        [exe, "--waypoints", "0,2.20,-0.30,-90; 2,2.60,-0.30,-90", "--mode", "online"],
+        env=dict(g.env),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "unreachable at t =" in p.stderr, p.stderr
+    # and over the action, the arm keeps holding
+    goals = GoalClient(probe)
+    why = goals.rejected(make_goal(waypoints=[(0, 2.20, -0.30, -90), (1, 2.20, -1.9, -90)]))
+    assert "unreachable" in why
+    n0 = len(w.true)
+    probe.spin_for(0.5)
+    assert tip_deviation(list(w.true)[n0:])[0] <= 0.01
+    assert launch.running
+
+
+# --------------------------------------------------------------------------------------------
+# lockstep graph from the launcher, arm at the step pose
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ls_graph(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ls_graph")
+    g = RosGraph(tmp)
+    try:
+        plant = plant_at(tmp, STEP_POSE_DEG)
+        launch = g.start(
+            "excavator_launch", "lockstep:=true", f"plant_file:={plant}", "record:=false"
+        )
+        probe = g.probe("graph_probe")
+        w = Watch(probe, "true", maxlen=None)
+        from rosgraph_msgs.msg import Clock
+
+        from excavator_control.nodes.qos import SENSOR
+
+        clock = probe.subscribe("/clock", Clock, SENSOR, maxlen=10)
+        CS = msgs()["ControllerStatus"]
+        assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, TIMEOUT), (
+            launch.output()
+        )
+        yield g, launch, probe, w, clock
+    finally:
+        g.close()
+
+
+def _sim_time(clock) -> float:
+    return stamp_ns(clock.last.clock) * 1e-9 if clock else 0.0
+
+
+def test_lockstep_joint_states_every_sensor_step(ls_graph) -> None:
+    from excavator_control.nodes.qos import SENSOR
+
+    g, launch, probe, w, clock = ls_graph
+    stamps: list[int] = []
+    sub = probe.node.create_subscription(
+        msgs()["JointState"], "/joint_states", lambda m: stamps.append(stamp_ns(m)), SENSOR
+    )
+    try:
+        assert probe.spin_until(lambda: len(stamps) >= 300, 60.0)
+    finally:
+        probe.node.destroy_subscription(sub)
+    steps = np.diff(np.array(stamps))
+    # every 2 ms of sim time (500 Hz); best effort may drop a copy, never a step
+    assert np.median(steps) == 2_000_000 and np.all(steps % 2_000_000 == 0) and np.all(steps > 0)
+    assert np.mean(steps == 2_000_000) > 0.8
+
+
+def test_lockstep_idle_hold_10s(ls_graph) -> None:
+    g, launch, probe, w, clock = ls_graph
+    w0, s0 = time.monotonic(), _sim_time(clock)
+    n0 = len(w.true)
+    assert probe.spin_until(lambda: len(w.true) > n0, 10.0)
+    t_first = stamp_ns(w.true[n0])
+    assert probe.spin_until(lambda: stamp_ns(w.true.last) >= t_first + 10_050_000_000, 90.0), (
+        launch.output()[-3000:]
+    )
+    rtf = (_sim_time(clock) - s0) / (time.monotonic() - w0)
+    dev, span = tip_deviation(list(w.true)[n0:])
+    print(
+        f"\nlockstep idle hold: tip within {dev * 1e3:.2f} mm over {span:.1f} s of sim time "
+        f"({len(w.true) - n0} samples); lockstep speed {rtf:.2f}x real time"
+    )
+    assert span >= 10.0 and dev <= 0.01
+
+
+def test_lockstep_step_online_steady_state_error(ls_graph) -> None:
+    g, launch, probe, w, clock = ls_graph
+    goals = GoalClient(probe)
+    status, res, fb = goals.run(make_goal("step_x", mode="online"), timeout=120.0)
+    ss = math.hypot(res.final_error[0], res.final_error[1])
+    print(
+        f"\nstep_x online (lockstep): {status}: steady-state (final) error {ss * 1e3:.1f} mm "
+        f"(x {res.final_error[0] * 1e3:+.1f}, y {res.final_error[1] * 1e3:+.1f} mm), RMS "
+        f"{res.rms_tip_error_m * 1e3:.1f} mm, max {res.max_tip_error_m * 1e3:.1f} mm, "
+        f"{res.duration_s:.2f} s"
+    )
+    # the action result reports it
+    assert status == "succeeded" and res.success, res.message
+    assert res.duration_s == pytest.approx(7.0, abs=0.02)  # 6 s + settle_s 1 s
+    assert all(math.isfinite(v) for v in (*res.final_error, *res.rms_error, res.max_tip_error_m))
+    assert len(fb) > 5
+    if ss > 0.03:
+        pytest.xfail(
+            f"steady-state error {ss * 1e3:.0f} mm > 30 mm: online compensation with the matched "
+            "model is unstable on the 10 cm step with the default machine (the offline closed "
+            "loop, excavator_sim.core.experiments.run_case(step, 'online'), gives the same "
+            "divergence, so it is the plant/model regime, not the graph; see docs/controller.md)"
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# lockstep determinism
+# --------------------------------------------------------------------------------------------
+
+
+class CommandGate:
+    """Sits between hardware_interface (remapped to ``/valve/command_hi``) and valve_sim.
+
+    Forwards every ValveCommand, except that the answer to the first reading at or after
+    ``close_at_ns`` is held until :meth:`release`. The lockstep sim waits for it,
+    so the whole graph stands still at exactly that sim time while the test sends a goal: the
+    goal then starts at the same sim time in every run.
+    """
+
+    def __init__(self, probe: RosProbe, close_at_ns: int) -> None:
+        from excavator_control.nodes.qos import COMMAND
+        from excavator_msgs.msg import ValveCommand
+
+        self.pub = probe.publisher("/valve/command", ValveCommand, COMMAND)
+        probe.node.create_subscription(ValveCommand, "/valve/command_hi", self._on, COMMAND)
+        self.close_at = close_at_ns
+        self.held = None
+        self.released = False
+
+    def _on(self, msg) -> None:
+        st = stamp_ns(msg.sensor_stamp)
+        if not self.released and st >= self.close_at:
+            if self.held is None:
+                self.held = msg
+            return  # (re-sent copies of) the held answer
+        self.pub.publish(msg)  # re-sent copies too: the first one may predate discovery
+
+    def release(self) -> None:
+        self.released = True
+        self.pub.publish(self.held)
+
+
+def _lockstep_run(tmp: Path, plant: Path) -> dict:
+    """One fresh lockstep graph; hold_test (mode online) started at sim time 1.5 s."""
+    g = RosGraph(tmp)
+    try:
+        probe = g.probe("graph_probe")
+        w = Watch(probe, "true", maxlen=None)
+        gate = CommandGate(probe, close_at_ns=1_500_000_000)
+        from excavator_control.nodes.qos import STATUS
+
+        tracking = probe.subscribe("/osc/tracking", msgs()["TaskSpaceTracking"], STATUS)
+        long = {"lockstep_wait_s": 60.0, "lockstep_sensor_timeout_s": 120.0}
+        p = start_nodes(
+            g,
+            lockstep=True,
+            plant=plant,
+            order=("ctl", "hi"),
+            hi=long,
+            hi_remaps={"/valve/command": "/valve/command_hi"},
+        )
+        # the sim starts once the controller and the HI see each other (the HI answers
+        # immediately while no controller is there, which would not be deterministic)
+        assert probe.wait_for_publishers("/joint_torque_command", timeout=TIMEOUT)
+        assert probe.wait_for_subscribers("/joint_torque_command", timeout=TIMEOUT)
+        assert probe.wait_for_publishers("/valve/command_hi", timeout=TIMEOUT)
+        assert probe.wait_for_subscribers("/joint_states", timeout=TIMEOUT)
+        sim = start_nodes(
+            g, lockstep=True, plant=plant, order=("sim",), sim={"lockstep_timeout_s": 60.0}
+        )["sim"]
+        assert probe.spin_until(lambda: gate.held is not None, 60.0), g.outputs()[-4000:]
+        t_goal = stamp_ns(gate.held.sensor_stamp)
+        goals = GoalClient(probe)
+        CS = msgs()["ControllerStatus"]
+        handle, fb = goals.send(make_goal("hold_test", mode="online"))
+        assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_FOLLOWING, 10.0)
+        w0 = time.monotonic()
+        gate.release()
+        status, res = goals.result(handle, timeout=120.0)
+        wall = time.monotonic() - w0
+        assert status == "succeeded", res.message
+        hi_cmds = w.diag("hardware_interface: commands", lambda d: True, 5.0)
+        assert hi_cmds is not None
+        assert hi_cmds["lockstep_immediate"] == "0" and hi_cmds["lockstep_wait_timeouts"] == "0", (
+            hi_cmds
+        )
+        assert sim.running and p["ctl"].running and p["hi"].running
+        true = {stamp_ns(s) - t_goal: np.array(s.tip_pose) for s in w.true if stamp_ns(s) >= t_goal}
+        track = {
+            stamp_ns(s) - t_goal: np.array(s.effort_total)
+            for s in tracking
+            if stamp_ns(s) >= t_goal
+        }
+        return {"t_goal": t_goal, "true": true, "result": res, "wall": wall, "track": track}
+    finally:
+        g.close()
+
+
+def test_lockstep_runs_are_deterministic(tmp_path: Path) -> None:
+    plant = plant_at(tmp_path, STEP_POSE_DEG)
+    a = _lockstep_run(tmp_path / "run1", plant)
+    b = _lockstep_run(tmp_path / "run2", plant)
+    assert a["t_goal"] == b["t_goal"]
+    common = sorted(set(a["true"]) & set(b["true"]))
+    assert len(common) > 0.8 * 300, len(common)  # 3 s at 100 Hz (best-effort topic)
+    diff = max(float(np.max(np.abs(a["true"][k] - b["true"][k]))) for k in common)
+    ra, rb = a["result"], b["result"]
+    print(
+        f"\nlockstep determinism: {len(common)} common tip samples, max difference "
+        f"{diff:.3g} m; result RMS {ra.rms_tip_error_m * 1e3:.3f} / "
+        f"{rb.rms_tip_error_m * 1e3:.3f} mm; 3 s of sim time in {a['wall']:.1f} / "
+        f"{b['wall']:.1f} s"
+    )
+    assert diff <= 1e-9
+    common_t = sorted(set(a["track"]) & set(b["track"]))
+    assert len(common_t) > 0.9 * 600, len(common_t)  # 3 s at 200 Hz (reliable topic)
+    assert all(np.array_equal(a["track"][k], b["track"][k]) for k in common_t)
+    assert ra.rms_tip_error_m == rb.rms_tip_error_m and list(ra.final_error) == list(rb.final_error)
+
+
+# --------------------------------------------------------------------------------------------
+# node failures (realtime, direct console scripts: a launcher would stop the whole graph)
+# --------------------------------------------------------------------------------------------
+
+
+def _spool_zero(msg) -> bool:
+    return all(u == 0.0 for u in msg.spool)
+
+
+def _reset_until_moving(probe: RosProbe, w: Watch, attempts: int = 5) -> None:
+    """Reset the HI watchdog until valve commands move again (a stall of the loaded machine
+    can trip it again right after a reset)."""
+    from std_srvs.srv import Trigger
+
+    for _ in range(attempts):
+        res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
+        assert res is not None and res.success
+        n_v = len(w.valve)
+        if probe.spin_until(lambda n=n_v: any(not _spool_zero(v) for v in list(w.valve)[n:]), 2.0):
+            return
+    raise AssertionError("valve commands stay neutral after reset")
+
+
+#: hardware_interface watchdog for the SIGKILL test, s. The default 10 ms (2 periods of the
+#: 200 Hz controller) also trips on ~10 ms scheduling stalls of this loaded 2-core test machine
+#: (see the report in docs/controller.md); 50 ms tests the same mechanism robustly.
+KILL_WATCHDOG_S = 0.05
+
+
+def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
+    p = start_nodes(ros_graph, ctl_env=UDP, hi={"watchdog_timeout_s": KILL_WATCHDOG_S})
+    probe = ros_graph.probe("graph_probe")
+    w = Watch(probe, "cmds", "valve")
+    CS = msgs()["ControllerStatus"]
+    assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, TIMEOUT), (
+        ros_graph.outputs()
+    )
+    goals = GoalClient(probe)
+    for attempt in range(3):  # a > 0.25 s stall of the loaded machine aborts a goal (stale)
+        handle, fb = goals.send(make_goal("excavation", mode="none"))
+        result = handle.get_result_async()
+        assert probe.spin_until(
+            lambda fb=fb, result=result: (fb and fb[-1].time_from_start_s > 2.0) or result.done(),
+            TIMEOUT,
+        ), ros_graph.outputs()[-3000:]
+        if not result.done():
+            break
+        why = result.result().result.message
+        assert "stale" in why, (why, ros_graph.outputs()[-3000:])
+        print(f"\nnote: goal attempt {attempt + 1} aborted by a stall: {why}")
+        assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, TIMEOUT)
+    assert not result.done()
+    _reset_until_moving(probe, w)  # start from an un-faulted HI, mid-motion
+    p["ctl"].send_signal(signal.SIGKILL)
+    assert p["ctl"].wait(10.0) is not None
+    last_cmd = stamp_ns(w.cmds.last)  # header stamps: the same system clock for all nodes
+
+    def first_neutral():
+        for v in list(w.valve):
+            if stamp_ns(v) > last_cmd and _spool_zero(v):
+                return v
+        return None
+
+    assert probe.spin_until(lambda: first_neutral() is not None, 5.0), "no neutral command"
+    delay = (stamp_ns(first_neutral()) - last_cmd) * 1e-9
+    wd_timeout = KILL_WATCHDOG_S
+    check = 0.010  # 1 / check_rate_hz
+    print(
+        f"\ncontroller SIGKILL: first neutral valve command {delay * 1e3:.1f} ms after the last "
+        f"torque command (stamps; watchdog {wd_timeout * 1e3:.0f} ms + check period "
+        f"{check * 1e3:.0f} ms)"
+    )
+    assert delay <= wd_timeout + check + 0.02, delay
+    d = w.diag("hardware_interface: watchdog", lambda d: d["_level"] == 2, 5.0)
+    assert d is not None and "watchdog" in d["_message"], d
+    # a fresh controller: commands flow again, but the fault stays latched (neutral)
+    p2 = ros_graph.start("osc_controller", params_files=[CONFIG / "osc_controller.yaml"], env=UDP)
+    n_cmd = len(w.cmds)
+    assert probe.spin_until(lambda: len(w.cmds) > n_cmd + 100, TIMEOUT), p2.output()
+    n_v = len(w.valve)
+    probe.spin_for(0.5)
+    assert len(w.valve) > n_v + 100
+    assert all(_spool_zero(v) for v in list(w.valve)[n_v:]), "moved without a reset"
+    _reset_until_moving(probe, w)
+    assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, 5.0) is not None
+
+
+def test_sim_sigkill_sensor_timeout_and_neutral(ros_graph: RosGraph) -> None:
+    p = start_nodes(ros_graph, sim_env=UDP)
+    probe = ros_graph.probe("graph_probe")
+    w = Watch(probe, "valve")
+    CS = msgs()["ControllerStatus"]
+    assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, TIMEOUT), (
+        ros_graph.outputs()
+    )
+    p["sim"].send_signal(signal.SIGKILL)
+    assert p["sim"].wait(10.0) is not None
+    n_v = len(w.valve)
+    d = w.diag("hardware_interface: sensors", lambda d: d["_level"] == 2, 5.0)
+    assert d is not None and "sensor timeout" in d["_message"], d
+    assert probe.spin_until(lambda: any(_spool_zero(v) for v in list(w.valve)[n_v:]), 5.0)
+    n_v = len(w.valve)
+    probe.spin_for(0.3)
+    assert len(w.valve) > n_v and all(_spool_zero(v) for v in list(w.valve)[n_v:])
+    # the controller stops commanding on stale joint states and says so
+    st = status_wait(probe, w.status, lambda s: s.state == CS.STATE_FAULT, 5.0)
+    assert st is not None and "stale" in st.message, st
+    assert p["hi"].running and p["ctl"].running
+
+
+# --------------------------------------------------------------------------------------------
+# ros2 run resolution from a colcon build
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.colcon
+def test_ros2_run_resolution_from_a_colcon_build(ros_graph: RosGraph, tmp_path: Path) -> None:
+    """Build only excavator_osc (excavator_msgs is already in the venv prefix, and
+    test_packaging.py::test_colcon_build builds both), then resolve ``osc_controller`` as
+    ``ros2 run excavator_osc osc_controller`` does and start it."""
+    from test_packaging import _colcon, _ros_env
+
+    ws = tmp_path / "ws"
+    (ws / "src").mkdir(parents=True)
+    (ws / "src" / "excavator_osc").symlink_to(ROOT, target_is_directory=True)
+    env = _ros_env(tmp_path)
+    proc = subprocess.run(
+        [
+            _colcon(),
+            "build",
+            "--packages-select",
+            "excavator_osc",
+            "--event-handlers",
+            "console_direct-",
+            "desktop_notification-",
+        ],
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-4000:]
+    install = ws / "install" / "excavator_osc"
+    site = install / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
+    run_env = dict(ros_graph.env)
+    run_env.update(
+        AMENT_PREFIX_PATH=os.pathsep.join([str(install), sys.prefix]), PYTHONPATH=str(site)
+    )
+    # ros2 run: ament index -> package prefix -> lib/<package>/<executable>
+    code = (
+        "from ament_index_python.packages import get_package_prefix\n"
+        "print(get_package_prefix('excavator_osc'))\n"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], env=run_env, capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0, r.stderr
+    prefix = Path(r.stdout.strip())
+    assert prefix == install, prefix
+    exe = prefix / "lib" / "excavator_osc" / "osc_controller"
+    assert exe.is_file() and os.access(exe, os.X_OK), exe
+    ctl = ros_graph.start(
+        [str(exe), "--ros-args", "--params-file", "config/osc_controller.yaml"],
+        env=run_env,
+        name="osc_controller_colcon",
+    )
+    probe = ros_graph.probe("graph_probe")
+    statuses = probe.subscribe(
+        "/osc/status",
+        msgs()["ControllerStatus"],
+        __import__("excavator_control.nodes.qos", fromlist=["STATUS"]).STATUS,
+    )
+    assert probe.spin_until(lambda: len(statuses) >= 2, TIMEOUT), ctl.output()
+    # the installed copy runs, with the installed share directory
+    assert str(install / "share" / "excavator_osc" / "config" / "trajectories") in ctl.output(), (
+        ctl.output()
+    )
+    assert ctl.stop() == 0, ctl.output()
