@@ -27,9 +27,11 @@
     lockstep_resend_s: 0.1
     # lockstep only: sim time of the first reading, s (0 reads as "no time yet" in ROS).
     lockstep_start_time_s: 1.0
-    # realtime only: at most this many integration steps per timer tick (50 ms of lag at
-    # 500 Hz); a longer stall is dropped (the sim falls behind the wall clock) and counted.
-    max_catchup_steps: 25
+    # realtime only: at most this many integration steps per tick (20 ms of lag at 500 Hz,
+    # well below the hardware_interface's 50 ms sensor timeout); a longer stall is dropped
+    # (the sim falls behind the wall clock) and counted as skipped steps. When the machine is
+    # too loaded for the sim to keep real time, this keeps readings frequent; use lockstep.
+    max_catchup_steps: 10
     # realtime only: tick from a dedicated thread sleeping to absolute deadlines (true), or
     # from an rclpy timer (false; costs one executor wake-up per tick: ~10 % more CPU).
     realtime_thread: true

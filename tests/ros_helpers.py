@@ -63,6 +63,7 @@ __all__ = [
     "console_script",
     "cpu_seconds",
     "format_param",
+    "machine_overloaded",
     "ros_args",
     "ros_env",
     "ros_graph",
@@ -183,6 +184,18 @@ def wait_until(cond: Callable[[], Any], timeout: float, interval: float = 0.01) 
         if time.monotonic() >= deadline:
             return False
         time.sleep(interval)
+
+
+def machine_overloaded(factor: float = 1.5) -> tuple[bool, str]:
+    """(True, note) when the 1-minute load average exceeds ``factor`` x the CPU count.
+
+    Real-time figures (rates, latencies) of Python nodes are not meaningful then: tests keep
+    their structural assertions and relax or skip the timing ones, saying so in the note.
+    """
+    load = os.getloadavg()[0]
+    cpus = os.cpu_count() or 1
+    over = load > factor * cpus
+    return over, f"load average {load:.1f} on {cpus} CPUs" + (" (overloaded)" if over else "")
 
 
 def cpu_seconds(pid: int) -> float:

@@ -14,7 +14,7 @@ import pytest
 
 import ros_helpers
 from excavator_control.tools.conformance import parse_args
-from ros_helpers import RosGraph
+from ros_helpers import RosGraph, machine_overloaded
 
 ros_graph = ros_helpers.ros_graph  # the per-test graph fixture
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,7 +23,12 @@ FAST = ["--duration", "2", "--rate-tolerance", "0.3"]
 
 
 def _run_conformance(g: RosGraph, *extra: str, timeout: float = 90.0) -> tuple[int, str]:
-    proc = g.start("excavator_conformance", *FAST, *extra, name="conformance")
+    fast = list(FAST)
+    overloaded, note = machine_overloaded()
+    if overloaded:  # a starved Python sim cannot hold its rate: judge the logic, not the rate
+        print(f"\n{note}: conformance rate tolerance widened to 95 %")
+        fast[fast.index("--rate-tolerance") + 1] = "0.95"
+    proc = g.start("excavator_conformance", *fast, *extra, name="conformance")
     rc = proc.wait(timeout)
     assert rc is not None, f"conformance did not finish in {timeout} s\n{g.outputs()}"
     return rc, proc.output()

@@ -85,7 +85,10 @@ class ValveSimParams:
         lockstep_resend_s: lockstep: re-send the unanswered reading every this long (wall), s.
         lockstep_start_time_s: lockstep: sim time of the first reading, s (0 would read as
             "no time yet" with use_sim_time).
-        max_catchup_steps: realtime: at most this many steps per tick; more lag is dropped.
+        max_catchup_steps: realtime: at most this many steps per tick; more lag is dropped
+            (the sim falls behind the wall clock, counted as skipped steps). Keep the burst
+            (steps / rate) well below the HI's ``sensor_timeout_s``: a starved sim then still
+            publishes often instead of in bursts that look like a sensor timeout.
         realtime_thread: realtime: tick from a dedicated thread sleeping to absolute deadlines
             (less CPU and jitter than an rclpy timer, which costs an executor wake-up per
             tick); false = an rclpy timer on the node clock.
@@ -100,7 +103,7 @@ class ValveSimParams:
     lockstep_timeout_s: float = 1.0
     lockstep_resend_s: float = 0.1
     lockstep_start_time_s: float = 1.0
-    max_catchup_steps: int = 25
+    max_catchup_steps: int = 10
     realtime_thread: bool = True
     diagnostics_rate_hz: float = 2.0
 
