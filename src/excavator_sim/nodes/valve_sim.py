@@ -489,7 +489,7 @@ class ValveSim(Node):
             "sensor_rate_hz": p.sensor_rate_hz,
             "achieved_rate_hz": self._rate.rate(w),
             "real_time_factor": rtf,
-            "sim_time_s": (self.t_ns or 0) * 1e-9,
+            "sim_time_s": f"{(self.t_ns or 0) * 1e-9:.3f}",
             "sequence": self.sequence,
             "command_age_s": -1.0 if age is None else age,
             "command_timeout_s": p.command_timeout_s,
