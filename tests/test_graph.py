@@ -219,12 +219,15 @@ def test_graph_starts_and_joint_states_at_the_configured_rate(rt_graph) -> None:
         f"/joint_states {js_rate:.0f} Hz at osc_controller (stamp period {period * 1e3:.2f} ms), "
         f"/joint_torque_command {cmd_rate:.0f} Hz"
     )
-    # The configured rate is in the stamps (exact); the received rates are checked loosely:
-    # on a shared 2-core machine the Python nodes lose best-effort samples under load.
+    # The configured rate is in the stamps (exact); the achieved rates are timing figures,
+    # relaxed when the shared 2-core machine is overloaded (Python nodes then lose samples).
     assert period == pytest.approx(0.002, abs=1e-5)  # valve_sim.yaml sensor_rate_hz 500
-    assert 0.4 * 500 <= float(sim["achieved_rate_hz"]) <= 1.1 * 500
-    assert 0.4 * 500 <= js_rate <= 1.1 * 500, js_rate
-    assert 0.75 * 200 <= cmd_rate <= 1.1 * 200, cmd_rate  # osc_controller.yaml rate_hz 200
+    over, note = ros_helpers.machine_overloaded()
+    lo_sim, lo_js, lo_cmd = (0.4, 0.4, 0.75) if over else (0.9, 0.8, 0.9)
+    print(f"  ({note})")
+    assert lo_sim * 500 <= float(sim["achieved_rate_hz"]) <= 1.1 * 500, note
+    assert lo_js * 500 <= js_rate <= 1.1 * 500, (js_rate, note)
+    assert lo_cmd * 200 <= cmd_rate <= 1.1 * 200, (cmd_rate, note)  # osc_controller rate_hz 200
     assert launch.running, launch.output()
 
 
@@ -550,7 +553,8 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
         f"torque command (stamps; watchdog {wd_timeout * 1e3:.0f} ms + check period "
         f"{check * 1e3:.0f} ms)"
     )
-    assert delay <= wd_timeout + check + 0.02, delay
+    over, note = ros_helpers.machine_overloaded()
+    assert delay <= wd_timeout + check + (0.05 if over else 0.01), (delay, note)
     d = w.diag("hardware_interface: watchdog", lambda d: d["_level"] == 2, 5.0)
     assert d is not None and "watchdog" in d["_message"], d
     # a fresh controller: commands flow again, but the fault stays latched (neutral)
@@ -558,8 +562,7 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
     n_cmd = len(w.cmds)
     assert probe.spin_until(lambda: len(w.cmds) > n_cmd + 100, TIMEOUT), p2.output()
     n_v = len(w.valve)
-    probe.spin_for(0.5)
-    assert len(w.valve) > n_v + 100
+    assert probe.spin_until(lambda: len(w.valve) > n_v + 100, 10.0)  # >= 0.2 s of commands
     assert all(_spool_zero(v) for v in list(w.valve)[n_v:]), "moved without a reset"
     _reset_until_moving(probe, w)
     assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, 5.0) is not None

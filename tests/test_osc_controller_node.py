@@ -424,7 +424,8 @@ def test_realtime_nothing_before_a_joint_state_then_commands_at_rate(rt) -> None
     d = diag_values(rt.diags.last, "osc_controller: loop")
     rate = float(d["achieved_command_rate_hz"])
     print(f"\nrealtime: {rate:.1f} Hz commanded ({seen:.1f} Hz received by the probe)")
-    assert 0.85 * 200 <= rate <= 1.1 * 200, rate
+    over, note = ros_helpers.machine_overloaded()
+    assert (0.75 if over else 0.9) * 200 <= rate <= 1.1 * 200, (rate, note)
     assert seen >= 0.5 * 200, seen
     published = set(rt.arm.stamps)
     recent = list(rt.cmds)[-100:]

@@ -53,6 +53,11 @@ cylinders where they are.
 
 from __future__ import annotations
 
+# ruff: noqa: E402  (the stop-signal handlers go in before the heavy imports)
+from excavator_control.nodes.common import early_stop_handlers
+
+early_stop_handlers("osc_controller")  # a Ctrl-C during the imports below still ends cleanly
+
 import math
 import re
 import sys
@@ -95,7 +100,7 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import declare_dataclass
+from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 from excavator_msgs.action import FollowTrajectory
 from excavator_msgs.msg import ControllerStatus, JointTorqueCommand, TaskSpaceTracking
@@ -273,6 +278,7 @@ class OscController(Node):
         super().__init__("osc_controller", **node_kwargs)
         # parameters
         self.params = p = declare_dataclass(self, OscControllerParams)
+        reject_unknown_parameters(self)
         # core objects
         model_path = resolve_config_path(p.model_file, key="model_file")
         self.model, self.arm = load_model_params(model_path)
