@@ -18,6 +18,11 @@ It works the same on Humble, Jazzy and Kilted:
 3. ``finally``: ``node.safe_stop()`` if the node has one (publishes the safe output),
    ``destroy_node``, ``rclpy.try_shutdown``.
 
+The executor is rclpy's ``SingleThreadedExecutor``, always spun with a finite timeout.
+``EXCAVATOR_EXECUTOR=events`` selects the experimental ``rclpy.experimental.EventsExecutor``
+where it exists (Kilted): measured on valve_sim + hardware_interface at 500 Hz it cuts their CPU
+from ~55 % / ~30 % to ~46 % / ~18 % of a core; opt-in because it is experimental.
+
 A configuration error (``ValueError``, e.g. :class:`~excavator_control.core.errors.ConfigError`
 or :class:`~excavator_control.nodes.params.ParameterError`) while constructing the node prints
 one line naming the file/parameter and returns 1, without a traceback.
