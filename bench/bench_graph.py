@@ -7,8 +7,9 @@ processes on an isolated ROS domain (tests/ros_helpers.py) and, for each control
 
 - ``idle``: the arm holding;
 - ``goals``: a goal every ``--goal-period`` s whose validation loads a large feedforward table
-  (``--table-s`` s at 2 kHz, ~10 MB: tens of ms to load) and is then rejected (start pose far
-  away); goal validation runs in the controller's action thread, beside the control path.
+  (``--table-s`` s at 2 kHz, ~10 MB: tens of ms to load; the file is touched before each goal
+  so the controller's table cache never hits) and is then rejected (start pose far away); goal
+  validation runs in the controller's action thread, beside the control path.
 
 Per phase it prints:
 
@@ -211,6 +212,7 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path) -> list
             sent = 0
             while (now := time.monotonic()) - t0 < args.duration:
                 if phase == "goals" and now >= next_goal:
+                    os.utime(table)  # a "new" file: the controller loads and validates it again
                     goal = FollowTrajectory.Goal(
                         trajectory_name=traj_name, compensation_mode="cached", table_path=str(table)
                     )

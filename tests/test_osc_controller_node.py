@@ -537,6 +537,11 @@ def test_cached_goal_tables_are_validated(rt) -> None:
     handle, _ = g.send(make_goal("hold_test", mode="cached", table=good))
     g.cancel(handle)
     assert g.result(handle)[0] == "canceled"
+    # a validated table is kept, but a changed file is loaded and validated again
+    good.write_bytes(data[: len(data) // 2])
+    assert "good.fftable.npz" in g.rejected(make_goal("hold_test", mode="cached", table=good))
+    why = g.rejected(make_goal("hold_test", mode="cached", table=tmp / "missing.fftable.npz"))
+    assert "missing.fftable.npz" in why and "No such file" in why, why
     _write_table(tmp / "tables" / "hold_test.fftable.npz", HOLD_TEST)
     handle, _ = g.send(make_goal("hold_test", mode="cached"))
     g.cancel(handle)

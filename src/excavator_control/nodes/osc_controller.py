@@ -63,6 +63,7 @@ import re
 import sys
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -110,6 +111,8 @@ __all__ = ["OscController", "OscControllerParams", "GoalRejected", "main"]
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: Gains that may be changed while the node runs (applied at the next control cycle).
 LIVE_PARAMETERS = ("natural_frequency_hz", "damping_ratio")
+#: Validated feedforward tables kept in memory (per node).
+TABLE_CACHE_SIZE = 4
 
 
 @dataclass(frozen=True)
@@ -305,6 +308,8 @@ class OscController(Node):
             Path(p.trajectory_dir).expanduser() if p.trajectory_dir else default_trajectory_dir()
         )
         self.library = TableLibrary(Path(p.table_dir).expanduser())
+        self._tables: OrderedDict[tuple, Any] = OrderedDict()  # validated tables (action thread)
+        self._tables_lock = threading.Lock()
         self.period_s = 1.0 / p.rate_hz
         self._lock = threading.Lock()  # guards the core, the active goal and the command
         self._log = ThrottledLog(self.get_logger(), period_s=1.0)
@@ -600,23 +605,43 @@ class OscController(Node):
         return traj
 
     def _load_goal_table(self, goal: Any, traj):
-        expect = dict(expect_joint_names=self.names, expect_min_end_time_s=traj.end_time_s)
+        """The goal's feedforward table, fully validated; GoalRejected with the reason.
+
+        Validated tables are kept (the last :data:`TABLE_CACHE_SIZE`), keyed by file, size,
+        modification time and the trajectory hash: a repeated goal does not reload its table,
+        an edited or replaced file is loaded (and validated) again.
+        """
         try:
             if goal.table_path:
+                path = Path(goal.table_path)
+            else:
+                self.library.refresh()
+                path = self.library.find(traj.content_hash, self.model_hash, self.controller_hash)
+            st = path.stat()
+            key = (str(path.resolve()), st.st_size, st.st_mtime_ns, traj.content_hash)
+            with self._tables_lock:
+                table = self._tables.get(key)
+                if table is not None:
+                    self._tables.move_to_end(key)
+            if table is None:
                 table = load_table(
-                    goal.table_path,
+                    path,
                     expect_trajectory_hash=traj.content_hash,
                     expect_model_hash=self.model_hash,
                     expect_controller_hash=self.controller_hash,
-                    **expect,
+                    expect_joint_names=self.names,
+                    expect_min_end_time_s=traj.end_time_s,
                 )
-            else:
-                self.library.refresh()
-                table = self.library.load(
-                    traj.content_hash, self.model_hash, self.controller_hash, **expect
-                )
-        except (TableError, OSError) as exc:
+                with self._tables_lock:
+                    self._tables[key] = table
+                    while len(self._tables) > TABLE_CACHE_SIZE:
+                        self._tables.popitem(last=False)
+        except TableError as exc:
             raise GoalRejected(str(exc)) from None
+        except OSError as exc:
+            raise GoalRejected(
+                f"{exc.filename or goal.table_path}: {exc.strerror or exc}"
+            ) from None
         if table.rate_hz < self.params.rate_hz - 1e-9:
             raise GoalRejected(
                 f"{table.source}: table rate {table.rate_hz:g} Hz is below the "
