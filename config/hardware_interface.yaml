@@ -27,13 +27,15 @@
 
     # --- inner torque loop (paper footnote 1) ---------------------------------------------------
     # u = (qd + k_t (tau_d - tau_h)) / k_q. With the oil column dtau_h/dt = k_h (k_q u - qd),
-    # the loop is first order with bandwidth k_h k_t: 1.2e6 x 1.309e-4 = 157 rad/s (25 Hz) on
-    # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml), below the 30 Hz valve.
-    torque_loop_gain_rad_s_per_nm: [1.309e-4, 2.454e-4, 1.122e-3]
+    # the loop is first order with bandwidth k_h k_t: 1.2e6 x 2.094e-4 = 251 rad/s (40 Hz) on
+    # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml), beside the 30 Hz valve.
+    # Fast because every ms of lag in the torque path lowers the friction that online
+    # compensation can cancel stably (docs/model.md); 25 Hz left the matched model unstable.
+    torque_loop_gain_rad_s_per_nm: [2.094e-4, 3.927e-4, 1.795e-3]
     # Velocity estimate from the encoders: 2nd-order tracking filter, Hz and damping ratio.
-    # 30 Hz: 10x the 3 Hz task-space bandwidth, above the 2.5-5 Hz compliance modes; 0.1 deg
-    # counts at 500 Hz make it noisy much above that.
-    velocity_filter_hz: 30.0
+    # 50 Hz: ~5 ms group delay (lag here destabilises online friction compensation, see
+    # docs/model.md); 0.1 deg counts at 500 Hz make the estimate noisy above that.
+    velocity_filter_hz: 50.0
     velocity_filter_damping: 0.8
 
     # --- output limits ----------------------------------------------------------------------------
@@ -54,8 +56,11 @@
 
     # --- safety ---------------------------------------------------------------------------------
     # No valid JointTorqueCommand for this long -> spool neutral and a LATCHED fault, cleared
-    # only by the ~/reset service (std_srvs/Trigger). s; 2 periods of the 200 Hz controller.
-    watchdog_timeout_s: 0.010
+    # only by the ~/reset service (std_srvs/Trigger). s. 10 periods of the 200 Hz controller,
+    # not 2: measured on this 2-core machine with the whole graph in real time, gaps between
+    # torque commands reach p99 8 ms and max ~50 ms (Python, no RT kernel), and 10 ms latched
+    # spurious faults in 7-10 of 12 trials. On an RT machine set it to 2-3 periods.
+    watchdog_timeout_s: 0.050
     # No SensorReading for this long (node clock; realtime) -> spool neutral, ERROR "sensor
     # timeout" on /diagnostics, neutral ValveCommands every check period. s; 25 sensor periods.
     sensor_timeout_s: 0.050

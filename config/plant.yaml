@@ -11,11 +11,12 @@
 # step pose (16.3/-52.3/-84.0 deg: M_jj = 231, 20.0, 1.35 kg m^2):
 #   actuator inertia  I_a ~ 0.2 M_jj,  actuator viscous friction  b ~ 30 M_jj (1/s).
 # DESIGN.md's quick study (direct torque input, no sensing lag) found b ~ 50 M_jj. With our
-# measurement and actuation chain (0.1 deg encoders, 30 Hz velocity filter, 25 Hz inner torque
+# measurement and actuation chain (0.1 deg encoders, 50 Hz velocity filter, 40 Hz inner torque
 # loop, 30 Hz valves, 200 Hz controller: ~15 ms of lag in the compensation path) b ~ 50 M_jj
-# makes even the MATCHED online compensation unstable (b * lag > M), while b ~ 25 M_jj lets 1.1x
-# stay stable. b ~ 30 M_jj is where 0.9x and 1.0x are stable and 1.1x is not (E1), and where
-# feedback alone still has a large lag error (E4). Coulomb levels are kept well below the
+# makes even the MATCHED online compensation unstable (b * lag approaches M), while b ~ 25 M_jj
+# lets 1.1x stay stable. b ~ 30 M_jj is where 0.9x and 1.0x track the excavation path and 1.1x
+# diverges (E1), and where feedback alone still has a large lag error (E4). The matched online
+# loop keeps little margin (see docs/model.md: a 10 cm step in online mode does not settle). Coulomb levels are kept well below the
 # literature's 10-30 % of load (they would dominate the cached error, which the simple viscous
 # model cannot compensate); they still leave a steady-state error after a step (E5).
 # Seal friction alone (reference/machine_parameters.md: 441/289/40 N m s/rad) is far lower; b

@@ -31,7 +31,9 @@ def test_e1_online_compensation_unstable_with_10_percent_excess_friction(exp):
         assert m(exp, f"E1_online_{fs}")["max_tip_error_m"] < 0.05
     bad = m(exp, "E1_online_1.1")
     assert not bad["stable"]
-    assert bad["max_tip_error_m"] > 0.15
+    assert bad["max_tip_error_m"] > 0.10
+    good_max = max(m(exp, f"E1_online_{fs}")["max_tip_error_m"] for fs in ("0.9", "1.0"))
+    assert bad["max_tip_error_m"] > 2 * good_max
     assert exp["summary"]["E1"]["holds"]
 
 

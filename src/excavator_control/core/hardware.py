@@ -69,8 +69,8 @@ class HardwareParams:
     rod_area_m2: Vec3 = (1.865e-3, 1.414e-3, 1.257e-3)
     moment_arm_m: Vec3 = (0.21, 0.19, 0.09)
     flow_gain_rad_s: Vec3 = (1.4, 1.85, 4.7)
-    torque_loop_gain_rad_s_per_nm: Vec3 = (1.309e-4, 2.454e-4, 1.122e-3)
-    velocity_filter_hz: float = 30.0
+    torque_loop_gain_rad_s_per_nm: Vec3 = (2.094e-4, 3.927e-4, 1.795e-3)
+    velocity_filter_hz: float = 50.0
     velocity_filter_damping: float = 0.8
     spool_limit: float = 1.0
     spool_rate_limit_per_s: float = 200.0
@@ -79,7 +79,7 @@ class HardwareParams:
     soft_limit_margin_deg: float = 1.0
     effort_limit_nm: Vec3 = (10690.0, 8130.0, 3180.0)
     reject_effort_nm: float = 1.0e5
-    watchdog_timeout_s: float = 0.010
+    watchdog_timeout_s: float = 0.050
     sensor_timeout_s: float = 0.050
 
     def __post_init__(self) -> None:
