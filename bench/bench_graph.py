@@ -22,7 +22,8 @@ Per phase it prints:
 - CPU (% of one core, from /proc) and RSS per node;
 - in ``goals``: goal validation time p50/max (the controller's diagnostics).
 
-Usage (repo root, venv active): ``python bench/bench_graph.py [--duration 10] [--rates 200 500]``
+Usage (repo root, venv active):
+``python bench/bench_graph.py [--duration 10] [--rates 200 500] [--nice -10]``
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ for p in (ROOT / "src", ROOT / "tests"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
-from ros_helpers import RosGraph, cpu_seconds, stamp_ns  # noqa: E402
+from ros_helpers import RosGraph, console_script, cpu_seconds, stamp_ns  # noqa: E402
 
 CONFIG = ROOT / "config"
 
@@ -178,12 +179,19 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path) -> list
     g = RosGraph(work / f"rate_{int(rate)}", cwd=ROOT)
     results = []
     try:
+
+        def start(script: str, **kw):
+            argv = [console_script(script)]
+            if args.nice:
+                argv = ["nice", "-n", str(args.nice), *argv]
+            return g.start(argv, name=script, **kw)
+
         procs = {
-            "valve_sim": g.start("valve_sim", params_files=[CONFIG / "valve_sim.yaml"]),
-            "hardware_interface": g.start(
+            "valve_sim": start("valve_sim", params_files=[CONFIG / "valve_sim.yaml"]),
+            "hardware_interface": start(
                 "hardware_interface", params_files=[CONFIG / "hardware_interface.yaml"]
             ),
-            "osc_controller": g.start(
+            "osc_controller": start(
                 "osc_controller",
                 params_files=[CONFIG / "osc_controller.yaml"],
                 params={
@@ -275,7 +283,8 @@ def report(r: dict) -> None:
     print(
         f"  controller period deviation |dt - T| (ms): p50 {ms('period_dev_p50_s')}, p99 "
         f"{ms('period_dev_p99_s')}, max {ms('period_dev_max_s')}; overruns {r['overruns']} "
-        f"of {r['cycles']} cycles ({r['cycles'] / r['wall']:.1f} Hz achieved)"
+        f"(compute > period); {r['n_cmd'] / r['wall']:.0f} commands/s received, "
+        f"{r['cycles'] / r['wall']:.0f} steps/s on a new joint state"
     )
     print(
         f"  compute per cycle (ms): p50 {ms('compute_p50_s')}, p99 {ms('compute_p99_s')}, "
@@ -313,21 +322,36 @@ def main(argv: list[str] | None = None) -> int:
         help="length of the bench table at 2 kHz, s (default 60: ~10 MB, loads in "
         "tens of ms; a real 13 s excavation table at 500 Hz is ~0.5 MB)",
     )
+    ap.add_argument(
+        "--nice",
+        type=int,
+        default=0,
+        help="run the three nodes under `nice -n N` (e.g. -10, needs the privilege; a real "
+        "machine runs its control nodes at raised priority); default 0",
+    )
     args = ap.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="bench_graph_"))
     try:
         (work / "trajectories").mkdir()
         (work / "tables").mkdir()
         name, table = make_long_trajectory(work / "trajectories", args.table_s)
+        start_load = os.getloadavg()[0]
         print(
             f"bench_graph: {os.cpu_count()} cores, load average "
             f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; {args.duration:g} s per phase; "
+            f"nodes at nice {args.nice}; "
             f"table {table.stat().st_size / 1e6:.1f} MB"
         )
         for rate in args.rates:
             for r in run_rate(rate, args, work, name, table):
                 report(r)
-        print(f"load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        load = os.getloadavg()
+        print(f"load average at the end {' '.join(f'{x:.2f}' for x in load)}")
+        if max(load[0], start_load) > 1.5 * (os.cpu_count() or 1):
+            print(
+                "NOTE: the machine was overloaded by other processes during the run: the "
+                "timing figures above say more about the machine than about the graph"
+            )
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return 0
