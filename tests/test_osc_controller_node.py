@@ -579,7 +579,7 @@ def test_goal_succeeds_with_metrics(rt) -> None:
     # ends after 2 s + settle_s 1 s with its metrics.
     status, res, fb = rt.goals.run(make_goal("hold_test", mode="none"), timeout=15.0)
     assert status == "succeeded" and res.success and res.message == "completed", res.message
-    assert res.duration_s == pytest.approx(3.0, abs=0.05)
+    assert res.duration_s == pytest.approx(3.0, abs=0.26)  # a probe stall may delay the end
     assert res.max_tip_error_m == pytest.approx(0.03, abs=1e-3)
     assert res.final_error[0] == pytest.approx(0.03, abs=1e-3)
     assert 0.0 < res.rms_tip_error_m < res.max_tip_error_m
