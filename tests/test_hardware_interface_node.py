@@ -382,7 +382,10 @@ def test_sim_killed_sensor_timeout_and_neutral(ros_graph: RosGraph) -> None:
           f"the last answered reading; keepalive period p50 "
           f"{np.median(gaps[k + 1:]) * 1e3:.1f} ms")
     overloaded, note = machine_overloaded()
-    assert 0.045 <= gaps[k] <= 0.05 + (0.3 if overloaded else 0.03), (gaps[k], note)
+    # under overload the answer to the last reading can itself leave late, which shortens the
+    # gap: only the upper bound (neutral soon enough) is a safety property
+    lower = 0.0 if overloaded else 0.045
+    assert lower <= gaps[k] <= 0.05 + (0.3 if overloaded else 0.03), (gaps[k], note)
     assert all(list(m.spool) == [0.0, 0.0, 0.0] for m in vc[k + 1:])
     if not overloaded:
         assert np.median(gaps[k + 1:]) == pytest.approx(0.010, abs=0.003)
