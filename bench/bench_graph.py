@@ -347,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
                 report(r)
         load = os.getloadavg()
         print(f"load average at the end {' '.join(f'{x:.2f}' for x in load)}")
-        if max(load[0], start_load) > 1.5 * (os.cpu_count() or 1):
+        if start_load > (os.cpu_count() or 1):  # the graph itself adds ~1.5-2 to the load
             print(
                 "NOTE: the machine was overloaded by other processes during the run: the "
                 "timing figures above say more about the machine than about the graph"
