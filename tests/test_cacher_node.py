@@ -23,7 +23,9 @@ def _run(tmp_path, *params, cwd=None):
     cmd = [sys.executable, "-m", "excavator_control.nodes.compensation_cacher", "--ros-args"]
     for p in params:
         cmd += ["-p", p]
-    return subprocess.run(cmd, cwd=cwd or tmp_path, env=_env(tmp_path), capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        cmd, cwd=cwd or tmp_path, env=_env(tmp_path), capture_output=True, text=True, timeout=120
+    )
 
 
 def test_cacher_writes_identical_tables_for_identical_inputs(tmp_path):
@@ -42,7 +44,13 @@ def test_cacher_writes_identical_tables_for_identical_inputs(tmp_path):
 
 
 def test_cacher_stiff_12hz_cache_differs_in_name_and_controller(tmp_path):
-    r = _run(tmp_path, "trajectories:=[hold_test]", f"table_dir:={tmp_path}", "natural_frequency_hz:=12.0", "compliant:=false")
+    r = _run(
+        tmp_path,
+        "trajectories:=[hold_test]",
+        f"table_dir:={tmp_path}",
+        "natural_frequency_hz:=12.0",
+        "compliant:=false",
+    )
     assert r.returncode == 0, r.stderr
     (f,) = list(tmp_path.glob("*.fftable.npz"))
     t = load_table(f)

@@ -56,10 +56,28 @@ def true_tip_error(bag: Path) -> tuple[np.ndarray, np.ndarray]:
 def run_live(tmp_path: Path, mode: str) -> Path:
     g = ros_helpers.RosGraph(tmp_path / mode, cwd=tmp_path)
     try:
-        launch = g.start(["excavator_launch", "lockstep:=true", f"session:=e4_{mode}"], name="launch")
-        goal = subprocess.run([ros_helpers.console_script("excavator_goal"), "excavation", "--mode", mode, "--json",
-                               "--timeout", "240"], cwd=tmp_path, env=g.env, capture_output=True, text=True, timeout=300)
-        assert goal.returncode == 0, goal.stdout[-2000:] + goal.stderr[-2000:] + launch.output()[-3000:]
+        launch = g.start(
+            ["excavator_launch", "lockstep:=true", f"session:=e4_{mode}"], name="launch"
+        )
+        goal = subprocess.run(
+            [
+                ros_helpers.console_script("excavator_goal"),
+                "excavation",
+                "--mode",
+                mode,
+                "--json",
+                "--timeout",
+                "240",
+            ],
+            cwd=tmp_path,
+            env=g.env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert goal.returncode == 0, (
+            goal.stdout[-2000:] + goal.stderr[-2000:] + launch.output()[-3000:]
+        )
         res = json.loads(goal.stdout.strip().splitlines()[-1])
         assert res["status"] == "succeeded", res
         assert launch.stop(timeout=30) == 0, launch.output()[-3000:]
@@ -74,20 +92,27 @@ def run_live(tmp_path: Path, mode: str) -> Path:
 def offline():
     setup = load_setup(config_dir())
     cache = make_cache(setup, setup.excavation)
-    return {"cached": run_case(setup, "cached", setup.excavation, "cached", table=cache).metrics,
-            "none": run_case(setup, "none", setup.excavation, "none").metrics}
+    return {
+        "cached": run_case(setup, "cached", setup.excavation, "cached", table=cache).metrics,
+        "none": run_case(setup, "none", setup.excavation, "none").metrics,
+    }
 
 
 @pytest.mark.timeout(600)
 def test_e4_live_cached_beats_feedback_only_and_agrees_with_offline(tmp_path, offline):
-    run_batch(CacherParams(trajectories=("excavation",), table_dir=str(tmp_path / "tables")), log=lambda m: None)
+    run_batch(
+        CacherParams(trajectories=("excavation",), table_dir=str(tmp_path / "tables")),
+        log=lambda m: None,
+    )
     rms = {}
     for mode in ("cached", "none"):
         t, e = true_tip_error(run_live(tmp_path, mode))
         assert t[-1] > 12.0, f"goal too short: {t[-1]:.1f} s"
         rms[mode] = float(np.sqrt(np.mean(e**2)))
-    sys.stderr.write(f"E4 live RMS: cached {rms['cached'] * 1000:.2f} mm, feedback only {rms['none'] * 1000:.2f} mm; "
-                     f"offline {offline['cached']['rms_tip_error_m'] * 1000:.2f} / {offline['none']['rms_tip_error_m'] * 1000:.2f} mm\n")
+    sys.stderr.write(
+        f"E4 live RMS: cached {rms['cached'] * 1000:.2f} mm, feedback only {rms['none'] * 1000:.2f} mm; "
+        f"offline {offline['cached']['rms_tip_error_m'] * 1000:.2f} / {offline['none']['rms_tip_error_m'] * 1000:.2f} mm\n"
+    )
     assert rms["cached"] <= rms["none"] / 3.0
     for mode in ("cached", "none"):
         off = offline[mode]["rms_tip_error_m"]

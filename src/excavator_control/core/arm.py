@@ -20,18 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .config import check_joint_vector as _vec3
 from .config import load_dataclass
 
 __all__ = ["ArmParams", "ArmTerms", "ArmModel", "urdf_from_params", "load_arm_params"]
 
 N_JOINTS = 3
-
-
-def _vec3(name: str, v: tuple[float, ...], positive: bool = False) -> None:
-    if len(v) != N_JOINTS:
-        raise ValueError(f"{name}: expected {N_JOINTS} values (boom, arm, bucket), got {len(v)}")
-    if positive and any(x <= 0 for x in v):
-        raise ValueError(f"{name}: every value must be > 0, got {list(v)}")
 
 
 @dataclass(frozen=True)
@@ -65,7 +59,9 @@ class ArmParams:
 
     def __post_init__(self) -> None:
         if len(set(self.joint_names)) != N_JOINTS or not all(self.joint_names):
-            raise ValueError(f"joint_names: need {N_JOINTS} distinct non-empty names, got {self.joint_names}")
+            raise ValueError(
+                f"joint_names: need {N_JOINTS} distinct non-empty names, got {self.joint_names}"
+            )
         _vec3("link_length_m", self.link_length_m, positive=True)
         _vec3("link_mass_kg", self.link_mass_kg, positive=True)
         _vec3("link_inertia_com_kgm2", self.link_inertia_com_kgm2, positive=True)
@@ -89,7 +85,7 @@ class ArmParams:
         """Upper joint limits, rad, shape (3,)."""
         return np.radians(self.joint_upper_deg)
 
-    def scaled(self, mass_scale: float) -> "ArmParams":
+    def scaled(self, mass_scale: float) -> ArmParams:
         """Copy with ``mass_scale`` multiplied (masses and inertias)."""
         return replace(self, mass_scale=self.mass_scale * mass_scale)
 
@@ -173,7 +169,9 @@ class ArmTerms:
             self._Jinv = np.linalg.inv(self.J)
         return self._Jinv
 
-    def task_space(self, M_total: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def task_space(
+        self, M_total: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Operational-space terms (paper eqs. 5-7): ``M_x``, ``v_x``, ``g_x``.
 
         ``M_x = J^-T M J^-1``, ``v_x = J^-T v - M_x J̇ q̇``, ``g_x = J^-T g``. ``M_total``

@@ -97,8 +97,12 @@ def cache_trajectory(
     kin = PlanarArmKinematics(tuple(arm.link_length_m), tuple(arm.lower_rad), tuple(arm.upper_rad))
     x0 = np.asarray(trajectory.sample(0.0)[0], dtype=float)
     q0 = kin.ik(x0, elbow=spec.elbow)
-    sim = ModelSim(model, arm, step_s=spec.step_s, compliant=spec.compliant and model.compliance.enabled)
-    ctrl = ControllerCore(arm, model, spec.gains, np.asarray(arm.joint_effort_limit_nm), settle_s=spec.settle_s)
+    sim = ModelSim(
+        model, arm, step_s=spec.step_s, compliant=spec.compliant and model.compliance.enabled
+    )
+    ctrl = ControllerCore(
+        arm, model, spec.gains, np.asarray(arm.joint_effort_limit_nm), settle_s=spec.settle_s
+    )
     s = sim.initial_state(q0)
     dt = 1.0 / spec.rate_hz
     duration = float(trajectory.end_time_s) + spec.settle_s
@@ -183,8 +187,14 @@ class CacherParams:
         self.spec()  # validates the rest
 
     def spec(self) -> CacheSpec:
-        return CacheSpec(TaskGains.uniform(self.natural_frequency_hz, self.damping_ratio), rate_hz=self.rate_hz,
-                         settle_s=self.settle_s, step_s=self.step_s, elbow=self.elbow, compliant=self.compliant)
+        return CacheSpec(
+            TaskGains.uniform(self.natural_frequency_hz, self.damping_ratio),
+            rate_hz=self.rate_hz,
+            settle_s=self.settle_s,
+            step_s=self.step_s,
+            elbow=self.elbow,
+            compliant=self.compliant,
+        )
 
 
 def trajectory_files(params: CacherParams) -> list:
@@ -198,7 +208,9 @@ def trajectory_files(params: CacherParams) -> list:
     if not params.trajectories:
         files = sorted(tdir.glob("*.yaml"))
         if not files:
-            raise ConfigError(f"trajectory_dir: no *.yaml trajectories in {tdir}", key="trajectory_dir")
+            raise ConfigError(
+                f"trajectory_dir: no *.yaml trajectories in {tdir}", key="trajectory_dir"
+            )
         return files
     out = []
     for i, t in enumerate(params.trajectories):
@@ -209,7 +221,10 @@ def trajectory_files(params: CacherParams) -> list:
             p = tdir / p
         if not p.is_file():
             avail = ", ".join(sorted(f.stem for f in tdir.glob("*.yaml")))
-            raise ConfigError(f"trajectories[{i}]: no trajectory '{t}' ({p}); available: {avail}", key=f"trajectories[{i}]")
+            raise ConfigError(
+                f"trajectories[{i}]: no trajectory '{t}' ({p}); available: {avail}",
+                key=f"trajectories[{i}]",
+            )
         out.append(p)
     return out
 
@@ -240,12 +255,19 @@ def run_batch(params: CacherParams, progress=None, log=print) -> list:
         traj = load_trajectory(f)
         validate_trajectory(traj, kin, limits, elbow=params.elbow)
         t0 = time.perf_counter()
-        table = cache_trajectory(model, arm, traj, spec,
-                                 progress=(lambda x, n=traj.name: progress(n, x)) if progress else None)
+        table = cache_trajectory(
+            model,
+            arm,
+            traj,
+            spec,
+            progress=(lambda x, n=traj.name: progress(n, x)) if progress else None,
+        )
         wall = time.perf_counter() - t0
         path = lib.save(table)
         sim_s = table.end_time_s
-        log(f"{traj.name}: {table.n_samples} samples at {spec.rate_hz:g} Hz ({sim_s:.1f} s simulated in {wall:.2f} s, "
-            f"{sim_s / wall:.1f}x real time) -> {path}")
+        log(
+            f"{traj.name}: {table.n_samples} samples at {spec.rate_hz:g} Hz ({sim_s:.1f} s simulated in {wall:.2f} s, "
+            f"{sim_s / wall:.1f}x real time) -> {path}"
+        )
         written.append(path)
     return written

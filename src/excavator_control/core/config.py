@@ -25,8 +25,9 @@ import math
 import re
 import types
 import typing
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping, TypeVar
+from typing import Any, TypeVar
 
 import yaml
 
@@ -37,7 +38,14 @@ T = TypeVar("T")
 #: Plain decimal/scientific numbers, which PyYAML leaves as strings when written like ``1e6``.
 _FLOAT_RE = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
-__all__ = ["ConfigError", "load_yaml", "from_mapping", "load_dataclass", "to_mapping"]
+__all__ = [
+    "ConfigError",
+    "load_yaml",
+    "from_mapping",
+    "load_dataclass",
+    "to_mapping",
+    "check_joint_vector",
+]
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
@@ -115,12 +123,17 @@ def _convert(tp: Any, value: Any, file: str, key: str) -> Any:
             return tuple(_convert(args[0], v, file, _join(key, i)) for i, v in enumerate(value))
         if len(value) != len(args):
             raise _fail(file, key, f"expected a list of {len(args)} values, got {len(value)}")
-        return tuple(_convert(a, v, file, _join(key, i)) for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(
+            _convert(a, v, file, _join(key, i)) for i, (a, v) in enumerate(zip(args, value))
+        )
     if origin is dict:
         if not isinstance(value, Mapping):
             raise _fail(file, key, f"expected a mapping, got {value!r}")
         kt, vt = args
-        return {_convert(kt, k, file, key): _convert(vt, v, file, _join(key, str(k))) for k, v in value.items()}
+        return {
+            _convert(kt, k, file, key): _convert(vt, v, file, _join(key, str(k)))
+            for k, v in value.items()
+        }
     if tp is Any:
         return value
     raise _fail(file, key, f"unsupported field type {tp}")
@@ -183,3 +196,16 @@ def to_mapping(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): to_mapping(v) for k, v in obj.items()}
     return obj
+
+
+def check_joint_vector(
+    name: str, v: tuple, *, positive: bool = False, nonneg: bool = False, n: int = 3
+) -> None:
+    """Validate a per-joint parameter in a dataclass's ``__post_init__``: ``n`` values (boom,
+    arm, bucket), optionally all > 0 or all >= 0. Raises ValueError naming the field."""
+    if len(v) != n:
+        raise ValueError(f"{name}: expected {n} values (boom, arm, bucket), got {len(v)}")
+    if positive and any(x <= 0 for x in v):
+        raise ValueError(f"{name}: every value must be > 0, got {list(v)}")
+    if nonneg and any(x < 0 for x in v):
+        raise ValueError(f"{name}: every value must be >= 0, got {list(v)}")

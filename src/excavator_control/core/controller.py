@@ -105,8 +105,15 @@ class ControllerCore:
     ) -> None:
         self.arm_model = ArmModel(arm)
         self.model = model
-        self.law = OscLaw(self.arm_model, np.asarray(model.actuator_inertia_kgm2), model.b, gains,
-                          effort_limit_nm, gravity_compensation, feedback)
+        self.law = OscLaw(
+            self.arm_model,
+            np.asarray(model.actuator_inertia_kgm2),
+            model.b,
+            gains,
+            effort_limit_nm,
+            gravity_compensation,
+            feedback,
+        )
         self.settle_s = settle_s
         self.hold_pose: np.ndarray | None = None
         self.trajectory = None
@@ -128,7 +135,9 @@ class ControllerCore:
         ``table`` (a FeedforwardTable) is required in mode ``cached``.
         """
         if mode not in MODES:
-            raise ValueError(f"unknown compensation mode '{mode}' (expected one of {', '.join(MODES)})")
+            raise ValueError(
+                f"unknown compensation mode '{mode}' (expected one of {', '.join(MODES)})"
+            )
         if mode == "cached" and table is None:
             raise ValueError("mode 'cached' needs a feedforward table")
         self.trajectory = trajectory
@@ -156,7 +165,9 @@ class ControllerCore:
         last = self.last
         final = last.out.error.copy() if last is not None else np.zeros(3)
         dur = (last.t - self.t_start) if last is not None else 0.0
-        res = GoalResult(success, message, m.rms_norm, m.max_norm, m.rms, m.max_abs.copy(), final, dur)
+        res = GoalResult(
+            success, message, m.rms_norm, m.max_norm, m.rms, m.max_abs.copy(), final, dur
+        )
         if self.trajectory is not None:
             self.hold_pose = self.trajectory.sample(self.trajectory.end_time_s)[0].copy()
         self.trajectory = None
@@ -183,10 +194,24 @@ class ControllerCore:
             ff = None
             law_mode = "hold"
             progress = 0.0
-        out = self.law.compute(law_mode, q, qd, np.asarray(x_d, dtype=float), np.asarray(xd_d, dtype=float),
-                               np.asarray(xdd_d, dtype=float), ff)
-        step = ControlStep(t, self.mode, tau, np.asarray(x_d, dtype=float).copy(), np.asarray(xd_d, dtype=float).copy(),
-                           out, progress)
+        out = self.law.compute(
+            law_mode,
+            q,
+            qd,
+            np.asarray(x_d, dtype=float),
+            np.asarray(xd_d, dtype=float),
+            np.asarray(xdd_d, dtype=float),
+            ff,
+        )
+        step = ControlStep(
+            t,
+            self.mode,
+            tau,
+            np.asarray(x_d, dtype=float).copy(),
+            np.asarray(xd_d, dtype=float).copy(),
+            out,
+            progress,
+        )
         self.last = step
         if self.trajectory is not None:
             self.metrics.add(out.error)

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import check_joint_vector as _check
+
 __all__ = [
     "FrictionParams",
     "CylinderFrictionParams",
@@ -36,15 +38,6 @@ __all__ = [
 FRICTION_MODELS = ("viscous", "stribeck", "lugre", "cylinder")
 
 Vec3 = tuple[float, float, float]
-
-
-def _check(name: str, v: tuple[float, ...], *, positive: bool = False, nonneg: bool = False) -> None:
-    if len(v) != 3:
-        raise ValueError(f"{name}: expected 3 values (boom, arm, bucket), got {len(v)}")
-    if positive and any(x <= 0 for x in v):
-        raise ValueError(f"{name}: every value must be > 0, got {list(v)}")
-    if nonneg and any(x < 0 for x in v):
-        raise ValueError(f"{name}: every value must be >= 0, got {list(v)}")
 
 
 @dataclass(frozen=True)
@@ -67,8 +60,16 @@ class CylinderFrictionParams:
     def __post_init__(self) -> None:
         _check("moment_arm_m", self.moment_arm_m, positive=True)
         for name in (
-            "x1_extend_n", "x2_extend_s_m", "x3_extend_m2", "x4_extend_m2", "x5_extend_n_s_m",
-            "x1_retract_n", "x2_retract_s_m", "x3_retract_m2", "x4_retract_m2", "x5_retract_n_s_m",
+            "x1_extend_n",
+            "x2_extend_s_m",
+            "x3_extend_m2",
+            "x4_extend_m2",
+            "x5_extend_n_s_m",
+            "x1_retract_n",
+            "x2_retract_s_m",
+            "x3_retract_m2",
+            "x4_retract_m2",
+            "x5_retract_n_s_m",
         ):
             _check(name, getattr(self, name), nonneg=True)
 
@@ -101,7 +102,9 @@ class FrictionParams:
 
     def __post_init__(self) -> None:
         if self.model not in FRICTION_MODELS:
-            raise ValueError(f"model: unknown friction model '{self.model}' (expected one of {', '.join(FRICTION_MODELS)})")
+            raise ValueError(
+                f"model: unknown friction model '{self.model}' (expected one of {', '.join(FRICTION_MODELS)})"
+            )
         _check("viscous_nm_s_rad", self.viscous_nm_s_rad, nonneg=True)
         _check("coulomb_nm", self.coulomb_nm, nonneg=True)
         _check("static_nm", self.static_nm, nonneg=True)
@@ -112,17 +115,23 @@ class FrictionParams:
         if self.model in ("stribeck", "lugre"):
             for fc, fs in zip(self.coulomb_nm, self.static_nm):
                 if fs < fc:
-                    raise ValueError(f"static_nm {list(self.static_nm)} must be >= coulomb_nm {list(self.coulomb_nm)}")
+                    raise ValueError(
+                        f"static_nm {list(self.static_nm)} must be >= coulomb_nm {list(self.coulomb_nm)}"
+                    )
         if self.model == "lugre" and any(f <= 0 for f in self.coulomb_nm):
-            raise ValueError(f"coulomb_nm: LuGre needs Fc > 0 on every joint, got {list(self.coulomb_nm)}")
+            raise ValueError(
+                f"coulomb_nm: LuGre needs Fc > 0 on every joint, got {list(self.coulomb_nm)}"
+            )
         if self.model == "cylinder" and self.cylinder is None:
             raise ValueError("cylinder: required when model is 'cylinder'")
 
-    def scaled_viscous(self, factor: float) -> "FrictionParams":
+    def scaled_viscous(self, factor: float) -> FrictionParams:
         """Copy with the viscous coefficients multiplied by ``factor`` (mismatch studies)."""
         from dataclasses import replace
 
-        return replace(self, viscous_nm_s_rad=tuple(float(b) * factor for b in self.viscous_nm_s_rad))
+        return replace(
+            self, viscous_nm_s_rad=tuple(float(b) * factor for b in self.viscous_nm_s_rad)
+        )
 
 
 def stribeck_curve(v: np.ndarray, p: FrictionParams) -> np.ndarray:
@@ -159,7 +168,9 @@ def friction_torque(
     if m == "lugre":
         if z is None or zdot is None:
             raise ValueError("friction_torque: LuGre needs the bristle state z and its rate zdot")
-        return out + np.asarray(p.lugre_sigma0_nm_rad) * z + np.asarray(p.lugre_sigma1_nm_s_rad) * zdot
+        return (
+            out + np.asarray(p.lugre_sigma0_nm_rad) * z + np.asarray(p.lugre_sigma1_nm_s_rad) * zdot
+        )
     # cylinder (eq. 10)
     c = p.cylinder
     assert c is not None
@@ -168,8 +179,16 @@ def friction_torque(
     r = np.asarray(c.moment_arm_m)
     vc = r * v
     dp = np.abs(p_a - p_b)
-    f_ext = np.asarray(c.x1_extend_n) * np.exp(-np.asarray(c.x2_extend_s_m) * np.abs(vc)) + np.asarray(c.x3_extend_m2) * dp + np.asarray(c.x4_extend_m2) * p_b
-    f_ret = np.asarray(c.x1_retract_n) * np.exp(-np.asarray(c.x2_retract_s_m) * np.abs(vc)) + np.asarray(c.x3_retract_m2) * dp + np.asarray(c.x4_retract_m2) * p_b
+    f_ext = (
+        np.asarray(c.x1_extend_n) * np.exp(-np.asarray(c.x2_extend_s_m) * np.abs(vc))
+        + np.asarray(c.x3_extend_m2) * dp
+        + np.asarray(c.x4_extend_m2) * p_b
+    )
+    f_ret = (
+        np.asarray(c.x1_retract_n) * np.exp(-np.asarray(c.x2_retract_s_m) * np.abs(vc))
+        + np.asarray(c.x3_retract_m2) * dp
+        + np.asarray(c.x4_retract_m2) * p_b
+    )
     eps = np.asarray(p.smoothing_velocity_rad_s) * r
     s = 0.5 * (1.0 + np.tanh(vc / eps))
     visc = np.where(vc >= 0, np.asarray(c.x5_extend_n_s_m), np.asarray(c.x5_retract_n_s_m)) * vc
@@ -178,7 +197,9 @@ def friction_torque(
     return out + r * force
 
 
-def lugre_update(z: np.ndarray, v: np.ndarray, p: FrictionParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def lugre_update(
+    z: np.ndarray, v: np.ndarray, p: FrictionParams, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Advance the LuGre bristle state over ``dt`` (s) with ``v`` held constant.
 
     Exact solution of the linear ODE ``dz/dt = v - a z`` with ``a = sigma0 |v| / g(v)``:

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import check_joint_vector as _v3
+
 __all__ = ["HardwareParams", "HardwareCore", "CommandRejected", "JointEstimate"]
 
 Vec3 = tuple[float, float, float]
@@ -29,13 +31,6 @@ Vec3 = tuple[float, float, float]
 
 class CommandRejected(ValueError):
     """A torque command was refused; ``str()`` is the logged reason."""
-
-
-def _v3(name: str, v: tuple, positive: bool = False) -> None:
-    if len(v) != 3:
-        raise ValueError(f"{name}: expected 3 values (one per joint), got {len(v)}")
-    if positive and any(x <= 0 for x in v):
-        raise ValueError(f"{name}: every value must be > 0, got {list(v)}")
 
 
 @dataclass(frozen=True)
@@ -85,15 +80,24 @@ class HardwareParams:
     def __post_init__(self) -> None:
         if len(self.joint_names) != 3 or len(set(self.joint_names)) != 3:
             raise ValueError(f"joint_names: need 3 distinct names, got {list(self.joint_names)}")
-        for n in ("encoder_counts_per_rad", "cap_area_m2", "rod_area_m2", "moment_arm_m", "flow_gain_rad_s",
-                  "torque_loop_gain_rad_s_per_nm", "effort_limit_nm"):
+        for n in (
+            "encoder_counts_per_rad",
+            "cap_area_m2",
+            "rod_area_m2",
+            "moment_arm_m",
+            "flow_gain_rad_s",
+            "torque_loop_gain_rad_s_per_nm",
+            "effort_limit_nm",
+        ):
             _v3(n, getattr(self, n), positive=True)
         _v3("encoder_offset_counts", self.encoder_offset_counts)
         if any(s not in (-1, 1) for s in self.encoder_sign):
             raise ValueError(f"encoder_sign: each must be 1 or -1, got {list(self.encoder_sign)}")
         for lo, hi in zip(self.joint_lower_deg, self.joint_upper_deg):
             if not lo < hi:
-                raise ValueError(f"joint limits: lower {list(self.joint_lower_deg)} must be < upper {list(self.joint_upper_deg)}")
+                raise ValueError(
+                    f"joint limits: lower {list(self.joint_lower_deg)} must be < upper {list(self.joint_upper_deg)}"
+                )
         checks = {
             "velocity_filter_hz": self.velocity_filter_hz > 0,
             "velocity_filter_damping": self.velocity_filter_damping > 0,
@@ -151,23 +155,35 @@ class HardwareCore:
         self._u = np.zeros(3)
         self._t_u: float | None = None
         self.fault: str = self.FAULT_NONE
-        self.counters = {"rejected": 0, "saturated": 0, "soft_limited": 0, "watchdog_trips": 0, "sensor_timeouts": 0}
+        self.counters = {
+            "rejected": 0,
+            "saturated": 0,
+            "soft_limited": 0,
+            "watchdog_trips": 0,
+            "sensor_timeouts": 0,
+        }
         self.last_reject_reason = ""
 
     # -- sensors -------------------------------------------------------------------------
-    def decode(self, counts: np.ndarray, p_a: np.ndarray, p_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def decode(
+        self, counts: np.ndarray, p_a: np.ndarray, p_b: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Counts -> angles (rad), pressures (Pa) -> torques (N m)."""
         q = self._sign * (np.asarray(counts, dtype=float) - self._off) / self._cpr
         tau = (np.asarray(p_a) * self._A - np.asarray(p_b) * self._B) * self._r
         return q, tau
 
-    def update_sensors(self, t: float, counts: np.ndarray, p_a: np.ndarray, p_b: np.ndarray) -> JointEstimate:
+    def update_sensors(
+        self, t: float, counts: np.ndarray, p_a: np.ndarray, p_b: np.ndarray
+    ) -> JointEstimate:
         """Take one sensor sample at time ``t`` (s). Raises ValueError on malformed input."""
         counts = np.asarray(counts)
         p_a = np.asarray(p_a, dtype=float)
         p_b = np.asarray(p_b, dtype=float)
         if counts.shape != (3,) or p_a.shape != (3,) or p_b.shape != (3,):
-            raise ValueError(f"sensor reading: expected 3 values per field, got {counts.shape}, {p_a.shape}, {p_b.shape}")
+            raise ValueError(
+                f"sensor reading: expected 3 values per field, got {counts.shape}, {p_a.shape}, {p_b.shape}"
+            )
         if not (np.all(np.isfinite(p_a)) and np.all(np.isfinite(p_b))):
             raise ValueError("sensor reading: non-finite pressure")
         q, tau = self.decode(counts, p_a, p_b)
@@ -177,7 +193,9 @@ class HardwareCore:
         else:
             dt = t - self._t_sensor
             if dt <= 0:
-                raise ValueError(f"sensor reading: time went backwards or repeated (dt = {dt:.6f} s)")
+                raise ValueError(
+                    f"sensor reading: time went backwards or repeated (dt = {dt:.6f} s)"
+                )
             dt = min(dt, 0.02)
             # 2nd-order tracking filter (semi-implicit): xf'' = w^2 (q - xf) - 2 z w xf'
             w, z = self._w, self._z
@@ -200,7 +218,8 @@ class HardwareCore:
         if len(names) != 3 or sorted(names) != sorted(self.names):
             unknown = [n for n in names if n not in self.names]
             raise CommandRejected(
-                f"joint names {list(names)} do not match {self.names}" + (f" (unknown: {unknown})" if unknown else "")
+                f"joint names {list(names)} do not match {self.names}"
+                + (f" (unknown: {unknown})" if unknown else "")
             )
         return np.array([names.index(n) for n in self.names])
 
@@ -209,13 +228,17 @@ class HardwareCore:
         try:
             effort = np.asarray(effort, dtype=float)
             if effort.shape != (len(names),):
-                raise CommandRejected(f"effort has {effort.size} values for {len(names)} joint names")
+                raise CommandRejected(
+                    f"effort has {effort.size} values for {len(names)} joint names"
+                )
             idx = self.order_of(list(names))
             effort = effort[idx]
             if not np.all(np.isfinite(effort)):
                 raise CommandRejected(f"non-finite effort {effort.tolist()}")
             if np.any(np.abs(effort) > self.p.reject_effort_nm):
-                raise CommandRejected(f"effort {effort.tolist()} beyond the sanity bound {self.p.reject_effort_nm} N m")
+                raise CommandRejected(
+                    f"effort {effort.tolist()} beyond the sanity bound {self.p.reject_effort_nm} N m"
+                )
         except CommandRejected as exc:
             self.counters["rejected"] += 1
             self.last_reject_reason = str(exc)
@@ -239,7 +262,11 @@ class HardwareCore:
 
     def check_timeouts(self, t: float) -> None:
         """Latch the watchdog fault when the command is stale (call on any clock tick)."""
-        if self.fault == self.FAULT_NONE and self._t_cmd is not None and t - self._t_cmd > self.p.watchdog_timeout_s:
+        if (
+            self.fault == self.FAULT_NONE
+            and self._t_cmd is not None
+            and t - self._t_cmd > self.p.watchdog_timeout_s
+        ):
             self.fault = f"watchdog: no valid torque command for {t - self._t_cmd:.3f} s (timeout {self.p.watchdog_timeout_s:.3f} s)"
             self.counters["watchdog_trips"] += 1
 

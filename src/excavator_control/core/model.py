@@ -17,19 +17,18 @@ import numpy as np
 
 from .arm import ArmModel, ArmParams, load_arm_params
 from .config import ConfigError, from_mapping, load_yaml, to_mapping
+from .config import check_joint_vector as _v3
 
-__all__ = ["ComplianceParams", "ModelParams", "load_model_params", "ModelSim", "ModelState", "compliance_gains"]
+__all__ = [
+    "ComplianceParams",
+    "ModelParams",
+    "load_model_params",
+    "ModelSim",
+    "ModelState",
+    "compliance_gains",
+]
 
 Vec3 = tuple[float, float, float]
-
-
-def _v3(name: str, v: tuple[float, ...], positive: bool = False, nonneg: bool = False) -> None:
-    if len(v) != 3:
-        raise ValueError(f"{name}: expected 3 values (boom, arm, bucket), got {len(v)}")
-    if positive and any(x <= 0 for x in v):
-        raise ValueError(f"{name}: every value must be > 0, got {list(v)}")
-    if nonneg and any(x < 0 for x in v):
-        raise ValueError(f"{name}: every value must be >= 0, got {list(v)}")
 
 
 @dataclass(frozen=True)
@@ -95,10 +94,12 @@ class ModelParams:
         """Effective viscous friction (scaled), N m s/rad, (3,)."""
         return np.asarray(self.viscous_nm_s_rad, dtype=float) * self.friction_scale
 
-    def with_(self, **changes) -> "ModelParams":
+    def with_(self, **changes) -> ModelParams:
         """Copy with fields replaced; ``compliance_enabled=`` toggles the springs."""
         if "compliance_enabled" in changes:
-            changes["compliance"] = replace(self.compliance, enabled=changes.pop("compliance_enabled"))
+            changes["compliance"] = replace(
+                self.compliance, enabled=changes.pop("compliance_enabled")
+            )
         return replace(self, **changes)
 
     def identity(self, arm: ArmParams) -> dict:
@@ -118,7 +119,10 @@ def load_model_params(path: str | Path) -> tuple[ModelParams, ArmParams]:
     data = load_yaml(path)
     if set(data) != {"model"}:
         extra = sorted(set(data) - {"model"})
-        raise ConfigError(f"key '{extra[0] if extra else 'model'}': expected exactly one top-level key 'model'", file=str(path))
+        raise ConfigError(
+            f"key '{extra[0] if extra else 'model'}': expected exactly one top-level key 'model'",
+            file=str(path),
+        )
     mp = from_mapping(ModelParams, data["model"], file=str(path), key="model")
     mf = Path(mp.machine_file)
     if not mf.is_absolute():
@@ -143,7 +147,9 @@ class ModelSim:
     ``I_a omega_a' = tau - b omega_a - tau_s``, ``M qdd + v + g = tau_s``. Fixed sub-step,
     semi-implicit, viscous terms implicit."""
 
-    def __init__(self, mp: ModelParams, arm: ArmParams, step_s: float = 5e-4, compliant: bool | None = None) -> None:
+    def __init__(
+        self, mp: ModelParams, arm: ArmParams, step_s: float = 5e-4, compliant: bool | None = None
+    ) -> None:
         self.mp = mp
         self.arm = ArmModel(arm)
         self.I = np.asarray(mp.actuator_inertia_kgm2, dtype=float)

@@ -47,12 +47,14 @@ class TaskGains:
         if len(self.natural_frequency_hz) != 3 or len(self.damping_ratio) != 3:
             raise ValueError("natural_frequency_hz and damping_ratio need 3 values (x, y, theta)")
         if any(f <= 0 for f in self.natural_frequency_hz):
-            raise ValueError(f"natural_frequency_hz must be > 0, got {list(self.natural_frequency_hz)}")
+            raise ValueError(
+                f"natural_frequency_hz must be > 0, got {list(self.natural_frequency_hz)}"
+            )
         if any(z < 0 for z in self.damping_ratio):
             raise ValueError(f"damping_ratio must be >= 0, got {list(self.damping_ratio)}")
 
     @classmethod
-    def uniform(cls, fn_hz: float, zeta: float = 0.7) -> "TaskGains":
+    def uniform(cls, fn_hz: float, zeta: float = 0.7) -> TaskGains:
         return cls((fn_hz,) * 3, (zeta,) * 3)
 
     @property
@@ -64,7 +66,13 @@ class TaskGains:
     @property
     def kd(self) -> np.ndarray:
         """2 zeta (2 pi f_n) per axis, 1/s (eq. 4)."""
-        return 2.0 * np.asarray(self.damping_ratio) * 2.0 * math.pi * np.asarray(self.natural_frequency_hz)
+        return (
+            2.0
+            * np.asarray(self.damping_ratio)
+            * 2.0
+            * math.pi
+            * np.asarray(self.natural_frequency_hz)
+        )
 
 
 @dataclass
@@ -147,7 +155,9 @@ class OscLaw:
                 raise ValueError("mode 'cached' needs effort_ff")
             ff = np.asarray(effort_ff, dtype=float)
         else:
-            raise ValueError(f"unknown compensation mode '{mode}' (expected one of {', '.join(LAW_MODES)})")
+            raise ValueError(
+                f"unknown compensation mode '{mode}' (expected one of {', '.join(LAW_MODES)})"
+            )
         tau = ff + fb
         clipped = np.clip(tau, -self.emax, self.emax)
         if np.any(clipped != tau):

@@ -50,7 +50,9 @@ def trajectory_dir() -> Path:
     return config_dir() / "trajectories"
 
 
-def resolve_config_path(path: str | os.PathLike[str], base: str | os.PathLike[str] | None = None, *, key: str = "") -> Path:
+def resolve_config_path(
+    path: str | os.PathLike[str], base: str | os.PathLike[str] | None = None, *, key: str = ""
+) -> Path:
     """Absolute path for a file parameter; relative ones are taken from ``base`` (default: the
     config directory). Raises ConfigError naming ``key`` when the file does not exist."""
     p = Path(os.path.expanduser(os.fspath(path)))

@@ -63,7 +63,10 @@ def main(args: list[str] | None = None) -> int:
         node.run()
     except KeyboardInterrupt:
         rc = 130
-    except (ValueError, FloatingPointError) as exc:  # ConfigError, TrajectoryError, ParameterError, ...
+    except (
+        ValueError,
+        FloatingPointError,
+    ) as exc:  # ConfigError, TrajectoryError, ParameterError, ...
         print(f"compensation_cacher: {exc}", file=sys.stderr)
         rc = 1
     finally:

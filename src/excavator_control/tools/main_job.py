@@ -47,13 +47,26 @@ def _controller_params() -> dict:
 def table_present(trajectory: str, table_dir: Path) -> bool:
     """Is the table osc_controller would look up for ``trajectory`` in ``table_dir``?"""
     p = _controller_params()
-    model, arm = load_model_params(resolve_config_path(p.get("model_file", "model.yaml"), key="model_file"))
-    spec = CacheSpec(TaskGains.uniform(float(p.get("cache_natural_frequency_hz", 3.0)), float(p.get("cache_damping_ratio", 0.7))),
-                     rate_hz=float(p.get("cache_rate_hz", 500.0)), settle_s=float(p.get("cache_settle_s", 1.0)),
-                     step_s=float(p.get("cache_step_s", 5e-4)), compliant=bool(p.get("cache_compliant", True)))
+    model, arm = load_model_params(
+        resolve_config_path(p.get("model_file", "model.yaml"), key="model_file")
+    )
+    spec = CacheSpec(
+        TaskGains.uniform(
+            float(p.get("cache_natural_frequency_hz", 3.0)),
+            float(p.get("cache_damping_ratio", 0.7)),
+        ),
+        rate_hz=float(p.get("cache_rate_hz", 500.0)),
+        settle_s=float(p.get("cache_settle_s", 1.0)),
+        step_s=float(p.get("cache_step_s", 5e-4)),
+        compliant=bool(p.get("cache_compliant", True)),
+    )
     traj = load_trajectory(config_dir() / "trajectories" / f"{trajectory}.yaml")
     try:
-        TableLibrary(table_dir).find(traj.content_hash, dict_hash(model.identity(arm)), dict_hash(controller_description(spec, model)))
+        TableLibrary(table_dir).find(
+            traj.content_hash,
+            dict_hash(model.identity(arm)),
+            dict_hash(controller_description(spec, model)),
+        )
         return True
     except ValueError:
         return False
@@ -79,13 +92,27 @@ def _stop(proc: subprocess.Popen, timeout: float = 30.0) -> int:
     return proc.returncode
 
 
-def run_session(trajectory: str, mode: str, session: str, lockstep: bool, table_dir: Path, log_dir: Path,
-                env: dict, timeout_s: float) -> dict:
+def run_session(
+    trajectory: str,
+    mode: str,
+    session: str,
+    lockstep: bool,
+    table_dir: Path,
+    log_dir: Path,
+    env: dict,
+    timeout_s: float,
+) -> dict:
     """Launch the graph (recording), run one goal, stop. Returns the goal result dict."""
     log_dir.mkdir(parents=True, exist_ok=True)
     launch_log = open(log_dir / f"{session}.launch.log", "w")
-    cmd = ["excavator_launch", f"session:={session}", f"lockstep:={'true' if lockstep else 'false'}"]
-    launch = subprocess.Popen(cmd, stdout=launch_log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+    cmd = [
+        "excavator_launch",
+        f"session:={session}",
+        f"lockstep:={'true' if lockstep else 'false'}",
+    ]
+    launch = subprocess.Popen(
+        cmd, stdout=launch_log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+    )
     try:
         goal = ["excavator_goal", trajectory, "--mode", mode, "--json", "--timeout", str(timeout_s)]
         r = subprocess.run(goal, capture_output=True, text=True, env=env, timeout=timeout_s + 60)
@@ -100,21 +127,31 @@ def run_session(trajectory: str, mode: str, session: str, lockstep: bool, table_
                 result = last["result"]
             break
         if launch.poll() is not None:
-            raise RuntimeError(f"the graph stopped during the goal (exit {launch.returncode}); see {launch_log.name}")
+            raise RuntimeError(
+                f"the graph stopped during the goal (exit {launch.returncode}); see {launch_log.name}"
+            )
         if r.returncode != 0 or result is None:
-            raise RuntimeError(f"goal '{trajectory}' ({mode}) failed: {(r.stderr or r.stdout).strip()[-500:]}")
+            raise RuntimeError(
+                f"goal '{trajectory}' ({mode}) failed: {(r.stderr or r.stdout).strip()[-500:]}"
+            )
         return result
     finally:
         rc = _stop(launch)
         launch_log.close()
         if rc not in (0, None):
-            _say(f"warning: the launcher exited with {rc} (see {log_dir / (session + '.launch.log')})")
+            _say(
+                f"warning: the launcher exited with {rc} (see {log_dir / (session + '.launch.log')})"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="excavator_main_job", description=__doc__.split("\n\n")[0])
     ap.add_argument("--trajectory", default="excavation")
-    ap.add_argument("--lockstep", action="store_true", help="run the graph in lockstep (deterministic) instead of real time")
+    ap.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="run the graph in lockstep (deterministic) instead of real time",
+    )
     ap.add_argument("--out", default="out/main_job")
     ap.add_argument("--table-dir", default="tables")
     ap.add_argument("--timeout", type=float, default=120.0, help="per goal, s")
@@ -128,25 +165,54 @@ def main(argv: list[str] | None = None) -> int:
         _say(f"feedforward table for '{a.trajectory}' found in {table_dir}/")
     else:
         _say(f"no table for '{a.trajectory}' in {table_dir}/: caching it")
-        r = subprocess.run(["compensation_cacher", "--ros-args", "-p", f"trajectories:=[{a.trajectory}]",
-                            "-p", f"table_dir:={table_dir}"], env=env)
+        r = subprocess.run(
+            [
+                "compensation_cacher",
+                "--ros-args",
+                "-p",
+                f"trajectories:=[{a.trajectory}]",
+                "-p",
+                f"table_dir:={table_dir}",
+            ],
+            env=env,
+        )
         if r.returncode != 0:
             _say("compensation_cacher failed")
             return 1
     results, bags = {}, {}
     for mode, label in (("cached", "cached"), ("none", "feedback-only")):
         session = f"{stamp}_{a.trajectory}_{label}"
-        _say(f"{label}: launching the graph ({'lockstep' if a.lockstep else 'real time'}), recording bags/{session}/")
+        _say(
+            f"{label}: launching the graph ({'lockstep' if a.lockstep else 'real time'}), recording bags/{session}/"
+        )
         try:
-            results[label] = run_session(a.trajectory, mode, session, a.lockstep, table_dir, out / "logs", env, a.timeout)
+            results[label] = run_session(
+                a.trajectory, mode, session, a.lockstep, table_dir, out / "logs", env, a.timeout
+            )
         except (RuntimeError, subprocess.TimeoutExpired) as exc:
             _say(str(exc))
             return 1
         bags[label] = Path("bags") / session
-        _say(f"{label}: RMS tip error {results[label].get('rms_tip_error_m', float('nan')) * 1000:.1f} mm")
+        _say(
+            f"{label}: RMS tip error {results[label].get('rms_tip_error_m', float('nan')) * 1000:.1f} mm"
+        )
     report = out / "report"
-    r = subprocess.run(["excavator_analyze", str(bags["cached"]), str(bags["feedback-only"]), "--out", str(report),
-                        "--label", "cached", "--label", "feedback-only"], capture_output=True, text=True, env=env)
+    r = subprocess.run(
+        [
+            "excavator_analyze",
+            str(bags["cached"]),
+            str(bags["feedback-only"]),
+            "--out",
+            str(report),
+            "--label",
+            "cached",
+            "--label",
+            "feedback-only",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     if r.returncode != 0:
         _say(f"excavator_analyze failed: {r.stderr.strip()[-800:]}")
         return 1
@@ -165,8 +231,17 @@ def main(argv: list[str] | None = None) -> int:
     print(summary)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.txt").write_text(summary + "\n")
-    (out / "results.json").write_text(json.dumps({"results": results, "bags": {k: str(v) for k, v in bags.items()},
-                                                   "report": str(report / "report.md")}, indent=2) + "\n")
+    (out / "results.json").write_text(
+        json.dumps(
+            {
+                "results": results,
+                "bags": {k: str(v) for k, v in bags.items()},
+                "report": str(report / "report.md"),
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     return 0
 
 

@@ -116,7 +116,9 @@ def run_closed_loop(
                 break
             if np.any(s.q < lo - 0.05) or np.any(s.q > hi + 0.05):
                 log.diverged = True
-                log.diverged_reason = f"joint beyond its limit at t = {t:.2f} s: {np.degrees(s.q).round(1)} deg"
+                log.diverged_reason = (
+                    f"joint beyond its limit at t = {t:.2f} s: {np.degrees(s.q).round(1)} deg"
+                )
                 break
         u = hw.compute_spool(t)
         log.spool.append(u)

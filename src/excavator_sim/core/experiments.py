@@ -38,7 +38,18 @@ from excavator_control.core.trajectory import load_trajectory
 from .closed_loop import RunLog, run_closed_loop
 from .plant import Plant, PlantParams, load_plant_params
 
-__all__ = ["Setup", "CaseResult", "load_setup", "run_case", "make_cache", "step_metrics", "run_all", "find_gain_limit", "summarize", "FRICTION_SCALES"]
+__all__ = [
+    "Setup",
+    "CaseResult",
+    "load_setup",
+    "run_case",
+    "make_cache",
+    "step_metrics",
+    "run_all",
+    "find_gain_limit",
+    "summarize",
+    "FRICTION_SCALES",
+]
 
 FRICTION_SCALES = (0.9, 1.0, 1.1)
 
@@ -71,7 +82,10 @@ def load_setup(config_dir: str | Path, hardware: HardwareParams | None = None) -
     pp, parm = load_plant_params(c / "plant.yaml")
     mp, marm = load_model_params(c / "model.yaml")
     return Setup(
-        plant=pp, plant_arm=parm, model=mp, model_arm=marm,
+        plant=pp,
+        plant_arm=parm,
+        model=mp,
+        model_arm=marm,
         hardware=hardware or HardwareParams(),
         excavation=load_trajectory(c / "trajectories" / "excavation.yaml"),
         step=load_trajectory(c / "trajectories" / "step_x.yaml"),
@@ -129,24 +143,55 @@ def run_case(
     plant = Plant(setup.plant, setup.plant_arm)
     hw = HardwareCore(setup.hardware)
     model = setup.model.with_(friction_scale=setup.model.friction_scale * friction_scale)
-    ctrl = ControllerCore(setup.model_arm, model, gains or setup.live_gains,
-                          np.asarray(setup.model_arm.joint_effort_limit_nm), settle_s=settle_s, feedback=feedback)
+    ctrl = ControllerCore(
+        setup.model_arm,
+        model,
+        gains or setup.live_gains,
+        np.asarray(setup.model_arm.joint_effort_limit_nm),
+        settle_s=settle_s,
+        feedback=feedback,
+    )
     q0 = setup.kinematics().ik(np.asarray(trajectory.sample(0.0)[0]))
     duration = float(trajectory.end_time_s) + settle_s
-    log = run_closed_loop(plant, hw, ctrl, duration, trajectory=trajectory, mode=mode, table=table, q0=q0,
-                          sensor_rate_hz=setup.sensor_rate_hz, control_rate_hz=setup.control_rate_hz,
-                          divergence_m=max(0.5, 3 * setup.stability_bound_m))
+    log = run_closed_loop(
+        plant,
+        hw,
+        ctrl,
+        duration,
+        trajectory=trajectory,
+        mode=mode,
+        table=table,
+        q0=q0,
+        sensor_rate_hz=setup.sensor_rate_hz,
+        control_rate_hz=setup.control_rate_hz,
+        divergence_m=max(0.5, 3 * setup.stability_bound_m),
+    )
     a = log.arrays()
     m = _tip_metrics(a, setup.stability_bound_m, log)
-    m.update({"mode": mode, "friction_scale": friction_scale, "feedback": feedback,
-              "gains_hz": list((gains or setup.live_gains).natural_frequency_hz)})
+    m.update(
+        {
+            "mode": mode,
+            "friction_scale": friction_scale,
+            "feedback": feedback,
+            "gains_hz": list((gains or setup.live_gains).natural_frequency_hz),
+        }
+    )
     return CaseResult(name, m, a, log)
 
 
-def make_cache(setup: Setup, trajectory, *, fn_hz: float = 3.0, zeta: float = 0.7, compliant: bool = True,
-               friction_scale: float = 1.0) -> FeedforwardTable:
+def make_cache(
+    setup: Setup,
+    trajectory,
+    *,
+    fn_hz: float = 3.0,
+    zeta: float = 0.7,
+    compliant: bool = True,
+    friction_scale: float = 1.0,
+) -> FeedforwardTable:
     """Cache ``trajectory`` on the model (friction scaled) under a ``fn_hz`` simulated OSC."""
-    spec = CacheSpec(TaskGains.uniform(fn_hz, zeta), rate_hz=setup.cache_rate_hz, compliant=compliant)
+    spec = CacheSpec(
+        TaskGains.uniform(fn_hz, zeta), rate_hz=setup.cache_rate_hz, compliant=compliant
+    )
     model = setup.model.with_(friction_scale=setup.model.friction_scale * friction_scale)
     return cache_trajectory(model, setup.model_arm, trajectory, spec)
 
@@ -163,9 +208,11 @@ def step_metrics(a: dict[str, np.ndarray], trajectory, settle_band_m: float = 0.
     span = x1 - x0
     after = t >= ts
     frac = (x - x0) / span
+
     def first(cond):
         idx = np.nonzero(after & cond)[0]
         return float(t[idx[0]] - ts) if idx.size else float("nan")
+
     t10 = first(frac >= 0.1)
     t90 = first(frac >= 0.9)
     inside = np.abs(x - x1) <= settle_band_m
@@ -216,11 +263,20 @@ def run_all(setup: Setup, progress=None, gain_limit: bool = True) -> dict:
     run("E4_feedback_only", exc, "none")
     run("E4_cached", exc, "cached", table=caches[1.0])
     for fn in (8.0, 12.0):
-        run(f"E4_feedback_only_{fn:.0f}Hz", exc, "none", gains=TaskGains.uniform(fn, setup.live_gains.damping_ratio[0]))
+        run(
+            f"E4_feedback_only_{fn:.0f}Hz",
+            exc,
+            "none",
+            gains=TaskGains.uniform(fn, setup.live_gains.damping_ratio[0]),
+        )
     say("cache step, 3 Hz compliant / 12 Hz stiff")
     c3 = make_cache(setup, stp, fn_hz=3.0, compliant=True)
     c12 = make_cache(setup, stp, fn_hz=12.0, compliant=False)
-    for name, mode, tab in (("E5_none", "none", None), ("E5_cache_3Hz", "cached", c3), ("E5_cache_12Hz_stiff", "cached", c12)):
+    for name, mode, tab in (
+        ("E5_none", "none", None),
+        ("E5_cache_3Hz", "cached", c3),
+        ("E5_cache_12Hz_stiff", "cached", c12),
+    ):
         r = run(name, stp, mode, table=tab, settle_s=0.0)
         r.metrics.update(step_metrics(r.arrays, stp))
         # a step starts with a 10 cm error by construction: judge stability on the last 2 s
@@ -234,16 +290,24 @@ def run_all(setup: Setup, progress=None, gain_limit: bool = True) -> dict:
     return {"cases": cases, "summary": summary}
 
 
-def find_gain_limit(setup: Setup, trajectory, lo: float = 3.0, hi: float = 12.0, iters: int = 4) -> dict:
+def find_gain_limit(
+    setup: Setup, trajectory, lo: float = 3.0, hi: float = 12.0, iters: int = 4
+) -> dict:
     """Bisection on the feedback-only natural frequency between a stable ``lo`` and an
     unstable ``hi`` (both checked first). Returns the bracket found."""
     zeta = setup.live_gains.damping_ratio[0]
 
     def stable(fn):
-        return run_case(setup, f"gain_{fn:.2f}", trajectory, "none", gains=TaskGains.uniform(fn, zeta)).metrics["stable"]
+        return run_case(
+            setup, f"gain_{fn:.2f}", trajectory, "none", gains=TaskGains.uniform(fn, zeta)
+        ).metrics["stable"]
 
     if not stable(lo) or stable(hi):
-        return {"stable_hz": lo if stable(lo) else None, "unstable_hz": hi if not stable(hi) else None, "bracketed": False}
+        return {
+            "stable_hz": lo if stable(lo) else None,
+            "unstable_hz": hi if not stable(hi) else None,
+            "bracketed": False,
+        }
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
         if stable(mid):
@@ -258,27 +322,68 @@ def summarize(cases: dict[str, CaseResult]) -> dict:
     m = {k: v.metrics for k, v in cases.items()}
     out: dict = {}
     if "E1_online_1.0" in m:
-        out["E1"] = {f"{fs:.1f}": {"stable": m[f"E1_online_{fs:.1f}"]["stable"],
-                                   "max_tip_error_m": m[f"E1_online_{fs:.1f}"]["max_tip_error_m"]} for fs in FRICTION_SCALES}
-        out["E1"]["holds"] = (m["E1_online_0.9"]["stable"] and m["E1_online_1.0"]["stable"] and not m["E1_online_1.1"]["stable"])
+        out["E1"] = {
+            f"{fs:.1f}": {
+                "stable": m[f"E1_online_{fs:.1f}"]["stable"],
+                "max_tip_error_m": m[f"E1_online_{fs:.1f}"]["max_tip_error_m"],
+            }
+            for fs in FRICTION_SCALES
+        }
+        out["E1"]["holds"] = (
+            m["E1_online_0.9"]["stable"]
+            and m["E1_online_1.0"]["stable"]
+            and not m["E1_online_1.1"]["stable"]
+        )
     if "E2_cached_open_loop_1.0" in m:
         finals = [cases[f"E2_cached_open_loop_{fs:.1f}"].arrays["x_true"] for fs in FRICTION_SCALES]
         spread = _spread(finals)
-        out["E2"] = {"max_tip_error_m": {f"{fs:.1f}": m[f"E2_cached_open_loop_{fs:.1f}"]["max_tip_error_m"] for fs in FRICTION_SCALES},
-                     "spread_m": spread, "bounded": all(not m[f"E2_cached_open_loop_{fs:.1f}"]["diverged"] for fs in FRICTION_SCALES)}
+        out["E2"] = {
+            "max_tip_error_m": {
+                f"{fs:.1f}": m[f"E2_cached_open_loop_{fs:.1f}"]["max_tip_error_m"]
+                for fs in FRICTION_SCALES
+            },
+            "spread_m": spread,
+            "bounded": all(
+                not m[f"E2_cached_open_loop_{fs:.1f}"]["diverged"] for fs in FRICTION_SCALES
+            ),
+        }
     if "E3_cached_feedback_1.0" in m:
         e3 = [cases[f"E3_cached_feedback_{fs:.1f}"].arrays["x_true"] for fs in FRICTION_SCALES]
-        out["E3"] = {"stable": {f"{fs:.1f}": m[f"E3_cached_feedback_{fs:.1f}"]["stable"] for fs in FRICTION_SCALES},
-                     "spread_m": _spread(e3)}
+        out["E3"] = {
+            "stable": {
+                f"{fs:.1f}": m[f"E3_cached_feedback_{fs:.1f}"]["stable"] for fs in FRICTION_SCALES
+            },
+            "spread_m": _spread(e3),
+        }
         if "E1_online_1.0" in m:
-            out["E3"]["e1_spread_m"] = _spread([cases[f"E1_online_{fs:.1f}"].arrays["x_true"] for fs in FRICTION_SCALES])
+            out["E3"]["e1_spread_m"] = _spread(
+                [cases[f"E1_online_{fs:.1f}"].arrays["x_true"] for fs in FRICTION_SCALES]
+            )
     if "E4_cached" in m:
         fb, ca = m["E4_feedback_only"]["rms_tip_error_m"], m["E4_cached"]["rms_tip_error_m"]
-        out["E4"] = {"feedback_only_rms_m": fb, "cached_rms_m": ca, "ratio": ca / fb if fb > 0 else float("nan"),
-                     "feedback_only_stable_at": {k.split("_")[-1]: m[k]["stable"] for k in m if k.startswith("E4_feedback_only_")}}
+        out["E4"] = {
+            "feedback_only_rms_m": fb,
+            "cached_rms_m": ca,
+            "ratio": ca / fb if fb > 0 else float("nan"),
+            "feedback_only_stable_at": {
+                k.split("_")[-1]: m[k]["stable"] for k in m if k.startswith("E4_feedback_only_")
+            },
+        }
     if "E5_none" in m:
-        out["E5"] = {k: {q: m[k][q] for q in ("rise_time_s", "t90_s", "settling_time_s", "steady_state_error_x_m", "overshoot_m", "stable")}
-                     for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff")}
+        out["E5"] = {
+            k: {
+                q: m[k][q]
+                for q in (
+                    "rise_time_s",
+                    "t90_s",
+                    "settling_time_s",
+                    "steady_state_error_x_m",
+                    "overshoot_m",
+                    "stable",
+                )
+            }
+            for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff")
+        }
         r = [m[k]["t90_s"] for k in ("E5_cache_12Hz_stiff", "E5_cache_3Hz", "E5_none")]
         out["E5"]["rank_holds"] = bool(r[0] < r[1] < r[2])
     return out

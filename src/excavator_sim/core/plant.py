@@ -30,6 +30,7 @@ import numpy as np
 
 from excavator_control.core.arm import ArmModel, ArmParams, load_arm_params
 from excavator_control.core.config import ConfigError, from_mapping, load_yaml
+from excavator_control.core.config import check_joint_vector as _v3
 from excavator_control.core.friction import FrictionParams, friction_torque, lugre_update
 from excavator_control.core.model import ComplianceParams, compliance_gains
 
@@ -46,15 +47,6 @@ __all__ = [
 ]
 
 Vec3 = tuple[float, float, float]
-
-
-def _v3(name: str, v: tuple[float, ...], positive: bool = False, nonneg: bool = False) -> None:
-    if len(v) != 3:
-        raise ValueError(f"{name}: expected 3 values (boom, arm, bucket), got {len(v)}")
-    if positive and any(x <= 0 for x in v):
-        raise ValueError(f"{name}: every value must be > 0, got {list(v)}")
-    if nonneg and any(x < 0 for x in v):
-        raise ValueError(f"{name}: every value must be >= 0, got {list(v)}")
 
 
 @dataclass(frozen=True)
@@ -95,7 +87,9 @@ class HydraulicParams:
         _v3("oil_stiffness_nm_rad", self.oil_stiffness_nm_rad, positive=True)
         for a, b in zip(self.cap_area_m2, self.rod_area_m2):
             if b >= a:
-                raise ValueError(f"rod_area_m2 {list(self.rod_area_m2)} must be < cap_area_m2 {list(self.cap_area_m2)}")
+                raise ValueError(
+                    f"rod_area_m2 {list(self.rod_area_m2)} must be < cap_area_m2 {list(self.cap_area_m2)}"
+                )
 
     def torque_limits_nm(self) -> tuple[np.ndarray, np.ndarray]:
         """(min, max) hydraulic torque, N m: full supply on one side, return on the other."""
@@ -122,7 +116,9 @@ class SensorParams:
         if any(s not in (-1, 1) for s in self.encoder_sign):
             raise ValueError(f"encoder_sign: each must be 1 or -1, got {list(self.encoder_sign)}")
         if self.pressure_noise_std_pa < 0:
-            raise ValueError(f"pressure_noise_std_pa must be >= 0, got {self.pressure_noise_std_pa}")
+            raise ValueError(
+                f"pressure_noise_std_pa must be >= 0, got {self.pressure_noise_std_pa}"
+            )
 
 
 @dataclass(frozen=True)
@@ -158,7 +154,10 @@ def load_plant_params(path: str | Path) -> tuple[PlantParams, ArmParams]:
     data = load_yaml(path)
     if set(data) != {"plant"}:
         extra = sorted(set(data) - {"plant"})
-        raise ConfigError(f"key '{extra[0] if extra else 'plant'}': expected exactly one top-level key 'plant'", file=str(path))
+        raise ConfigError(
+            f"key '{extra[0] if extra else 'plant'}': expected exactly one top-level key 'plant'",
+            file=str(path),
+        )
     pp = from_mapping(PlantParams, data["plant"], file=str(path), key="plant")
     mf = Path(pp.machine_file)
     if not mf.is_absolute():
@@ -182,10 +181,16 @@ class PlantState:
     spool: np.ndarray
     z: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    def copy(self) -> "PlantState":
+    def copy(self) -> PlantState:
         return PlantState(
-            self.t, self.q.copy(), self.qd.copy(), self.theta_a.copy(), self.omega_a.copy(),
-            self.tau_h.copy(), self.spool.copy(), self.z.copy(),
+            self.t,
+            self.q.copy(),
+            self.qd.copy(),
+            self.theta_a.copy(),
+            self.omega_a.copy(),
+            self.tau_h.copy(),
+            self.spool.copy(),
+            self.z.copy(),
         )
 
 
@@ -216,11 +221,17 @@ class Plant:
     def initial_state(self, q0: np.ndarray | None = None) -> PlantState:
         """At rest at ``q0`` (default: ``initial_joint_deg``), springs pre-loaded and the oil
         column holding gravity, so the arm starts in equilibrium."""
-        q = np.radians(self.params.initial_joint_deg) if q0 is None else np.asarray(q0, dtype=float).copy()
+        q = (
+            np.radians(self.params.initial_joint_deg)
+            if q0 is None
+            else np.asarray(q0, dtype=float).copy()
+        )
         g = self.arm.gravity(q)
         theta_a = q + (g / self.K if self.compliant else 0.0)
         tau_h = np.clip(g, self.tau_min, self.tau_max)
-        return PlantState(0.0, q, np.zeros(3), theta_a, np.zeros(3), tau_h, np.zeros(3), np.zeros(3))
+        return PlantState(
+            0.0, q, np.zeros(3), theta_a, np.zeros(3), tau_h, np.zeros(3), np.zeros(3)
+        )
 
     def chamber_pressures(self, tau_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Chamber pressures (Pa) that make ``tau_h``: the low side at return pressure."""
@@ -249,7 +260,9 @@ class Plant:
         pe = pin.computePotentialEnergy(self.arm.model, self.arm.data, s.q)
         e = ke + pe + float(np.sum(s.tau_h**2 / (2.0 * self.k_h)))
         if self.compliant:
-            e += 0.5 * float(np.sum(self.I_a * s.omega_a**2)) + 0.5 * float(np.sum(self.K * (s.theta_a - s.q) ** 2))
+            e += 0.5 * float(np.sum(self.I_a * s.omega_a**2)) + 0.5 * float(
+                np.sum(self.K * (s.theta_a - s.q) ** 2)
+            )
         else:
             e += 0.5 * float(np.sum(self.I_a * s.qd**2))
         return float(e)
@@ -307,12 +320,14 @@ class Plant:
                 q = q + h * qd
                 th, om = q, qd
                 act_vel = qd
-            tau_h = np.clip(tau_h + h * self.k_h * (self.k_q * xs - act_vel), self.tau_min, self.tau_max)
+            tau_h = np.clip(
+                tau_h + h * self.k_h * (self.k_q * xs - act_vel), self.tau_min, self.tau_max
+            )
         if not self.compliant:
             th, om = q.copy(), qd.copy()
         return PlantState(s.t + dt, q, qd, th, om, tau_h, xs, z)
 
-    def with_params(self, **changes) -> "Plant":
+    def with_params(self, **changes) -> Plant:
         """A new plant with some PlantParams fields replaced."""
         return Plant(replace(self.params, **changes), self.arm_params)
 

@@ -28,7 +28,9 @@ class SensorModel:
 
     def read(self, s: PlantState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(encoder_counts int32 (3,), p_a Pa (3,), p_b Pa (3,))``."""
-        counts = (np.round(self.sign * s.q * self.counts_per_rad).astype(np.int64) + self.offset).astype(np.int32)
+        counts = (
+            np.round(self.sign * s.q * self.counts_per_rad).astype(np.int64) + self.offset
+        ).astype(np.int32)
         p_a, p_b = self.plant.chamber_pressures(s.tau_h)
         if self.noise > 0:
             p_a = p_a + self.rng.normal(0.0, self.noise, 3)

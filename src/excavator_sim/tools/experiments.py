@@ -79,15 +79,31 @@ def figures(cases: dict, out: Path) -> list[Path]:
 
     pair("E1_online", "E1 (Fig. 3): online compensation, 3 Hz", "e1_online.png")
     pair("E2_cached_open_loop", "E2 (Fig. 7): cached compensation, open loop", "e2_open_loop.png")
-    pair("E3_cached_feedback", "E3 (Fig. 9): cached compensation + 3 Hz feedback", "e3_cached_feedback.png")
+    pair(
+        "E3_cached_feedback",
+        "E3 (Fig. 9): cached compensation + 3 Hz feedback",
+        "e3_cached_feedback.png",
+    )
     if "E4_cached" in cases and "E4_feedback_only" in cases:
         fig, ax = plt.subplots(1, 2, figsize=(13, 5))
-        _path_plot(ax[0], cases, ["E4_cached", "E4_feedback_only"], ["cached compensation + feedback", "feedback only"],
-                   "E4 (Fig. 10a): excavation trajectory")
+        _path_plot(
+            ax[0],
+            cases,
+            ["E4_cached", "E4_feedback_only"],
+            ["cached compensation + feedback", "feedback only"],
+            "E4 (Fig. 10a): excavation trajectory",
+        )
         for n, ls in (("E4_cached", "-"), ("E4_feedback_only", "--")):
             a = cases[n].arrays
             for j, jn in enumerate(("boom", "arm", "bucket")):
-                ax[1].plot(a["t"], a["effort"][:, j] / 1000, ls, lw=1, color=f"C{j}", label=f"{jn} ({n.split('_', 1)[1]})")
+                ax[1].plot(
+                    a["t"],
+                    a["effort"][:, j] / 1000,
+                    ls,
+                    lw=1,
+                    color=f"C{j}",
+                    label=f"{jn} ({n.split('_', 1)[1]})",
+                )
         ax[1].set_xlabel("t [s]")
         ax[1].set_ylabel("torque command [kN m]")
         ax[1].set_title("E4 (Fig. 10b): torque commands")
@@ -97,14 +113,19 @@ def figures(cases: dict, out: Path) -> list[Path]:
         fig.savefig(p, dpi=90)
         plt.close(fig)
         written.append(p)
-    e5 = [("E5_none", "no compensation"), ("E5_cache_3Hz", "cache: 3 Hz controller"),
-          ("E5_cache_12Hz_stiff", "cache: 12 Hz controller, stiff model")]
+    e5 = [
+        ("E5_none", "no compensation"),
+        ("E5_cache_3Hz", "cache: 3 Hz controller"),
+        ("E5_cache_12Hz_stiff", "cache: 12 Hz controller, stiff model"),
+    ]
     if all(n in cases for n, _ in e5):
         fig, ax = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
         for i, (n, lab) in enumerate(e5):
             a = cases[n].arrays
             ax[0].plot(a["t"], a["x_true"][:, 0], color=f"C{i}", lw=1.4, label=lab)
-            ax[0].plot(a["t"], a["x_meas"][:, 0], color=f"C{i}", lw=0.6, drawstyle="steps-post", alpha=0.6)
+            ax[0].plot(
+                a["t"], a["x_meas"][:, 0], color=f"C{i}", lw=0.6, drawstyle="steps-post", alpha=0.6
+            )
             ax[1].plot(a["t"], a["effort"][:, 1] / 1000, color=f"C{i}", lw=1, label=lab)
         a = cases["E5_none"].arrays
         ax[0].plot(a["t"], a["x_d"][:, 0], "k:", lw=1, label="reference")
@@ -130,53 +151,89 @@ def _fmt(v, scale=1.0, unit="", nd=1):
 def markdown(res: dict, meta: dict) -> str:
     """The results table as Markdown."""
     cases, summ = res["cases"], res["summary"]
-    lines = ["# Experiments E1-E5 (offline, deterministic)", "",
-             f"Configs: `{meta['config_dir']}`; mass scale {meta['mass_scale']}; wall time {meta['wall_s']:.0f} s.", "",
-             "| case | mode | RMS tip error | max tip error | stable |", "|---|---|---|---|---|"]
+    lines = [
+        "# Experiments E1-E5 (offline, deterministic)",
+        "",
+        f"Configs: `{meta['config_dir']}`; mass scale {meta['mass_scale']}; wall time {meta['wall_s']:.0f} s.",
+        "",
+        "| case | mode | RMS tip error | max tip error | stable |",
+        "|---|---|---|---|---|",
+    ]
     for n, c in cases.items():
         m = c.metrics
-        lines.append(f"| {n} | {m['mode']}{'' if m['feedback'] else ' (no feedback)'} | {_fmt(m['rms_tip_error_m'], 1000, ' mm')} | "
-                     f"{_fmt(m['max_tip_error_m'], 1000, ' mm')} | {'yes' if m['stable'] else 'NO'} |")
+        lines.append(
+            f"| {n} | {m['mode']}{'' if m['feedback'] else ' (no feedback)'} | {_fmt(m['rms_tip_error_m'], 1000, ' mm')} | "
+            f"{_fmt(m['max_tip_error_m'], 1000, ' mm')} | {'yes' if m['stable'] else 'NO'} |"
+        )
     if "E5" in summ:
-        lines += ["", "| step case | rise time 10-90 % | time to 90 % | settling (1 cm) | overshoot | steady-state error x |",
-                  "|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "| step case | rise time 10-90 % | time to 90 % | settling (1 cm) | overshoot | steady-state error x |",
+            "|---|---|---|---|---|---|",
+        ]
         for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff"):
             m = summ["E5"][k]
-            lines.append(f"| {k} | {_fmt(m['rise_time_s'], 1000, ' ms', 0)} | {_fmt(m['t90_s'], 1000, ' ms', 0)} | "
-                         f"{_fmt(m['settling_time_s'], 1, ' s', 2)} | {_fmt(m['overshoot_m'], 1000, ' mm')} | "
-                         f"{_fmt(m['steady_state_error_x_m'], 1000, ' mm')} |")
+            lines.append(
+                f"| {k} | {_fmt(m['rise_time_s'], 1000, ' ms', 0)} | {_fmt(m['t90_s'], 1000, ' ms', 0)} | "
+                f"{_fmt(m['settling_time_s'], 1, ' s', 2)} | {_fmt(m['overshoot_m'], 1000, ' mm')} | "
+                f"{_fmt(m['steady_state_error_x_m'], 1000, ' mm')} |"
+            )
     lines += ["", "## Verdicts", ""]
     if "E1" in summ:
-        lines.append(f"- **E1** online 0.9x/1.0x stable, 1.1x unstable: **{'holds' if summ['E1']['holds'] else 'DOES NOT HOLD'}**")
+        lines.append(
+            f"- **E1** online 0.9x/1.0x stable, 1.1x unstable: **{'holds' if summ['E1']['holds'] else 'DOES NOT HOLD'}**"
+        )
     if "E2" in summ:
-        lines.append(f"- **E2** open-loop caches bounded: {summ['E2']['bounded']}; spread between the three runs "
-                     f"{_fmt(summ['E2']['spread_m'], 1000, ' mm')}")
+        lines.append(
+            f"- **E2** open-loop caches bounded: {summ['E2']['bounded']}; spread between the three runs "
+            f"{_fmt(summ['E2']['spread_m'], 1000, ' mm')}"
+        )
     if "E3" in summ:
         st = all(summ["E3"]["stable"].values())
-        lines.append(f"- **E3** cached + feedback all stable: {st}; spread {_fmt(summ['E3']['spread_m'], 1000, ' mm')} "
-                     f"(E1's online runs: {_fmt(summ['E3'].get('e1_spread_m'), 1000, ' mm')})")
+        lines.append(
+            f"- **E3** cached + feedback all stable: {st}; spread {_fmt(summ['E3']['spread_m'], 1000, ' mm')} "
+            f"(E1's online runs: {_fmt(summ['E3'].get('e1_spread_m'), 1000, ' mm')})"
+        )
     if "E4" in summ:
         e4 = summ["E4"]
         gl = e4.get("gain_limit_hz")
-        gl_txt = f"; feedback-only gain limit between {gl['stable_hz']:.2f} and {gl['unstable_hz']:.2f} Hz" if gl and gl.get("bracketed") else ""
-        lines.append(f"- **E4** cached RMS {_fmt(e4['cached_rms_m'], 1000, ' mm')} vs feedback only "
-                     f"{_fmt(e4['feedback_only_rms_m'], 1000, ' mm')} (ratio {e4['ratio']:.2f}); feedback only stable at "
-                     f"{', '.join(f'{k}: {v}' for k, v in e4['feedback_only_stable_at'].items())}{gl_txt}")
+        gl_txt = (
+            f"; feedback-only gain limit between {gl['stable_hz']:.2f} and {gl['unstable_hz']:.2f} Hz"
+            if gl and gl.get("bracketed")
+            else ""
+        )
+        lines.append(
+            f"- **E4** cached RMS {_fmt(e4['cached_rms_m'], 1000, ' mm')} vs feedback only "
+            f"{_fmt(e4['feedback_only_rms_m'], 1000, ' mm')} (ratio {e4['ratio']:.2f}); feedback only stable at "
+            f"{', '.join(f'{k}: {v}' for k, v in e4['feedback_only_stable_at'].items())}{gl_txt}"
+        )
     if "E5" in summ:
-        lines.append(f"- **E5** time to 90 % ranks 12 Hz cache < 3 Hz cache < none: **{'holds' if summ['E5']['rank_holds'] else 'DOES NOT HOLD'}**")
+        lines.append(
+            f"- **E5** time to 90 % ranks 12 Hz cache < 3 Hz cache < none: **{'holds' if summ['E5']['rank_holds'] else 'DOES NOT HOLD'}**"
+        )
     return "\n".join(lines) + "\n"
 
 
 def _jsonable(res: dict, meta: dict) -> dict:
-    return {"meta": meta, "summary": res["summary"], "cases": {n: c.metrics for n, c in res["cases"].items()}}
+    return {
+        "meta": meta,
+        "summary": res["summary"],
+        "cases": {n: c.metrics for n, c in res["cases"].items()},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="excavator_experiments", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="out/experiments", help="output directory (created)")
-    ap.add_argument("--config-dir", default=None, help="directory with plant.yaml, model.yaml, trajectories/")
-    ap.add_argument("--no-gain-limit", action="store_true", help="skip the gain-limit bisection (faster)")
-    ap.add_argument("--mass-scale", type=float, default=1.0, help="scale the plant's masses (T6 sensitivity)")
+    ap.add_argument(
+        "--config-dir", default=None, help="directory with plant.yaml, model.yaml, trajectories/"
+    )
+    ap.add_argument(
+        "--no-gain-limit", action="store_true", help="skip the gain-limit bisection (faster)"
+    )
+    ap.add_argument(
+        "--mass-scale", type=float, default=1.0, help="scale the plant's masses (T6 sensitivity)"
+    )
     ap.add_argument("--no-figures", action="store_true")
     a = ap.parse_args(argv)
     cdir = Path(a.config_dir) if a.config_dir else config_dir()
@@ -190,16 +247,24 @@ def main(argv: list[str] | None = None) -> int:
     if a.mass_scale != 1.0:
         setup = replace(setup, plant_arm=setup.plant_arm.scaled(a.mass_scale))
     t0 = time.perf_counter()
-    res = run_all(setup, progress=lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", flush=True),
-                  gain_limit=not a.no_gain_limit)
+    res = run_all(
+        setup,
+        progress=lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", flush=True),
+        gain_limit=not a.no_gain_limit,
+    )
     wall = time.perf_counter() - t0
     meta = {"config_dir": str(cdir), "mass_scale": a.mass_scale, "wall_s": wall}
-    (out / "results.json").write_text(json.dumps(_jsonable(res, meta), indent=2, default=float) + "\n")
+    (out / "results.json").write_text(
+        json.dumps(_jsonable(res, meta), indent=2, default=float) + "\n"
+    )
     md = markdown(res, meta)
     (out / "results.md").write_text(md)
     figs = [] if a.no_figures else figures(res["cases"], out)
     print(md)
-    print(f"wrote {out / 'results.json'}, {out / 'results.md'}" + (f" and {len(figs)} figures" if figs else ""))
+    print(
+        f"wrote {out / 'results.json'}, {out / 'results.md'}"
+        + (f" and {len(figs)} figures" if figs else "")
+    )
     print(f"experiments wall time: {wall:.1f} s")
     return 0
 
