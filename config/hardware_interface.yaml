@@ -61,6 +61,11 @@
     # torque commands reach p99 8 ms and max ~50 ms (Python, no RT kernel), and 10 ms latched
     # spurious faults in 7-10 of 12 trials. On an RT machine set it to 2-3 periods.
     watchdog_timeout_s: 0.050
+    # Torque commands must have flowed this long without a gap > watchdog_timeout_s before the
+    # spools move and the watchdog can latch; until then the output stays neutral and a gap
+    # only restarts the count (the whole graph starting on 2 cores stalls the first second:
+    # without this, start-up latched spurious faults). Also after every reset. s.
+    watchdog_arm_s: 0.5
     # No SensorReading for this long (node clock; realtime) -> spool neutral, ERROR "sensor
     # timeout" on /diagnostics, neutral ValveCommands every check period. s; 25 sensor periods.
     sensor_timeout_s: 0.050

@@ -564,6 +564,11 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
     n_v = len(w.valve)
     assert probe.spin_until(lambda: len(w.valve) > n_v + 100, 10.0)  # >= 0.2 s of commands
     assert all(_spool_zero(v) for v in list(w.valve)[n_v:]), "moved without a reset"
+    # ... and it refuses goals while the fault is latched, naming it (no "success" while the
+    # spools are held neutral)
+    probe.spin_for(1.0)  # the fault reaches the new controller on /diagnostics (2 Hz)
+    why = GoalClient(probe).rejected(make_goal("excavation", mode="none"))
+    assert "hardware fault latched" in why, why
     _reset_until_moving(probe, w)
     assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, 5.0) is not None
 

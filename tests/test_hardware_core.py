@@ -208,6 +208,39 @@ def test_watchdog_latches_and_needs_reset():
     assert hw.fault == ""
 
 
+def test_watchdog_arms_only_after_a_steady_command_stream():
+    # watchdog_arm_s: start-up stalls (a gap before the stream is established) keep the spools
+    # neutral without latching; once armed, a gap latches as usual
+    p = _params(spool_rate_limit_per_s=1e9, watchdog_arm_s=0.1)
+    hw = HardwareCore(p)
+    q = _inside(hw)
+    push = np.array([2000.0, 1000.0, 300.0])
+    t = 0.0
+    for _ in range(10):  # 20 ms of commands: not armed yet, neutral
+        t += DT
+        _sense(hw, t, q)
+        hw.set_command(t, NAMES, push)
+        np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+    assert not hw.armed
+    t += 3 * p.watchdog_timeout_s  # a start-up stall: no fault, the stream restarts
+    _sense(hw, t, q)
+    hw.compute_spool(t)
+    assert hw.fault == "" and hw.counters["watchdog_trips"] == 0
+    t_start = t
+    while t - t_start < p.watchdog_arm_s + DT:
+        hw.set_command(t, NAMES, push)
+        _sense(hw, t, q)
+        u = hw.compute_spool(t)
+        t += DT
+    assert hw.armed and np.all(u != 0)
+    t += p.watchdog_timeout_s + 1e-3  # armed: a gap latches
+    _sense(hw, t, q)
+    np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+    assert "watchdog" in hw.fault
+    hw.reset()
+    assert not hw.armed  # after a reset the stream must be established again
+
+
 def test_watchdog_is_checked_by_check_timeouts_alone():
     p = HardwareParams()
     hw = HardwareCore(p)

@@ -151,6 +151,9 @@ def test_params_helper_rejects_unknown_parameters() -> None:
 def _graph(g: RosGraph, hi_params: dict | None = None, sim_params: dict | None = None,
            sim_env: dict | None = None):
     sim = g.start("valve_sim", params_files=[SIM_CONFIG], params=sim_params, env=sim_env)
+    # these tests drive the HI with a few commands at a time: no arming delay unless asked
+    # (the arming itself is tested in test_hardware_core.py)
+    hi_params = {"watchdog_arm_s": 0.0, **(hi_params or {})}
     hi = g.start("hardware_interface", params_files=[CONFIG], params=hi_params)
     return sim, hi
 

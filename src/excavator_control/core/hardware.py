@@ -53,6 +53,8 @@ class HardwareParams:
         effort_limit_nm: torque commands are saturated to this (counted, reported).
         reject_effort_nm: torque commands beyond this are nonsense and rejected.
         watchdog_timeout_s: no valid command for this long -> neutral, latched fault.
+        watchdog_arm_s: commands must flow this long (no gap > watchdog_timeout_s) before the
+            spools move and the watchdog can latch; until then neutral (0 = the first command).
         sensor_timeout_s: no sensor reading for this long -> neutral, sensor fault reported.
     """
 
@@ -75,6 +77,7 @@ class HardwareParams:
     effort_limit_nm: Vec3 = (10690.0, 8130.0, 3180.0)
     reject_effort_nm: float = 1.0e5
     watchdog_timeout_s: float = 0.050
+    watchdog_arm_s: float = 0.0
     sensor_timeout_s: float = 0.050
 
     def __post_init__(self) -> None:
@@ -106,6 +109,7 @@ class HardwareParams:
             "soft_limit_margin_deg": self.soft_limit_margin_deg >= 0,
             "reject_effort_nm": self.reject_effort_nm > 0,
             "watchdog_timeout_s": self.watchdog_timeout_s > 0,
+            "watchdog_arm_s": self.watchdog_arm_s >= 0,
             "sensor_timeout_s": self.sensor_timeout_s > 0,
         }
         for k, ok in checks.items():
@@ -152,6 +156,11 @@ class HardwareCore:
         # command state
         self._tau_d = np.zeros(3)
         self._t_cmd: float | None = None
+        self._t_stream = 0.0
+        #: the watchdog is armed once commands have flowed for watchdog_arm_s without a gap
+        #: longer than watchdog_timeout_s; until then the output is neutral and a gap only
+        #: restarts the count (start-up stalls do not latch a fault)
+        self.armed = False
         self._u = np.zeros(3)
         self._t_u: float | None = None
         self.fault: str = self.FAULT_NONE
@@ -247,13 +256,18 @@ class HardwareCore:
             self.counters["saturated"] += 1
             effort = np.clip(effort, -self._emax, self._emax)
         self._tau_d = effort
+        if self._t_cmd is None or (not self.armed and t - self._t_cmd > self.p.watchdog_timeout_s):
+            self._t_stream = t  # a new command stream starts (before arming, gaps restart it)
         self._t_cmd = t
+        if not self.armed and t - self._t_stream >= self.p.watchdog_arm_s:
+            self.armed = True
 
     def reset(self) -> str:
         """Clear a latched fault. Motion resumes with the next fresh command."""
         old = self.fault
         self.fault = self.FAULT_NONE
-        self._t_cmd = None  # require a fresh command after the reset
+        self._t_cmd = None  # require a fresh command stream after the reset
+        self.armed = False
         self._u = np.zeros(3)
         return old
 
@@ -264,6 +278,7 @@ class HardwareCore:
         """Latch the watchdog fault when the command is stale (call on any clock tick)."""
         if (
             self.fault == self.FAULT_NONE
+            and self.armed
             and self._t_cmd is not None
             and t - self._t_cmd > self.p.watchdog_timeout_s
         ):
@@ -277,7 +292,14 @@ class HardwareCore:
         """Spool command (normalised, (3,)) for time ``t``; neutral whenever not safe to move."""
         self.check_timeouts(t)
         est = self.estimate
-        if self.fault or self._t_cmd is None or est is None or self.sensors_stale(t):
+        if (
+            self.fault
+            or not self.armed
+            or self._t_cmd is None
+            or est is None
+            or self.sensors_stale(t)
+            or t - self._t_cmd > self.p.watchdog_timeout_s
+        ):
             self._u = np.zeros(3)
             self._t_u = t
             return self._u.copy()

@@ -227,6 +227,12 @@ class OscControllerParams:
         )
 
 
+#: hardware_interface's /diagnostics statuses whose ERROR level is a LATCHED fault (spools held
+#: neutral until /hardware_interface/reset). A sensor timeout is not latched: it shows up here
+#: as stale joint states, which abort a goal on their own.
+HW_FAULT_STATUSES = ("hardware_interface: watchdog",)
+
+
 class GoalRejected(ValueError):
     """A goal cannot be started; ``str()`` is the reason."""
 
@@ -352,6 +358,10 @@ class OscController(Node):
         self.pub_status = self.create_publisher(ControllerStatus, "/osc/status", STATUS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
         self.create_subscription(JointState, "/joint_states", self._on_joint_state, SENSOR)
+        # the hardware interface's latched faults (watchdog, sensors): no goal can succeed while
+        # the spools are held neutral, so goals are refused / aborted with that reason
+        self.hw_fault = ""
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_hw_diagnostics, STATUS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # action server (and monitoring) on a helper node with its own executor thread, so that
         # goal validation and blocking execute callbacks never share a thread with the loop.
@@ -526,6 +536,26 @@ class OscController(Node):
                 res = self.core.cancel(st.q)
                 self._end_goal(goal, res, "aborted", f"aborted: {reason}")
 
+    def _on_hw_diagnostics(self, msg: DiagnosticArray) -> None:
+        """Track hardware_interface's watchdog / sensor faults (ERROR level)."""
+        for st in msg.status:
+            if st.name not in HW_FAULT_STATUSES:
+                continue
+            level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+            fault = f"{st.name}: {st.message}" if level >= 2 else ""
+            if fault == self.hw_fault or (not fault and not self.hw_fault.startswith(st.name)):
+                continue
+            self.hw_fault = fault
+            if not fault:
+                self.get_logger().info(f"{st.name}: fault cleared")
+                continue
+            self.get_logger().error(f"hardware fault: {fault}")
+            with self._lock:
+                goal = self._active
+                if goal is not None and self._state is not None:
+                    res = self.core.cancel(self._state.q)
+                    self._end_goal(goal, res, "aborted", f"aborted: hardware fault: {fault}")
+
     def _step(self, st: _State) -> None:
         with self._lock:
             cs = self.core.step(st.stamp_ns * 1e-9, st.q, st.qd)
@@ -661,6 +691,11 @@ class OscController(Node):
             raise GoalRejected(f"table_path is only used in mode 'cached', not '{mode}'")
         if self._state is None:
             raise GoalRejected("no joint state received yet")
+        if self.hw_fault:
+            raise GoalRejected(
+                f"hardware fault latched ({self.hw_fault}); clear it with "
+                "/hardware_interface/reset (std_srvs/Trigger) first"
+            )
         traj = self._load_goal_trajectory(goal)
         table = self._load_goal_table(goal, traj) if mode == "cached" else None
         return traj, mode, table
