@@ -2,7 +2,7 @@
 # The main job: set up if needed, cache the excavation trajectory if its table is missing,
 # run the whole graph on the simulator with cached compensation and once with feedback only,
 # record both sessions as bags, analyse them and print a summary.
-#   bash scripts/main_job.sh [--lockstep] [--trajectory NAME] [--out DIR]
+#   bash scripts/main_job.sh [--realtime] [--trajectory NAME] [--out DIR]
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh

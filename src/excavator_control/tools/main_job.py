@@ -1,11 +1,12 @@
 """excavator_main_job: the whole graph on the simulator, one trajectory with cached compensation
 and once with feedback only, both recorded, analysed, summarised (the README's main job).
 
-    excavator_main_job [--trajectory excavation] [--lockstep] [--out out/main_job]
+    excavator_main_job [--trajectory excavation] [--realtime] [--out out/main_job]
 
 Steps: (1) cache the trajectory if the table osc_controller would look up is missing
 (compensation_cacher); (2) for each mode, launch the graph with the recorder
-(excavator_launch, session ``<stamp>_<trajectory>_<mode>``), send the goal (excavator_goal),
+(excavator_launch, session ``<stamp>_<trajectory>_<mode>``; lockstep unless ``--realtime``, so
+the result does not depend on the machine's load), send the goal (excavator_goal),
 stop the graph with SIGINT; (3) excavator_analyze on both bags; (4) print a summary with the
 bag and report paths. Exit code 0 only if both goals succeeded and the analysis ran.
 
@@ -147,15 +148,19 @@ def run_session(
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="excavator_main_job", description=__doc__.split("\n\n")[0])
     ap.add_argument("--trajectory", default="excavation")
-    ap.add_argument(
-        "--lockstep",
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--realtime",
         action="store_true",
-        help="run the graph in lockstep (deterministic) instead of real time",
+        help="run the graph in real time (like the machine) instead of lockstep; on a loaded "
+        "2-core machine real-time Python stalls can trip the watchdog and abort a goal",
     )
+    mode.add_argument("--lockstep", action="store_true", help="lockstep (the default)")
     ap.add_argument("--out", default="out/main_job")
     ap.add_argument("--table-dir", default="tables")
     ap.add_argument("--timeout", type=float, default=120.0, help="per goal, s")
     a = ap.parse_args(argv)
+    a.lockstep = not a.realtime
     t0 = time.perf_counter()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(a.out) / stamp
