@@ -129,6 +129,7 @@ class Watch:
             "cmds": ("/joint_torque_command", m["JointTorqueCommand"], COMMAND),
             "valve": ("/valve/command", ValveCommand, COMMAND),
             "true": ("/sim/true_state", TrueState, SENSOR),
+            "track": ("/osc/tracking", m["TaskSpaceTracking"], STATUS),
         }
         for key in topics:
             topic, typ, qos = table[key]
@@ -164,6 +165,33 @@ def clear_startup_trip(probe: RosProbe, w: Watch) -> str:
     res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
     assert res is not None and res.success
     return f"note: watchdog latched during start-up ({d['_message']}); reset"
+
+
+class RealtimeWindow:
+    """Whether the machine ran the graph in real time over a window: valve_sim dropped no
+    integration steps and hardware_interface saw no sensor timeout (both from /diagnostics).
+    When it did not (other processes starving the 2 cores), real-time behaviour is not
+    testable and the caller skips its precision checks, saying why."""
+
+    def __init__(self, w: Watch) -> None:
+        self.w = w
+        self.start = self._counters()
+
+    def _counters(self) -> tuple[int, int]:
+        sim = self.w.diag("valve_sim: driver", lambda d: True, 5.0)
+        hi = self.w.diag("hardware_interface: sensors", lambda d: True, 5.0)
+        assert sim is not None and hi is not None
+        return int(sim["skipped_steps"]), int(hi["sensor_timeouts"])
+
+    def check(self) -> None:
+        end = self._counters()
+        skipped, timeouts = end[0] - self.start[0], end[1] - self.start[1]
+        if skipped or timeouts:
+            over, note = ros_helpers.machine_overloaded()
+            pytest.skip(
+                f"the machine did not run the graph in real time ({note}): valve_sim "
+                f"dropped {skipped} steps, {timeouts} sensor timeouts in the window"
+            )
 
 
 def tip_deviation(states, t_from_ns: int = 0) -> tuple[float, float]:
@@ -203,6 +231,7 @@ def test_graph_starts_and_joint_states_at_the_configured_rate(rt_graph) -> None:
     """Rates as the nodes themselves measure them (a Python probe on a loaded 2-core machine
     drops best-effort samples), and the stamp period as received."""
     g, launch, probe, w = rt_graph
+    window = RealtimeWindow(w)
     sim = w.diag("valve_sim: driver", lambda d: float(d["achieved_rate_hz"]) > 0, 5.0)
     ctl = w.diag("osc_controller: joint states", lambda d: float(d["state_rate_hz"]) > 0, 5.0)
     loop = w.diag("osc_controller: loop", lambda d: True, 5.0)
@@ -225,6 +254,13 @@ def test_graph_starts_and_joint_states_at_the_configured_rate(rt_graph) -> None:
     over, note = ros_helpers.machine_overloaded()
     lo_sim, lo_js, lo_cmd = (0.4, 0.4, 0.75) if over else (0.9, 0.8, 0.9)
     print(f"  ({note})")
+    low = (
+        float(sim["achieved_rate_hz"]) < lo_sim * 500
+        or js_rate < lo_js * 500
+        or cmd_rate < lo_cmd * 200
+    )
+    if low:
+        window.check()
     assert lo_sim * 500 <= float(sim["achieved_rate_hz"]) <= 1.1 * 500, note
     assert lo_js * 500 <= js_rate <= 1.1 * 500, (js_rate, note)
     assert lo_cmd * 200 <= cmd_rate <= 1.1 * 200, (cmd_rate, note)  # osc_controller rate_hz 200
@@ -233,10 +269,13 @@ def test_graph_starts_and_joint_states_at_the_configured_rate(rt_graph) -> None:
 
 def test_realtime_idle_hold(rt_graph) -> None:
     g, launch, probe, w = rt_graph
+    window = RealtimeWindow(w)
     n0 = len(w.true)
     probe.spin_for(3.0)
     dev, span = tip_deviation(list(w.true)[n0:])
     print(f"\nrealtime idle hold: tip within {dev * 1e3:.2f} mm over {span:.1f} s")
+    if dev > 0.01:
+        window.check()  # skips when the machine starved the graph
     assert span >= 2.5 and dev <= 0.01
 
 
@@ -265,8 +304,11 @@ def test_rejections_with_reasons_in_the_graph(rt_graph) -> None:
     goals = GoalClient(probe)
     why = goals.rejected(make_goal(waypoints=[(0, 2.20, -0.30, -90), (1, 2.20, -1.9, -90)]))
     assert "unreachable" in why
+    window = RealtimeWindow(w)
     n0 = len(w.true)
     probe.spin_for(0.5)
+    if tip_deviation(list(w.true)[n0:])[0] > 0.01:
+        window.check()
     assert tip_deviation(list(w.true)[n0:])[0] <= 0.01
     assert launch.running
 
@@ -491,46 +533,70 @@ def _spool_zero(msg) -> bool:
 
 
 def _reset_until_moving(probe: RosProbe, w: Watch, attempts: int = 5) -> None:
-    """Reset the HI watchdog until valve commands move again (a stall of the loaded machine
-    can trip it again right after a reset)."""
+    """Reset the HI watchdog until valve commands computed after the reset move again (the HI
+    re-arms after commands have flowed for watchdog_arm_s; a stall of the loaded machine can
+    trip it again)."""
     from std_srvs.srv import Trigger
 
     for _ in range(attempts):
         res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
         assert res is not None and res.success
-        n_v = len(w.valve)
-        if probe.spin_until(lambda n=n_v: any(not _spool_zero(v) for v in list(w.valve)[n:]), 2.0):
+        t_reset = probe.now_ns()  # header stamps: the same system clock for all nodes
+
+        def moving(t=t_reset) -> bool:
+            return any(stamp_ns(v) > t and not _spool_zero(v) for v in list(w.valve)[-200:])
+
+        if probe.spin_until(moving, 3.0):
             return
     raise AssertionError("valve commands stay neutral after reset")
 
 
-#: hardware_interface watchdog for the SIGKILL test, s. The default 10 ms (2 periods of the
-#: 200 Hz controller) also trips on ~10 ms scheduling stalls of this loaded 2-core test machine
-#: (see the report in docs/controller.md); 50 ms tests the same mechanism robustly.
-KILL_WATCHDOG_S = 0.05
+def _hi_param(name: str):
+    import yaml
+
+    return yaml.safe_load((CONFIG / "hardware_interface.yaml").read_text())["/**"][
+        "ros__parameters"
+    ][name]
 
 
 def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
-    p = start_nodes(ros_graph, ctl_env=UDP, hi={"watchdog_timeout_s": KILL_WATCHDOG_S})
+    p = start_nodes(ros_graph, ctl_env=UDP)  # the configured watchdog
     probe = ros_graph.probe("graph_probe")
-    w = Watch(probe, "cmds", "valve")
+    w = Watch(probe, "cmds", "valve", "track", maxlen=5000)
     CS = msgs()["ControllerStatus"]
     assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, TIMEOUT), (
         ros_graph.outputs()
     )
     goals = GoalClient(probe)
-    for attempt in range(3):  # a > 0.25 s stall of the loaded machine aborts a goal (stale)
-        handle, fb = goals.send(make_goal("excavation", mode="none"))
+
+    def move_from_here():
+        """6 s there and back, 5 cm in x, from the measured tip pose (a loaded machine may have
+        let the arm drift from the start pose of a fixed trajectory)."""
+        assert probe.spin_until(lambda: len(w.track) > 0, TIMEOUT)
+        x, y, th = w.track.last.actual_pose
+        th = math.degrees(th)
+        return make_goal(waypoints=[(0, x, y, th), (3, x - 0.05, y, th), (6, x, y, th)])
+
+    for attempt in range(3):
+        # a stall of the loaded machine can abort a goal: joint states stale (> 0.25 s), or a
+        # watchdog fault latched by the HI (> watchdog_timeout_s without a command)
+        handle, fb = goals.send(move_from_here())
         result = handle.get_result_async()
         assert probe.spin_until(
-            lambda fb=fb, result=result: (fb and fb[-1].time_from_start_s > 2.0) or result.done(),
+            lambda fb=fb, result=result: (fb and fb[-1].time_from_start_s > 1.5) or result.done(),
             TIMEOUT,
         ), ros_graph.outputs()[-3000:]
         if not result.done():
             break
         why = result.result().result.message
-        assert "stale" in why, (why, ros_graph.outputs()[-3000:])
+        assert any(k in why for k in ("stale", "hardware fault", "not commanding")), (
+            why,
+            ros_graph.outputs()[-3000:],
+        )
         print(f"\nnote: goal attempt {attempt + 1} aborted by a stall: {why}")
+        if "hardware fault" in why:
+            _reset_until_moving(probe, w)
+            assert p["ctl"].wait_for_output("watchdog: fault cleared", 10.0)
         assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, TIMEOUT)
     assert not result.done()
     _reset_until_moving(probe, w)  # start from an un-faulted HI, mid-motion
@@ -546,7 +612,7 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
 
     assert probe.spin_until(lambda: first_neutral() is not None, 5.0), "no neutral command"
     delay = (stamp_ns(first_neutral()) - last_cmd) * 1e-9
-    wd_timeout = KILL_WATCHDOG_S
+    wd_timeout = float(_hi_param("watchdog_timeout_s"))
     check = 0.010  # 1 / check_rate_hz
     print(
         f"\ncontroller SIGKILL: first neutral valve command {delay * 1e3:.1f} ms after the last "
@@ -566,7 +632,7 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
     assert all(_spool_zero(v) for v in list(w.valve)[n_v:]), "moved without a reset"
     # ... and it refuses goals while the fault is latched, naming it (no "success" while the
     # spools are held neutral)
-    probe.spin_for(1.0)  # the fault reaches the new controller on /diagnostics (2 Hz)
+    assert p2.wait_for_output(r"hardware fault: hardware_interface: watchdog", 10.0), p2.output()
     why = GoalClient(probe).rejected(make_goal("excavation", mode="none"))
     assert "hardware fault latched" in why, why
     _reset_until_moving(probe, w)

@@ -689,6 +689,10 @@ class OscController(Node):
             )
         if goal.table_path and mode != "cached":
             raise GoalRejected(f"table_path is only used in mode 'cached', not '{mode}'")
+        # the goal itself first (its errors do not depend on the machine's state), then the
+        # machine: joint states, hardware faults (the start distance is checked at the start)
+        traj = self._load_goal_trajectory(goal)
+        table = self._load_goal_table(goal, traj) if mode == "cached" else None
         if self._state is None:
             raise GoalRejected("no joint state received yet")
         if self.hw_fault:
@@ -696,8 +700,6 @@ class OscController(Node):
                 f"hardware fault latched ({self.hw_fault}); clear it with "
                 "/hardware_interface/reset (std_srvs/Trigger) first"
             )
-        traj = self._load_goal_trajectory(goal)
-        table = self._load_goal_table(goal, traj) if mode == "cached" else None
         return traj, mode, table
 
     def _start_distance(self, traj, q: np.ndarray) -> str | None:
