@@ -228,10 +228,10 @@ def test_watchdog_arms_only_after_a_steady_command_stream():
     assert hw.fault == "" and hw.counters["watchdog_trips"] == 0
     t_start = t
     while t - t_start < p.watchdog_arm_s + DT:
+        t += DT
         hw.set_command(t, NAMES, push)
         _sense(hw, t, q)
         u = hw.compute_spool(t)
-        t += DT
     assert hw.armed and np.all(u != 0)
     t += p.watchdog_timeout_s + 1e-3  # armed: a gap latches
     _sense(hw, t, q)
