@@ -23,7 +23,7 @@ import numpy as np
 from .config import check_joint_vector as _vec3
 from .config import load_dataclass
 
-__all__ = ["ArmParams", "ArmTerms", "ArmModel", "urdf_from_params", "load_arm_params"]
+__all__ = ["ArmParams", "ArmTerms", "ArmModel", "urdf_from_params", "load_arm_params", "load_with_machine"]
 
 N_JOINTS = 3
 
@@ -93,6 +93,18 @@ class ArmParams:
 def load_arm_params(path: str | Path) -> ArmParams:
     """Load ``config/machine.yaml`` (top-level key ``arm``)."""
     return load_dataclass(ArmParams, path, section="arm")
+
+
+def load_with_machine(cls: type, path: str | Path, section: str) -> tuple:
+    """Load dataclass ``cls`` from the single top-level ``section`` of ``path``, and the
+    machine file its ``machine_file`` names (relative to ``path``'s directory, or absolute)
+    with its ``mass_scale`` applied: ``(params, ArmParams)``. Used by plant.yaml and model.yaml."""
+    path = Path(path)
+    params = load_dataclass(cls, path, section=section)
+    mf = Path(params.machine_file)
+    if not mf.is_absolute():
+        mf = path.parent / mf
+    return params, load_arm_params(mf).scaled(params.mass_scale)
 
 
 def urdf_from_params(p: ArmParams, name: str = "excavator_arm") -> str:

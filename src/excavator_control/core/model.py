@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .arm import ArmModel, ArmParams, load_arm_params
-from .config import ConfigError, from_mapping, load_yaml, to_mapping
+from .arm import ArmModel, ArmParams, load_with_machine
+from .config import to_mapping
 from .config import check_joint_vector as _v3
 
 __all__ = [
@@ -114,20 +114,8 @@ class ModelParams:
 
 
 def load_model_params(path: str | Path) -> tuple[ModelParams, ArmParams]:
-    """Load ``model.yaml`` and the machine file it names (mass_scale applied to the arm)."""
-    path = Path(path)
-    data = load_yaml(path)
-    if set(data) != {"model"}:
-        extra = sorted(set(data) - {"model"})
-        raise ConfigError(
-            f"key '{extra[0] if extra else 'model'}': expected exactly one top-level key 'model'",
-            file=str(path),
-        )
-    mp = from_mapping(ModelParams, data["model"], file=str(path), key="model")
-    mf = Path(mp.machine_file)
-    if not mf.is_absolute():
-        mf = path.parent / mf
-    return mp, load_arm_params(mf).scaled(mp.mass_scale)
+    """Load ``model.yaml`` (top-level key ``model``) and the machine file it names."""
+    return load_with_machine(ModelParams, path, "model")
 
 
 @dataclass

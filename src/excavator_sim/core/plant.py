@@ -28,8 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from excavator_control.core.arm import ArmModel, ArmParams, load_arm_params
-from excavator_control.core.config import ConfigError, from_mapping, load_yaml
+from excavator_control.core.arm import ArmModel, ArmParams, load_with_machine
 from excavator_control.core.config import check_joint_vector as _v3
 from excavator_control.core.friction import FrictionParams, friction_torque, lugre_update
 from excavator_control.core.model import ComplianceParams, compliance_gains
@@ -150,20 +149,7 @@ class PlantParams:
 
 def load_plant_params(path: str | Path) -> tuple[PlantParams, ArmParams]:
     """Load ``plant.yaml`` (top-level key ``plant``) and the machine file it names."""
-    path = Path(path)
-    data = load_yaml(path)
-    if set(data) != {"plant"}:
-        extra = sorted(set(data) - {"plant"})
-        raise ConfigError(
-            f"key '{extra[0] if extra else 'plant'}': expected exactly one top-level key 'plant'",
-            file=str(path),
-        )
-    pp = from_mapping(PlantParams, data["plant"], file=str(path), key="plant")
-    mf = Path(pp.machine_file)
-    if not mf.is_absolute():
-        mf = path.parent / mf
-    arm = load_arm_params(mf)
-    return pp, arm.scaled(pp.mass_scale)
+    return load_with_machine(PlantParams, path, "plant")
 
 
 @dataclass
