@@ -14,14 +14,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import re
-import signal
-import subprocess
 import sys
-import threading
-import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +24,6 @@ import yaml
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from excavator_control.core import bagfile as bf
-from ros_helpers import reserve_domain_id  # tests/ is on sys.path under pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1_700_000_000_000_000_000  # bag start, ns
@@ -39,100 +32,8 @@ SR_PERIOD_NS = 10_000_000  # 100 Hz
 SR_OFFSET_NS = 300_000
 
 
-def ros_env(tmp_path: Path, domain_id: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-    env.update(
-        ROS_DOMAIN_ID=str(domain_id),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        ROS_LOG_DIR=str(tmp_path / "ros_log"),
-        PYTHONUNBUFFERED="1",
-    )
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    return env
-
-
-class Proc:
-    """A child process whose output lines are collected by a thread."""
-
-    def __init__(self, args: list[str], env: dict[str, str], cwd: Path) -> None:
-        self.popen = subprocess.Popen(
-            args,
-            env=env,
-            cwd=cwd,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            text=True,
-        )
-        self.lines: list[str] = []
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _read(self) -> None:
-        assert self.popen.stdout is not None
-        for line in self.popen.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    @property
-    def output(self) -> str:
-        return "\n".join(self.lines)
-
-    def has(self, pattern: str) -> bool:
-        return any(re.search(pattern, line) for line in list(self.lines))
-
-    def wait_exit(self, timeout: float) -> int:
-        rc = self.popen.wait(timeout=timeout)
-        self._thread.join(timeout=5)
-        return rc
-
-
-def wait_for(cond: Callable[[], bool], timeout: float, what: str, proc: Proc | None = None) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        if proc is not None and proc.popen.poll() is not None and not cond():
-            pytest.fail(f"process ended ({proc.popen.returncode}) before {what}:\n{proc.output}")
-        time.sleep(0.02)
-    pytest.fail(
-        f"timed out after {timeout} s waiting for {what}"
-        + (f"\n--- output:\n{proc.output}" if proc is not None else "")
-    )
-
-
-@pytest.fixture
-def domain_id() -> Iterator[int]:
-    """A ROS_DOMAIN_ID reserved (lock file) for this test, so concurrent test runs on the
-    machine never share it."""
-    d, lock = reserve_domain_id()
-    try:
-        yield d
-    finally:
-        lock.close()
-
-
-@pytest.fixture
-def procs() -> Iterator[Callable[..., Proc]]:
-    started: list[Proc] = []
-
-    def start(args: list[str], env: dict[str, str], cwd: Path) -> Proc:
-        p = Proc(args, env, cwd)
-        started.append(p)
-        return p
-
-    try:
-        yield start
-    finally:
-        for p in started:
-            if p.popen.poll() is None:
-                p.popen.send_signal(signal.SIGINT)
-        for p in started:
-            try:
-                p.popen.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.popen.kill()
-                p.popen.wait(timeout=10)
+# the process helpers are shared with the recorder tests (same module layout, tests/ on sys.path)
+from test_recorder import Proc, domain_id, procs, ros_env, wait_for  # noqa: E402,F401
 
 
 # Receiver: JointState on argv[2], SensorReading on argv[3] ("-" = not subscribed); stops
