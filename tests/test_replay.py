@@ -213,8 +213,11 @@ def test_replay_every_message_in_order_with_timing_and_clock(
 ) -> None:
     bag = tmp_path / "bag"
     n_js, n_sr = make_bag(bag, 3.0)
+    # SCHED_FIFO playback thread (granted as root, a warning otherwise): inside the full
+    # suite the replay's own scheduling p99 reached 15 ms without it on this 2-core machine
     rows, replay = run_replay(
-        procs, domain_id, tmp_path, bag, n_js + n_sr, "-p", "publish_clock:=true", sim=True
+        procs, domain_id, tmp_path, bag, n_js + n_sr, "-p", "publish_clock:=true",
+        "-p", "realtime_priority:=50", sim=True,
     )
     js = [r for r in rows if r[0] == "js"]
     sr = [r for r in rows if r[0] == "sr"]
