@@ -1,8 +1,12 @@
 """recorder node: parameters, QoS profiles, and the real node as a process.
 
 The recorder records a test publisher process (JointState at 500 Hz with SENSOR QoS, the
-custom SensorReading at 100 Hz, reliable): after SIGINT/SIGTERM every message is in the bag, in
-order; after SIGKILL, excavator_bag_repair recovers all but the last (unwritten) chunk.
+custom SensorReading at 100 Hz, reliable): after SIGINT/SIGTERM every SensorReading is in the
+bag, in order, and every JointState the transport delivered (best effort: on this shared VM
+the recorder process is sometimes not scheduled for 0.1-0.4 s, and DDS may then drop
+best-effort samples; a JointState may only be missing where the SensorReading published with
+it arrived late, i.e. in such a stall); after SIGKILL, excavator_bag_repair recovers all but
+the last (unwritten) chunk.
 
 Every test that starts processes uses its own ROS_DOMAIN_ID, localhost-only discovery and a
 log dir in tmp_path, waits on conditions with timeouts, and ends its processes (SIGINT, wait,
@@ -27,9 +31,13 @@ import pytest
 import yaml
 
 from excavator_control.core import bagfile as bf
-from ros_helpers import reserve_domain_id  # tests/ is on sys.path under pytest
+from ros_helpers import reserve_domain_id, wait_until  # tests/ is on sys.path under pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the test publisher sends a SensorReading with every SR_EVERY-th JointState (500 / 100 Hz)
+SR_EVERY = 5
+#: a SensorReading received this much later than published: the recorder was stalled
+STALL_S = 0.05
 
 
 def ros_env(tmp_path: Path, domain_id: int, **extra: str) -> dict[str, str]:
@@ -132,8 +140,12 @@ def procs() -> Iterator[Callable[..., Proc]]:
                 p.popen.wait(timeout=10)
 
 
-# A publisher like the graph's: JointState (SENSOR QoS) and SensorReading (reliable), with
-# the message index in position[0] / sequence. Waits for a subscriber on both, publishes for
+# A publisher like the graph's: JointState (SENSOR QoS) and SensorReading (reliable, keep last
+# 1000: a reliable stream is only lossless within its writer's history, so deep enough for any
+# stall of the recorder), with the message index in position[0] / sequence and the publish time
+# in header.stamp. One JointState every 2 ms and a SensorReading with every 5th; after a stall it
+# catches up at most 10 messages at a time (not in one burst: a burst of more than queue_depth
+# samples would overflow any subscriber's queue). Waits for a subscriber on both, publishes for
 # DURATION s, prints the counts, lingers so reliable messages arrive, exits.
 PUB_SCRIPT = r"""
 import json, sys, time
@@ -143,13 +155,13 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from excavator_msgs.msg import SensorReading
 
-duration, js_hz, c_hz = float(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+duration, js_hz, every = float(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
 rclpy.init()
 node = Node("test_publisher")
 pj = node.create_publisher(JointState, "/joint_states",
                            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
 pc = node.create_publisher(SensorReading, "/valve/sensors",
-                           QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+                           QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
 deadline = time.monotonic() + 60
 while (pj.get_subscription_count() < 1 or pc.get_subscription_count() < 1):
     if time.monotonic() > deadline:
@@ -161,21 +173,22 @@ js = JointState(name=["boom", "arm", "bucket"], position=[0.0] * 3, velocity=[0.
                 effort=[0.0] * 3)
 sr = SensorReading(joint_names=["boom", "arm", "bucket"], encoder_counts=[1, 2, 3],
                    pressure_a_pa=[1e5] * 3, pressure_b_pa=[2e5] * 3)
+clock = node.get_clock()
+period = 1.0 / js_hz
 t0 = time.monotonic()
+due = t0
 nj = nc = 0
-while True:
-    now = time.monotonic() - t0
-    if now >= duration:
-        break
-    while nj < int(now * js_hz) + 1:
-        js.position[0] = float(nj)
-        pj.publish(js); nj += 1
-    while nc < int(now * c_hz) + 1:
+while time.monotonic() - t0 < duration:
+    stamp = clock.now().to_msg()
+    js.header.stamp = stamp
+    js.position[0] = float(nj)
+    pj.publish(js); nj += 1
+    if (nj - 1) % every == 0:
+        sr.header.stamp = stamp
         sr.sequence = nc
         pc.publish(sr); nc += 1
-    dt = min(nj / js_hz, nc / c_hz) - (time.monotonic() - t0)
-    if dt > 0:
-        time.sleep(dt)
+    due = max(due + period, time.monotonic() - 10 * period)  # catch up <= 10 at a time
+    time.sleep(max(0.0, due - time.monotonic()))
 print("DONE " + json.dumps({"joint_states": nj, "sensors": nc}), flush=True)
 end = time.monotonic() + 1.0
 while time.monotonic() < end:
@@ -215,12 +228,13 @@ def start_publisher(
 ) -> Proc:
     script = tmp_path / "pub.py"
     script.write_text(PUB_SCRIPT)
-    pub = start([sys.executable, str(script), str(duration_s), "500", "100"], env, tmp_path)
+    pub = start([sys.executable, str(script), str(duration_s), "500", str(SR_EVERY)], env, tmp_path)
     wait_for(lambda: pub.has(r"^START"), 60, "the publisher to find the recorder", pub)
     return pub
 
 
-def _decoded_indices(bag: Path) -> tuple[list[int], list[int]]:
+def _decoded(bag: Path) -> dict[str, list[tuple[int, int, int]]]:
+    """Per topic (``js``, ``sr``): (index, publish stamp ns, receive time ns) in bag order."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     reader = bf.BagReader(bag)
@@ -228,15 +242,35 @@ def _decoded_indices(bag: Path) -> tuple[list[int], list[int]]:
     for topic in ("/joint_states", "/valve/sensors"):
         info = reader.topics[topic]
         store.register(get_types_from_msg(info.msgdef, info.type))
-    js, sr = [], []
+    out: dict[str, list[tuple[int, int, int]]] = {"js": [], "sr": []}
     for m in reader.messages(["/joint_states", "/valve/sensors"]):
         if m.topic == "/joint_states":
-            js.append(int(store.deserialize_cdr(m.data, "sensor_msgs/msg/JointState").position[0]))
+            d = store.deserialize_cdr(m.data, "sensor_msgs/msg/JointState")
+            out["js"].append((int(d.position[0]), _ns(d.header.stamp), m.timestamp_ns))
         else:
-            sr.append(
-                int(store.deserialize_cdr(m.data, "excavator_msgs/msg/SensorReading").sequence)
-            )
-    return js, sr
+            d = store.deserialize_cdr(m.data, "excavator_msgs/msg/SensorReading")
+            out["sr"].append((int(d.sequence), _ns(d.header.stamp), m.timestamp_ns))
+    return out
+
+
+def _ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _decoded_indices(bag: Path) -> tuple[list[int], list[int]]:
+    d = _decoded(bag)
+    return [r[0] for r in d["js"]], [r[0] for r in d["sr"]]
+
+
+def _unexplained_losses(rows: dict[str, list[tuple[int, int, int]]], n_js: int) -> list[int]:
+    """JointState indices < ``n_js`` missing from ``rows`` although the SensorReadings published
+    with them (the same or the next loop step) reached the recorder within STALL_S: losses a
+    stall of the recorder does not explain."""
+    latency = {k: rx - pub for k, pub, rx in rows["sr"]}
+    missing = sorted(set(range(n_js)) - {r[0] for r in rows["js"]})
+    return [
+        m for m in missing if max(latency.get(m // SR_EVERY + d, 0) for d in (0, 1)) < STALL_S * 1e9
+    ]
 
 
 def _cpu_figures(rec: Proc) -> list[int]:
@@ -297,6 +331,83 @@ def test_qos_profiles_and_bag_conversion() -> None:
     assert subscription_qos([LATCHED, COMMAND], 50).durability == DurabilityPolicy.VOLATILE
 
 
+class _BlockingWriter:
+    """A BagWriter stand-in whose writes block until ``release`` is set (a stalled disk)."""
+
+    def __init__(self, fail_on_write: bool = False) -> None:
+        self.release = threading.Event()
+        self.fail_on_write = fail_on_write
+        self.topics: list[str] = []
+        self.written: list[tuple[int, int, bytes]] = []
+        self.counts: dict[str, int] = {}
+        self.files = ["s_0.mcap"]
+        self.closed = False
+
+    def add_topic(self, info) -> int:
+        self.release.wait()
+        self.topics.append(info.name)
+        self.counts[info.name] = 0
+        return 10 + len(self.topics)  # channel ids of its own, not the caller's slots
+
+    def write(self, cid: int, t: int, data: bytes) -> None:
+        self.release.wait()
+        if self.fail_on_write:
+            raise OSError(28, "No space left on device")
+        self.written.append((cid, t, data))
+        self.counts[self.topics[cid - 11]] += 1
+
+    def flush_if_stale(self) -> bool:
+        return False
+
+    def write_metadata(self) -> None:
+        self.release.wait()
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_bag_thread_never_blocks_the_caller_on_the_disk() -> None:
+    """The executor only queues: with the disk stalled, add_topic/write return, and everything
+    queued is written in order once it is back (a recorder whose callbacks waited for a split's
+    fsync lost best-effort messages past queue_depth)."""
+    from excavator_control.nodes.recorder import BagThread
+
+    w = _BlockingWriter()
+    bag = BagThread(w, metadata_period_s=0.01)  # type: ignore[arg-type]
+    done = threading.Event()
+
+    def executor() -> None:
+        a = bag.add_topic(bf.TopicInfo("/a", "std_msgs/msg/Empty"))
+        b = bag.add_topic(bf.TopicInfo("/b", "std_msgs/msg/Empty"))
+        for i in range(500):
+            bag.write(a if i % 2 else b, i, b"%d" % i)
+        done.set()
+
+    threading.Thread(target=executor, daemon=True).start()
+    # a generous timeout, not a speed bound: a caller blocked on the disk never gets there
+    assert done.wait(10.0), "BagThread.write/add_topic blocked while the disk was stalled"
+    assert w.written == [] and bag.backlog > 0
+    w.release.set()
+    bag.close()
+    assert w.closed and w.topics == ["/a", "/b"]
+    # in order, each on its own topic's channel (/a = 11, /b = 12)
+    assert [(cid, d) for cid, _, d in w.written] == [
+        (11 if i % 2 else 12, b"%d" % i) for i in range(500)
+    ]
+    assert bag.counts == {"/a": 250, "/b": 250} and bag.max_backlog > 0
+    bag.check()  # no error
+
+    bad = _BlockingWriter(fail_on_write=True)
+    bad.release.set()
+    bag = BagThread(bad, metadata_period_s=1.0)  # type: ignore[arg-type]
+    bag.write(bag.add_topic(bf.TopicInfo("/a", "std_msgs/msg/Empty")), 0, b"x")
+    assert wait_until(lambda: bag.error is not None, 10.0)
+    with pytest.raises(bf.BagError, match="No space left"):
+        bag.check()
+    bag.close()
+    assert bad.closed  # the bag is still finalised as far as it goes
+
+
 def test_import_message_type() -> None:
     from excavator_control.nodes.recorder import import_message_type
 
@@ -330,13 +441,29 @@ def test_record_then_signal_loses_nothing(
     assert rec.has(r"closed .*messages"), rec.output
 
     bag = tmp_path / "bags" / "s"
-    js, sr = _decoded_indices(bag)
-    assert js == list(range(sent["joint_states"])), "JointState lost or out of order"
+    rows = _decoded(bag)
+    js, sr = [r[0] for r in rows["js"]], [r[0] for r in rows["sr"]]
+    # reliable: everything, in order (a recorder that drops messages or loses its last chunk
+    # to the signal fails here)
     assert sr == list(range(sent["sensors"])), "SensorReading lost or out of order"
+    # best effort: in order without duplicates, and nothing missing except while the recorder
+    # was stalled: the SensorReadings published with a lost JointState arrived >= STALL_S late
+    assert js == sorted(set(js)), "JointState out of order or duplicated"
+    unexplained = _unexplained_losses(rows, sent["joint_states"])
+    lat = sorted(rx - pub for _, pub, rx in rows["sr"])
+    print(
+        f"\n{sig.name}: JointState {len(js)}/{sent['joint_states']} recorded (the rest lost in "
+        f"recorder stalls), SensorReading {len(sr)}/{sent['sensors']}; SensorReading latency "
+        f"p50 {lat[len(lat) // 2] / 1e6:.1f} ms, max {lat[-1] / 1e6:.1f} ms"
+    )
+    assert not unexplained, (
+        f"JointStates lost while the recorder received in time: {unexplained[:20]}",
+        rec.output,
+    )
 
     info = bf.load_metadata(bag)
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
-    assert topics["/joint_states"]["message_count"] == sent["joint_states"]
+    assert topics["/joint_states"]["message_count"] == len(js)
     assert topics["/valve/sensors"]["message_count"] == sent["sensors"]
     js_meta = topics["/joint_states"]["topic_metadata"]
     sr_meta = topics["/valve/sensors"]["topic_metadata"]
@@ -373,12 +500,11 @@ def test_sigkill_then_repair_recovers_all_but_last_chunk(
         return counts[-1] if counts else 0
 
     wait_for(lambda: js_count() >= 1500, 60, "3 s of recording", rec)
+    t_kill_ns = time.time_ns()  # the publisher's stamps are system time too
     t_kill = time.monotonic()
     rec.popen.kill()
     rec.wait_exit(10)
     at_status = js_count()
-    # what the recorder had received when killed (at least what its last status line said)
-    published_by_kill = max(int(500 * (t_kill - t_start)), at_status)
 
     bag = tmp_path / "bags" / "s"
     assert (bag / "metadata.yaml").exists()  # written while recording
@@ -396,17 +522,22 @@ def test_sigkill_then_repair_recovers_all_but_last_chunk(
     assert res.returncode == 0, res.stdout + res.stderr
     assert "recovered" in res.stdout, res.stdout
 
-    js, sr = _decoded_indices(bag)
-    assert js == list(range(len(js))), "recovered JointState not a gap-free prefix"
-    assert sr == list(range(len(sr)))
-    lost = published_by_kill - len(js)
+    rows = _decoded(bag)
+    js, sr = [r[0] for r in rows["js"]], [r[0] for r in rows["sr"]]
+    assert sr == list(range(len(sr))), "recovered SensorReading not a gap-free prefix"
+    assert js == sorted(set(js)), "recovered JointState out of order or duplicated"
+    unexplained = _unexplained_losses(rows, js[-1])
+    assert not unexplained, f"JointStates lost while the recorder received in time: {unexplained}"
+    # what is lost is what was published after the last chunk the recorder wrote (from stamps)
+    lost_s = (t_kill_ns - rows["js"][-1][1]) * 1e-9
     print(
-        f"\nSIGKILL after ~{t_kill - t_start:.2f} s: ~{published_by_kill} JointState published, "
-        f"{at_status} counted at the last status line, {len(js)} recovered, "
-        f"~{lost} lost ({lost / 500:.2f} s of data)\n{res.stdout}"
+        f"\nSIGKILL after ~{t_kill - t_start:.2f} s: {at_status} JointState counted at the last "
+        f"status line, {len(js)} recovered; the last recovered one was published {lost_s:.2f} s "
+        f"before the kill\n{res.stdout}"
     )
-    # chunks are written at most chunk_max_age_s = 1.0 s after their first message
-    assert len(js) >= published_by_kill - 500 * 1.4
+    # a chunk is written once its first message is 0.8 x chunk_max_age_s = 0.8 s old (writer
+    # thread, checked every 20 ms): at most ~0.8 s of data is lost, + 0.6 s for a stall
+    assert lost_s <= 1.4, lost_s
     info = bf.load_metadata(bag)
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
     assert topics["/joint_states"]["message_count"] == len(js)

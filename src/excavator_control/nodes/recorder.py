@@ -11,6 +11,10 @@
 - Message definitions (from ``share/<pkg>/msg`` via the ament index) and type hashes are
   embedded, so the bag decodes without our packages.
 - Stamps are receive times on the node clock (sim time with ``use_sim_time``).
+- File I/O runs in a writer thread (:class:`BagThread`): the subscription callbacks only
+  stamp and queue the bytes, so a slow disk (a file split or a ``metadata.yaml`` rewrite
+  fsyncs; on a loaded machine one has taken 0.4 s) never keeps the executor from draining the
+  subscriptions' ``queue_depth`` buffers.
 - SIGINT/SIGTERM finalise the bag (summary, index, metadata). After SIGKILL the ``.mcap`` is
   readable up to its last chunk (chunks are written when ``chunk_size_kb`` full or
   ``chunk_max_age_s`` old) and ``metadata.yaml`` is the one of the last status period; run
@@ -23,8 +27,10 @@ import dataclasses
 import importlib
 import signal
 import sys
+import threading
 import time
 import typing
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,7 +52,14 @@ from excavator_control.core.bagfile import (
 )
 from excavator_control.nodes.qos import qos_to_bag_dict
 
-__all__ = ["DEFAULT_TOPICS", "Recorder", "RecorderParams", "import_message_type", "main"]
+__all__ = [
+    "DEFAULT_TOPICS",
+    "BagThread",
+    "Recorder",
+    "RecorderParams",
+    "import_message_type",
+    "main",
+]
 
 #: The topics of the graph (DESIGN.md §3), recorded by default.
 DEFAULT_TOPICS: tuple[str, ...] = (
@@ -224,6 +237,107 @@ def _type_hash_str(th: Any) -> str:
 
 
 # --------------------------------------------------------------------------------------------
+# Writer thread
+# --------------------------------------------------------------------------------------------
+
+
+class BagThread:
+    """Owns a :class:`BagWriter` (not thread-safe) and does all its file I/O in one thread.
+
+    Callers (the executor thread) only append to a queue: :meth:`add_topic` and :meth:`write`
+    never block on the disk. The thread drains the queue every ``poll_s``, writes stale chunks
+    (:meth:`BagWriter.flush_if_stale`) and rewrites ``metadata.yaml`` every ``metadata_period_s``.
+    :meth:`close` writes what is queued, finalises the bag and joins the thread. A writer error
+    stops the thread; it is kept in :attr:`error` (and raised again by :meth:`check`).
+
+    Args:
+        writer: an open writer; owned by the thread from now on.
+        metadata_period_s: ``metadata.yaml`` rewrite period (crash safety), s.
+        poll_s: queue drain / stale-chunk check period, s.
+    """
+
+    def __init__(self, writer: BagWriter, metadata_period_s: float, poll_s: float = 0.02) -> None:
+        self._writer = writer
+        self._metadata_period_s = float(metadata_period_s)
+        self._poll_s = float(poll_s)
+        self._queue: deque[tuple[int, int, bytes] | tuple[int, TopicInfo]] = deque()
+        self._slots = 0
+        self._channels: dict[int, int] = {}  # slot -> channel id (writer thread only)
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        #: per-topic message counts written so far (a snapshot, replaced after each drain)
+        self.counts: dict[str, int] = {}
+        #: the largest queue length seen (messages waiting for the disk)
+        self.max_backlog = 0
+        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        self._thread.start()
+
+    @property
+    def files(self) -> list[str]:
+        return self._writer.files
+
+    @property
+    def backlog(self) -> int:
+        return len(self._queue)
+
+    def add_topic(self, info: TopicInfo) -> int:
+        """Queue a new topic; the slot to pass to :meth:`write` for its messages."""
+        slot = self._slots
+        self._slots += 1
+        self._queue.append((slot, info))
+        return slot
+
+    def write(self, slot: int, timestamp_ns: int, data: bytes) -> None:
+        """Queue one message (receive time ``timestamp_ns``) of topic ``slot``."""
+        self._queue.append((slot, timestamp_ns, data))
+
+    def check(self) -> None:
+        """Raise the writer thread's error, if it had one."""
+        if self.error is not None:
+            raise BagError(f"recorder writer thread stopped: {self.error}") from self.error
+
+    def close(self) -> None:
+        """Write everything queued, finalise the bag, join the thread."""
+        self._stop.set()
+        self._thread.join()
+
+    # -- the thread
+    def _drain(self) -> None:
+        w = self._writer
+        q = self._queue
+        n = len(q)
+        if n > self.max_backlog:
+            self.max_backlog = n
+        while q:
+            item = q.popleft()
+            if len(item) == 3:
+                w.write(self._channels[item[0]], item[1], item[2])  # type: ignore[misc]
+            else:
+                self._channels[item[0]] = w.add_topic(item[1])  # type: ignore[arg-type]
+        self.counts = dict(w.counts)
+
+    def _run(self) -> None:
+        w = self._writer
+        next_meta = time.monotonic() + self._metadata_period_s
+        try:
+            while not self._stop.wait(self._poll_s):
+                self._drain()
+                w.flush_if_stale()
+                if time.monotonic() >= next_meta:
+                    next_meta = time.monotonic() + self._metadata_period_s
+                    w.write_metadata()
+            self._drain()
+        except BaseException as exc:  # noqa: BLE001 - handed to the executor thread
+            self.error = exc
+        finally:
+            try:
+                w.close()
+            except BaseException as exc:  # noqa: BLE001
+                self.error = self.error or exc
+            self.counts = dict(w.counts)
+
+
+# --------------------------------------------------------------------------------------------
 # Node
 # --------------------------------------------------------------------------------------------
 
@@ -240,16 +354,16 @@ class Recorder(Node):
         # core objects
         self.bag_path = Path(p.bag_dir) / session
         self._defs = DefinitionSource()
-        self._writer = BagWriter(
+        writer = BagWriter(
             self.bag_path,
             chunk_size_bytes=p.chunk_size_kb * 1024,
-            # checked every chunk_max_age_s / 5: the oldest unwritten message is at most
-            # chunk_max_age_s old
+            # checked every 20 ms by the writer thread; 0.8 x leaves room for a slow disk
             chunk_max_age_s=0.8 * p.chunk_max_age_s,
             max_file_size_bytes=int(p.max_bag_size_mb * 1e6),
             max_file_duration_ns=int(p.max_bag_duration_s * 1e9),
             custom_data={"recorder": "excavator_osc", "session": session},
         ).open()
+        self._bag = BagThread(writer, metadata_period_s=p.status_period_s)
         self._closed = False
         self._subs: dict[str, Any] = {}
         self._failed: set[str] = set()
@@ -258,7 +372,7 @@ class Recorder(Node):
         self._clock = self.get_clock()
         # subscriptions come with discovery; timers
         self.create_timer(p.discovery_period_s, self._discover)
-        self.create_timer(0.2 * p.chunk_max_age_s, self._flush)
+        self.create_timer(0.2, self._check_writer)
         self.create_timer(p.status_period_s, self._status)
         self.get_logger().info(
             f"recording to {self.bag_path} "
@@ -316,12 +430,12 @@ class Recorder(Node):
             info = TopicInfo(
                 topic, normalize_type(type_name), offered, published_hash, "", "ros2msg"
             )
-        write = self._writer.write
+        write = self._bag.write
         now = self._clock.now
-        channel = [0]  # set below, before the executor can call back
+        slot = [0]  # set below, before the executor can call back
 
         def on_message(data: bytes) -> None:
-            write(channel[0], now().nanoseconds, data)
+            write(slot[0], now().nanoseconds, data)  # queued: the writer thread does the I/O
 
         qos = subscription_qos(offers, self.params.queue_depth)
         try:
@@ -330,7 +444,7 @@ class Recorder(Node):
             self._failed.add(topic)
             self.get_logger().error(f"{topic}: cannot subscribe ({exc}); not recorded")
             return
-        channel[0] = self._writer.add_topic(info)
+        slot[0] = self._bag.add_topic(info)
         self._subs[topic] = sub
         self.get_logger().info(
             f"recording {topic} [{info.type}] "
@@ -338,25 +452,25 @@ class Recorder(Node):
         )
 
     # -- timers
-    def _flush(self) -> None:
+    def _check_writer(self) -> None:
         if not self._closed:
-            self._writer.flush_if_stale()
+            self._bag.check()  # a disk error stops the node (main() reports it)
 
     def _status(self) -> None:
         if self._closed:
             return
-        self._writer.write_metadata()
         t, cpu = time.monotonic(), time.process_time()
         dt = max(1e-9, t - self._last_status[0])
         cpu_pct = 100.0 * (cpu - self._last_status[1]) / dt
         self._last_status = (t, cpu)
-        counts = dict(self._writer.counts)
+        counts = self._bag.counts
         per = ", ".join(
             f"{k} {v} ({(v - self._last_counts.get(k, 0)) / dt:.0f}/s)" for k, v in counts.items()
         )
         self._last_counts = counts
         self.get_logger().info(
-            f"{sum(counts.values())} messages, cpu {cpu_pct:.0f}%: {per or 'no topics yet'}"
+            f"{sum(counts.values())} messages, cpu {cpu_pct:.0f}%, writer backlog max "
+            f"{self._bag.max_backlog}: {per or 'no topics yet'}"
         )
 
     # -- shutdown
@@ -368,12 +482,18 @@ class Recorder(Node):
         for sub in self._subs.values():
             self.destroy_subscription(sub)
         self._subs.clear()
-        self._writer.close()
-        counts = self._writer.counts
+        self._bag.close()  # writes what is still queued, finalises the bag
+        counts = self._bag.counts
         line = (
             f"closed {self.bag_path}: {sum(counts.values())} messages in "
-            f"{len(self._writer.files)} file(s), {len(counts)} topics"
+            f"{len(self._bag.files)} file(s), {len(counts)} topics"
         )
+        if self._bag.error is not None:
+            print(
+                f"[ERROR] [recorder]: writing {self.bag_path} failed: {self._bag.error!r}",
+                file=sys.stderr,
+                flush=True,
+            )
         if self.context.ok():
             self.get_logger().info(line)
         else:  # after Ctrl-C the context is shut down: /rosout is gone, log to stderr
