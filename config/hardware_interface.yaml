@@ -27,21 +27,28 @@
 
     # --- inner torque loop (paper footnote 1) ---------------------------------------------------
     # u = (qd + k_t (tau_d - tau_h)) / k_q. With the oil column dtau_h/dt = k_h (k_q u - qd),
-    # the loop is first order with bandwidth k_h k_t: 1.2e6 x 2.094e-4 = 251 rad/s (40 Hz) on
-    # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml), beside the 30 Hz valve.
-    # Fast because every ms of lag in the torque path lowers the friction that online
-    # compensation can cancel stably (docs/model.md); 25 Hz left the matched model unstable.
-    torque_loop_gain_rad_s_per_nm: [2.094e-4, 3.927e-4, 1.795e-3]
+    # the loop (valve ignored) has bandwidth k_h k_t: 1.2e6 x 5.236e-4 = 628 rad/s (100 Hz) on
+    # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml); with the 45 Hz valve the
+    # measured torque step response has a ~2 ms rise (t63). Fast because the flow feedforward
+    # (qd) is the LINK velocity, which at the boom's 2.5 Hz compliance mode differs from the
+    # piston's: a stiff pressure loop keeps it from pumping that mode (docs/model.md, "Online
+    # margin"); 40 Hz left the matched online loop slowly unstable. The price is a loop that
+    # is sensitive to latency between this node and the valves: offline, one sensor period
+    # (2 ms) of extra delay raises the boom's spool chatter (RMS sample-to-sample change) from
+    # 0.14 to 0.34 (40 Hz loop: 0.05). Run it next to the valve driver (or lockstep); on a real
+    # machine check the pressure loop's own margin first and halve k_t if it rings.
+    torque_loop_gain_rad_s_per_nm: [5.236e-4, 9.817e-4, 4.488e-3]
     # Velocity estimate from the encoders: 2nd-order tracking filter, Hz and damping ratio.
-    # 50 Hz: ~5 ms group delay (lag here destabilises online friction compensation, see
-    # docs/model.md); 0.1 deg counts at 500 Hz make the estimate noisy above that.
-    velocity_filter_hz: 50.0
+    # 80 Hz: ~3 ms group delay; 0.1 deg counts at 500 Hz make the estimate (and the spool)
+    # noisier the higher it goes. 50 Hz keeps the matched online margin but leaves 1.1x excess
+    # friction compensation barely growing (+0.07 / +0.04 1/s, docs/model.md): E1 needs more.
+    velocity_filter_hz: 80.0
     velocity_filter_damping: 0.8
 
     # --- output limits ----------------------------------------------------------------------------
     # |u| <= spool_limit (normalised spool; 1 = fully open).
     spool_limit: 1.0
-    # |du/dt| <= spool_rate_limit_per_s, 1/s (full stroke in 10 ms, faster than the valve).
+    # |du/dt| <= spool_rate_limit_per_s, 1/s (full stroke in 10 ms, about the valve's own).
     spool_rate_limit_per_s: 200.0
     # Joint limits, deg (= machine.yaml); within soft_limit_margin_deg of a limit commands
     # that push further out are zeroed.

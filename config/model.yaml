@@ -5,7 +5,7 @@ model:
   machine_file: machine.yaml
   mass_scale: 1.0
   actuator_inertia_kgm2: [46.2, 4.0, 0.27]
-  viscous_nm_s_rad: [6924.0, 600.0, 40.5]
+  viscous_nm_s_rad: [7847.0, 680.0, 45.9]
   friction_scale: 1.0
   compliance:                               # springs in the cacher's forward simulation only
     enabled: true

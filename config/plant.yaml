@@ -9,16 +9,21 @@
 # compliance spring (piston seals, oil, valve flow losses) and the link side is damped only by
 # the spring's own zeta. Values are set relative to the link-side inertia M_jj at the Fig. 11
 # step pose (16.3/-52.3/-84.0 deg: M_jj = 231, 20.0, 1.35 kg m^2):
-#   actuator inertia  I_a ~ 0.2 M_jj,  actuator viscous friction  b ~ 30 M_jj (1/s).
-# DESIGN.md's quick study (direct torque input, no sensing lag) found b ~ 50 M_jj. With our
-# measurement and actuation chain (0.1 deg encoders, 50 Hz velocity filter, 40 Hz inner torque
-# loop, 30 Hz valves, 200 Hz controller: ~15 ms of lag in the compensation path) b ~ 50 M_jj
-# makes even the MATCHED online compensation unstable (b * lag approaches M), while b ~ 25 M_jj
-# lets 1.1x stay stable. b ~ 30 M_jj is where 0.9x and 1.0x track the excavation path and 1.1x
-# diverges (E1), and where feedback alone still has a large lag error (E4). The matched online
-# loop keeps little margin (see docs/model.md: a 10 cm step in online mode does not settle). Coulomb levels are kept well below the
-# literature's 10-30 % of load (they would dominate the cached error, which the simple viscous
-# model cannot compensate); they still leave a steady-state error after a step (E5).
+#   actuator inertia  I_a ~ 0.2 M_jj,  actuator viscous friction  b ~ 34 M_jj (1/s).
+# DESIGN.md's quick study (direct torque input, no sensing chain) found b ~ 50 M_jj. With our
+# chain (0.1 deg encoders, 80 Hz velocity filter, 100 Hz inner torque loop, 45 Hz valves,
+# 200 Hz controller) the margin of the online loop is set by b: its slowest oscillation (the
+# boom on its 2.5 Hz compliance) has a small-signal growth rate (docs/model.md, "Online
+# margin"; excavator_experiments prints it) of -0.45 / -0.28 1/s (decays) at 1.0x and
+# +0.19 / +0.16 1/s (grows) at 1.1x, at the step and the excavation start poses. So 0.9x and
+# 1.0x settle (also after a 10 cm step, issue 3), 1.1x diverges (E1), and feedback alone keeps
+# a large lag error (E4). More b moves the boundary below 1.0x (b ~ 43 M_jj: +0.17 1/s
+# matched), less moves 1.1x to the stable side (b ~ 32 M_jj: +0.02 1/s at 1.1x). The first
+# tuning (30 Hz valve, 40 Hz torque loop, 50 Hz filter, b ~ 30 M_jj) left even the matched loop
+# slowly unstable (+0.43 / +0.52 1/s), hidden on short runs by stiction. Coulomb levels are
+# kept well below the literature's 10-30 % of load (they would dominate the cached error,
+# which the simple viscous model cannot compensate); they still leave a steady-state error
+# after a step (E5).
 # Seal friction alone (reference/machine_parameters.md: 441/289/40 N m s/rad) is far lower; b
 # here is the effective damping of a valve-controlled joint (flow-pressure coefficient), which
 # is what a 10 % model error acts on. See docs/model.md for the study behind these numbers.
@@ -29,7 +34,7 @@ plant:
   initial_joint_deg: [16.4, -39.4, -67.0]   # excavation start pose (2.20, -0.30, -90 deg)
   actuator_inertia_kgm2: [46.2, 4.0, 0.27]  # 0.2 M_jj (see header)
   valve:
-    bandwidth_hz: [30.0, 30.0, 30.0]        # S9/S10: servo valve ~30 Hz
+    bandwidth_hz: [45.0, 45.0, 45.0]        # S10: D661 full stroke 6.5 ms (S9 models 30 Hz)
     # 50 L/min rated (est; D66x-class servo valves span 20-100 L/min) / cap area / moment arm.
     # With 20 L/min (0.56/0.74/1.89 rad/s) the 10 cm step of Fig. 11 is flow-limited and no
     # compensation can make it faster; the excavation path stays below 40 % of these speeds.
@@ -44,7 +49,7 @@ plant:
     oil_stiffness_nm_rad: [1.2e6, 6.4e5, 1.4e5]
   friction:
     model: lugre                            # viscous | stribeck | lugre | cylinder
-    viscous_nm_s_rad: [6924.0, 600.0, 40.5]     # b ~ 30 M_jj (see header)
+    viscous_nm_s_rad: [7847.0, 680.0, 45.9]     # b ~ 34 M_jj (see header)
     coulomb_nm: [60.0, 20.0, 6.0]           # ~5 % of the boom's gravity load (see header)
     static_nm: [80.0, 26.6, 8.0]            # Fs/Fc = 1.33 (S7)
     stribeck_velocity_rad_s: [0.024, 0.026, 0.056]   # 5 mm/s at the cylinder (est)

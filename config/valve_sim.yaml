@@ -10,7 +10,7 @@
     #   (run the other nodes with use_sim_time:=true, hardware_interface with lockstep:=true).
     time_mode: realtime
     # /valve/sensors rate = integration step rate, Hz. 500 Hz: 2.5x the 200 Hz controller,
-    # ~17x the 30 Hz valve bandwidth.
+    # 11x the 45 Hz valve bandwidth.
     sensor_rate_hz: 500.0
     # /sim/true_state (ground truth, debugging only), Hz; every n-th sensor step.
     true_state_rate_hz: 100.0

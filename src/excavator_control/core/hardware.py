@@ -66,8 +66,8 @@ class HardwareParams:
     rod_area_m2: Vec3 = (1.865e-3, 1.414e-3, 1.257e-3)
     moment_arm_m: Vec3 = (0.21, 0.19, 0.09)
     flow_gain_rad_s: Vec3 = (1.4, 1.85, 4.7)
-    torque_loop_gain_rad_s_per_nm: Vec3 = (2.094e-4, 3.927e-4, 1.795e-3)
-    velocity_filter_hz: float = 50.0
+    torque_loop_gain_rad_s_per_nm: Vec3 = (5.236e-4, 9.817e-4, 4.488e-3)
+    velocity_filter_hz: float = 80.0
     velocity_filter_damping: float = 0.8
     spool_limit: float = 1.0
     spool_rate_limit_per_s: float = 200.0

@@ -5,13 +5,21 @@ Every case runs the full chain of the live graph in lockstep order
 its sensors, the hardware-interface core, the controller core. Only the mode, the model's
 friction scale, the cache and the gains change between cases.
 
-- **E1** (Fig. 3) online compensation at 3 Hz with model friction 0.9/1.0/1.1 x the plant's.
+- **E1** (Fig. 3) online compensation at 3 Hz with model friction 0.9/1.0/1.1 x the plant's,
+  on the plant with its friction made purely viscous, as in the paper's Fig. 3 simulation
+  ("purposely increasing and decreasing viscous friction in the model"): on the full plant
+  the stiction stops the 1.1x oscillation while it is small, and whether the excavation path
+  excites it past that depends on details (docs/model.md). The goal holds the path's end
+  pose for :data:`E1_HOLD_S`, where the stable cases settle. :func:`online_margin` gives the
+  small-signal growth rates behind the verdict.
 - **E2** (Fig. 7) caches made with friction 0.9/1.0/1.1 x, replayed open loop (no feedback).
 - **E3** (Fig. 9) the same caches plus 3 Hz feedback.
 - **E4** (Fig. 10) excavation trajectory: cached compensation vs feedback alone; feedback alone
   at higher gains to find the gain limit on the compliant plant.
 - **E5** (Fig. 11) 10 cm step in x with 3 Hz feedback: no compensation, a cache from a 3 Hz
-  simulated controller, a cache from a 12 Hz controller on the stiff model.
+  simulated controller, a cache from a 12 Hz controller on the stiff model. The verdict is the
+  paper's wording: both caches rise faster than feedback alone, and the 12 Hz cache settles
+  faster than the 3 Hz one ("faster settling time as if the controller had higher gains").
 
 Tip errors are measured against the TRUE tip pose of the plant (the controller itself only
 sees the quantised one).
@@ -49,9 +57,23 @@ __all__ = [
     "find_gain_limit",
     "summarize",
     "FRICTION_SCALES",
+    "E1_HOLD_S",
+    "E5_RISE_RATIO",
+    "E5_SETTLE_RATIO",
+    "step_settled",
+    "MARGIN_POSES",
+    "small_signal_growth",
+    "online_margin",
 ]
 
 FRICTION_SCALES = (0.9, 1.0, 1.1)
+#: E5 verdict: the 3 Hz cache reaches 90 % of the step in under E5_RISE_RATIO of the time
+#: feedback alone takes, and the 12 Hz stiff cache settles (1 cm) in under E5_SETTLE_RATIO of
+#: the 3 Hz cache's settling time.
+E5_RISE_RATIO = 0.85
+E5_SETTLE_RATIO = 0.5
+#: E1: seconds the goal holds the excavation path's end pose (online mode) after the path.
+E1_HOLD_S = 5.0
 
 
 @dataclass
@@ -237,8 +259,36 @@ def step_metrics(a: dict[str, np.ndarray], trajectory, settle_band_m: float = 0.
     }
 
 
-def run_all(setup: Setup, progress=None, gain_limit: bool = True) -> dict:
-    """Run E1-E5; return ``{"cases": {name: CaseResult}, "summary": {...}}``."""
+#: A step run "settled" (:func:`step_settled`): over the last STEP_WINDOW_S the true tip stays
+#: within STEP_BAND_M of the target and moves at most STEP_MOTION_M peak to peak per axis.
+STEP_WINDOW_S = 1.0
+STEP_BAND_M = 0.03
+STEP_MOTION_M = 0.015
+
+
+def step_settled(r: CaseResult) -> bool:
+    """A step run is stable when it did not diverge and, over the last :data:`STEP_WINDOW_S`,
+    the true tip stays within :data:`STEP_BAND_M` of the target and moves at most
+    :data:`STEP_MOTION_M` peak to peak in x and in y.
+
+    A step starts with a 10 cm error by construction, so only the end is judged. 3 cm leaves
+    room for the 2.8 cm gravity sag of mode ``none`` (pure PD, no gravity term: g / k_p at
+    3 Hz); 1.5 cm of motion is three encoder counts at the tip (a limit cycle of the 5 mm
+    quantisation is not instability), while a growing oscillation or a drift moves more."""
+    a = r.arrays
+    late = a["t"] >= a["t"][-1] - STEP_WINDOW_S
+    xy = a["x_true"][late, :2]
+    err = np.hypot(*(a["x_d"][late, :2] - xy).T)
+    motion = float(np.ptp(xy, axis=0).max()) if len(xy) else float("inf")
+    ok = err.max() <= STEP_BAND_M and motion <= STEP_MOTION_M
+    r.metrics["late_max_error_m"] = float(err.max())
+    r.metrics["late_motion_m"] = motion
+    return bool(not r.metrics["diverged"] and ok)
+
+
+def run_all(setup: Setup, progress=None, gain_limit: bool = True, margin: bool = True) -> dict:
+    """Run E1-E5; return ``{"cases": {name: CaseResult}, "summary": {...}}``. ``margin`` adds
+    the online loop's small-signal growth rates (:func:`online_margin`) to the E1 summary."""
     say = progress or (lambda msg: None)
     cases: dict[str, CaseResult] = {}
     exc, stp = setup.excavation, setup.step
@@ -248,8 +298,13 @@ def run_all(setup: Setup, progress=None, gain_limit: bool = True) -> dict:
         cases[name] = run_case(setup, name, *args, **kw)
         return cases[name]
 
+    # E1 on the viscous-friction plant (Fig. 3 is a simulation with viscous friction)
+    viscous = with_plant(setup, friction=replace(setup.plant.friction, model="viscous"))
     for fs in FRICTION_SCALES:
-        run(f"E1_online_{fs:.1f}", exc, "online", friction_scale=fs)
+        name = f"E1_online_{fs:.1f}"
+        say(name)
+        cases[name] = run_case(viscous, name, exc, "online", friction_scale=fs, settle_s=E1_HOLD_S)
+        cases[name].metrics["plant_friction"] = "viscous"
     caches = {}
     for fs in FRICTION_SCALES:
         say(f"cache excavation, friction {fs:.1f}")
@@ -276,14 +331,17 @@ def run_all(setup: Setup, progress=None, gain_limit: bool = True) -> dict:
         ("E5_none", "none", None),
         ("E5_cache_3Hz", "cached", c3),
         ("E5_cache_12Hz_stiff", "cached", c12),
+        # not in the paper's Fig. 11: the same step with online compensation, matched model
+        # (issue 3: settles within 3 cm)
+        ("E5_online", "online", None),
     ):
         r = run(name, stp, mode, table=tab, settle_s=0.0)
         r.metrics.update(step_metrics(r.arrays, stp))
-        # a step starts with a 10 cm error by construction: judge stability on the last 2 s
-        late = r.arrays["t"] >= r.arrays["t"][-1] - 2.0
-        late_err = np.hypot(*(r.arrays["x_d"][late, :2] - r.arrays["x_true"][late, :2]).T)
-        r.metrics["stable"] = bool(not r.metrics["diverged"] and late_err.max() <= 0.03)
+        r.metrics["stable"] = step_settled(r)
     summary = summarize(cases)
+    if margin:
+        say("online margin (small-signal growth rates)")
+        summary["E1"]["online_margin"] = online_margin(setup)
     if gain_limit:
         say("gain limit search (feedback only)")
         summary["E4"]["gain_limit_hz"] = find_gain_limit(setup, exc)
@@ -379,13 +437,27 @@ def summarize(cases: dict[str, CaseResult]) -> dict:
                     "settling_time_s",
                     "steady_state_error_x_m",
                     "overshoot_m",
+                    "late_max_error_m",
+                    "late_motion_m",
                     "stable",
                 )
+                if q in m[k]
             }
-            for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff")
+            for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff", "E5_online")
+            if k in m
         }
-        r = [m[k]["t90_s"] for k in ("E5_cache_12Hz_stiff", "E5_cache_3Hz", "E5_none")]
-        out["E5"]["rank_holds"] = bool(r[0] < r[1] < r[2])
+        t90 = {k: m[k]["t90_s"] for k in ("E5_cache_12Hz_stiff", "E5_cache_3Hz", "E5_none")}
+        settle = {k: m[k]["settling_time_s"] for k in ("E5_cache_12Hz_stiff", "E5_cache_3Hz")}
+        # the paper's Fig. 11: with the 3 Hz cache "the rise time improves considerably but
+        # then the settling is slow"; the 12 Hz cache "shows a faster settling time"
+        # (nan = never settled: compares False)
+        out["E5"]["cache_3Hz_rises_faster"] = bool(t90["E5_cache_3Hz"] < E5_RISE_RATIO * t90["E5_none"])
+        out["E5"]["stiff_cache_settles_faster"] = bool(
+            settle["E5_cache_12Hz_stiff"] < E5_SETTLE_RATIO * settle["E5_cache_3Hz"]
+        )
+        out["E5"]["holds"] = (
+            out["E5"]["cache_3Hz_rises_faster"] and out["E5"]["stiff_cache_settles_faster"]
+        )
     return out
 
 
@@ -398,6 +470,70 @@ def _spread(paths: list[np.ndarray]) -> float:
         for j in range(i + 1, len(ps)):
             best = max(best, float(np.max(np.hypot(*(ps[i] - ps[j]).T))))
     return best
+
+
+#: Poses (x m, y m, theta deg) where :func:`online_margin` probes the online loop: the step's
+#: start (Fig. 11) and the excavation path's start.
+MARGIN_POSES = ((1.90, -0.40, -120.0), (2.20, -0.30, -90.0))
+
+
+def small_signal_growth(
+    setup: Setup,
+    pose: tuple[float, float, float],
+    friction_scale: float = 1.0,
+    mode: str = "online",
+    step_m: float = 0.002,
+    duration_s: float = 6.0,
+) -> float:
+    """Growth rate (1/s) of the closed loop's slowest oscillation around ``pose``.
+
+    The stability margin of online compensation, without the nonlinearities that hide it:
+    the plant's friction is made purely viscous (no Coulomb/stiction to stop a small
+    oscillation) and the encoders are made fine (1e6 counts/rad, no pressure noise); a
+    ``step_m`` step in x starts the motion and the envelope of the tip error (maxima over
+    0.5 s windows from 1.5 s on, fitted in log) gives the rate: < 0 decays, > 0 grows. Windows
+    where the error exceeds 3 cm are left out (saturation would flatten the fit). A run that
+    diverges returns ``inf``.
+    """
+    from excavator_control.core.trajectory import StepTrajectory
+
+    fine = (1.0e6, 1.0e6, 1.0e6)
+    p = setup.plant
+    s = replace(
+        setup,
+        plant=replace(
+            p,
+            friction=replace(p.friction, model="viscous"),
+            sensors=replace(p.sensors, encoder_counts_per_rad=fine, pressure_noise_std_pa=0.0),
+        ),
+        hardware=replace(setup.hardware, encoder_counts_per_rad=fine),
+    )
+    x, y, th = pose[0], pose[1], math.radians(pose[2])
+    trj = StepTrajectory("margin_probe", (x, y, th), (x + step_m, y, th), 0.5, duration_s)
+    r = run_case(s, "margin_probe", trj, mode, friction_scale=friction_scale, settle_s=0.0)
+    a = r.arrays
+    t = a["t"]
+    if r.metrics["diverged"] or t[-1] < duration_s - 0.1:
+        return float("inf")
+    e = np.hypot(*(a["x_d"][:, :2] - a["x_true"][:, :2]).T)
+    starts = np.arange(1.5, duration_s - 0.49, 0.5)
+    peaks = np.array([e[(t >= w) & (t < w + 0.5)].max() for w in starts])
+    use = peaks < 0.03
+    if use.sum() < 3:
+        use[:3] = True
+    return float(np.polyfit(starts[use] + 0.25, np.log(np.maximum(peaks[use], 1e-12)), 1)[0])
+
+
+def online_margin(setup: Setup, scales: tuple[float, ...] = (1.0, 1.1)) -> dict:
+    """:func:`small_signal_growth` of mode ``online`` at :data:`MARGIN_POSES` for each
+    friction scale: ``{"1.0": [rate per pose], ...}`` (1/s) and the poses."""
+    return {
+        "poses": [list(p) for p in MARGIN_POSES],
+        "growth_per_s": {
+            f"{fs:.1f}": [small_signal_growth(setup, p, fs) for p in MARGIN_POSES]
+            for fs in scales
+        },
+    }
 
 
 def with_plant(setup: Setup, **changes) -> Setup:

@@ -23,7 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from excavator_control.core.paths import config_dir
-from excavator_sim.core.experiments import FRICTION_SCALES, load_setup, run_all
+from excavator_sim.core.experiments import (
+    E5_RISE_RATIO,
+    E5_SETTLE_RATIO,
+    FRICTION_SCALES,
+    load_setup,
+    run_all,
+)
 
 
 def _plt():
@@ -127,6 +133,12 @@ def figures(cases: dict, out: Path) -> list[Path]:
                 a["t"], a["x_meas"][:, 0], color=f"C{i}", lw=0.6, drawstyle="steps-post", alpha=0.6
             )
             ax[1].plot(a["t"], a["effort"][:, 1] / 1000, color=f"C{i}", lw=1, label=lab)
+        if "E5_online" in cases:
+            a = cases["E5_online"].arrays
+            ax[0].plot(
+                a["t"], a["x_true"][:, 0], color="0.45", ls="--", lw=1.0,
+                label="online compensation, matched model (not in Fig. 11)",
+            )
         a = cases["E5_none"].arrays
         ax[0].plot(a["t"], a["x_d"][:, 0], "k:", lw=1, label="reference")
         ax[0].set_ylabel("tip x [m] (thin: measured, 5 mm steps)")
@@ -171,7 +183,9 @@ def markdown(res: dict, meta: dict) -> str:
             "| step case | rise time 10-90 % | time to 90 % | settling (1 cm) | overshoot | steady-state error x |",
             "|---|---|---|---|---|---|",
         ]
-        for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff"):
+        for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff", "E5_online"):
+            if k not in summ["E5"]:
+                continue
             m = summ["E5"][k]
             lines.append(
                 f"| {k} | {_fmt(m['rise_time_s'], 1000, ' ms', 0)} | {_fmt(m['t90_s'], 1000, ' ms', 0)} | "
@@ -183,6 +197,15 @@ def markdown(res: dict, meta: dict) -> str:
         lines.append(
             f"- **E1** online 0.9x/1.0x stable, 1.1x unstable: **{'holds' if summ['E1']['holds'] else 'DOES NOT HOLD'}**"
         )
+        om = summ["E1"].get("online_margin")
+        if om:
+            poses = ", ".join(f"({x:.2f}, {y:.2f}, {th:.0f} deg)" for x, y, th in om["poses"])
+            rates = "; ".join(
+                f"{fs}x: " + " / ".join(f"{g:+.2f}" for g in gs) for fs, gs in om["growth_per_s"].items()
+            )
+            lines.append(
+                f"- online loop small-signal growth rate (1/s, < 0 decays) at {poses}: {rates}"
+            )
     if "E2" in summ:
         lines.append(
             f"- **E2** open-loop caches bounded: {summ['E2']['bounded']}; spread between the three runs "
@@ -208,9 +231,22 @@ def markdown(res: dict, meta: dict) -> str:
             f"{', '.join(f'{k}: {v}' for k, v in e4['feedback_only_stable_at'].items())}{gl_txt}"
         )
     if "E5" in summ:
+        e5 = summ["E5"]
         lines.append(
-            f"- **E5** time to 90 % ranks 12 Hz cache < 3 Hz cache < none: **{'holds' if summ['E5']['rank_holds'] else 'DOES NOT HOLD'}**"
+            f"- **E5** the 3 Hz cache reaches 90 % in < {E5_RISE_RATIO:g} x the time of feedback alone: "
+            f"{e5['cache_3Hz_rises_faster']}; the 12 Hz stiff cache settles in < {E5_SETTLE_RATIO:g} x "
+            f"the 3 Hz cache's time: {e5['stiff_cache_settles_faster']}: "
+            f"**{'holds' if e5['holds'] else 'DOES NOT HOLD'}**"
         )
+        if "E5_online" in e5:
+            on = e5["E5_online"]
+            lines.append(
+                f"- step in mode online (matched model, not in the paper): settled {on['stable']}, "
+                f"steady-state error x {_fmt(on['steady_state_error_x_m'], 1000, ' mm')}, "
+                f"settling (1 cm) {_fmt(on['settling_time_s'], 1, ' s', 2)}, "
+                f"over the last second: max error {_fmt(on.get('late_max_error_m'), 1000, ' mm')}, "
+                f"motion {_fmt(on.get('late_motion_m'), 1000, ' mm')} peak to peak"
+            )
     return "\n".join(lines) + "\n"
 
 
