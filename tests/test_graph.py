@@ -7,7 +7,7 @@ done-when list:
   configured rate; realtime idle hold keeps the tip within 1 cm;
 - lockstep (``excavator_launch lockstep:=true``): ``/joint_states`` every 2 ms of sim time;
   idle hold keeps the tip within 1 cm for 10 s; a 10 cm step in x (step_x, mode online with
-  the matched model) reports its steady-state error in the action result;
+  the matched model) settles within 3 cm and the action result reports the error;
 - unknown trajectory and unreachable waypoint are rejected with reasons (excavator_goal and
   the action);
 - SIGKILL of the controller mid-motion: valve commands neutral within the watchdog time, the
@@ -383,9 +383,16 @@ def test_lockstep_joint_states_every_sensor_step(ls_graph) -> None:
     finally:
         probe.node.destroy_subscription(sub)
     steps = np.diff(np.array(stamps))
-    # every 2 ms of sim time (500 Hz); best effort may drop a copy, never a step
-    assert np.median(steps) == 2_000_000 and np.all(steps % 2_000_000 == 0) and np.all(steps > 0)
-    assert np.mean(steps == 2_000_000) > 0.8
+    # every 2 ms of sim time (500 Hz); best effort may drop a copy, never a step. A reading
+    # that stays unanswered for lockstep_resend_s (0.1 s wall, a stall of the loaded machine)
+    # is re-sent and answered again with the same stamp (docs/controller.md): a repeat, never
+    # a step backwards.
+    repeats = int(np.sum(steps == 0))
+    assert np.all(steps >= 0), "a /joint_states stamp went backwards"
+    assert repeats <= 0.05 * len(steps), f"{repeats} repeated stamps in {len(steps)}"
+    fwd = steps[steps > 0]
+    assert np.median(fwd) == 2_000_000 and np.all(fwd % 2_000_000 == 0)
+    assert np.mean(fwd == 2_000_000) > 0.8
 
 
 def test_lockstep_idle_hold_10s(ls_graph) -> None:
@@ -422,13 +429,12 @@ def test_lockstep_step_online_steady_state_error(ls_graph) -> None:
     assert res.duration_s == pytest.approx(7.0, abs=0.02)  # 6 s + settle_s 1 s
     assert all(math.isfinite(v) for v in (*res.final_error, *res.rms_error, res.max_tip_error_m))
     assert len(fb) > 5
-    if ss > 0.03:
-        pytest.xfail(
-            f"steady-state error {ss * 1e3:.0f} mm > 30 mm: online compensation with the matched "
-            "model is unstable on the 10 cm step with the default machine (the offline closed "
-            "loop, excavator_sim.core.experiments.run_case(step, 'online'), gives the same "
-            "divergence, so it is the plant/model regime, not the graph; see docs/controller.md)"
-        )
+    # settles: the matched online loop decays (small-signal growth -0.45 1/s at this pose,
+    # docs/model.md "Online margin"); stiction leaves a few mm (offline, the same case
+    # excavator_sim.core.experiments "E5_online": 0.1 mm in x, <= 7 mm over the last second)
+    assert ss <= 0.03, f"steady-state error {ss * 1e3:.1f} mm > 30 mm"
+    # and it is a real step response, not a hold: the tip overshot the 10 cm step
+    assert res.max_tip_error_m >= 0.09
 
 
 # --------------------------------------------------------------------------------------------
