@@ -34,6 +34,7 @@ EXPECTED_SCRIPTS = {
     "excavator_experiments": "excavator_sim.tools.experiments:main",
     "excavator_main_job": "excavator_control.tools.main_job:main",
     "excavator_goal": "excavator_control.tools.goal:main",
+    "excavator_reset": "excavator_control.tools.reset:main",
     "excavator_resimulate": "excavator_control.tools.resimulate:main",
     "excavator_conformance": "excavator_control.tools.conformance:main",
     "excavator_bag_repair": "excavator_control.tools.bag_repair:main",
