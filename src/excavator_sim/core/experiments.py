@@ -451,7 +451,9 @@ def summarize(cases: dict[str, CaseResult]) -> dict:
         # the paper's Fig. 11: with the 3 Hz cache "the rise time improves considerably but
         # then the settling is slow"; the 12 Hz cache "shows a faster settling time"
         # (nan = never settled: compares False)
-        out["E5"]["cache_3Hz_rises_faster"] = bool(t90["E5_cache_3Hz"] < E5_RISE_RATIO * t90["E5_none"])
+        out["E5"]["cache_3Hz_rises_faster"] = bool(
+            t90["E5_cache_3Hz"] < E5_RISE_RATIO * t90["E5_none"]
+        )
         out["E5"]["stiff_cache_settles_faster"] = bool(
             settle["E5_cache_12Hz_stiff"] < E5_SETTLE_RATIO * settle["E5_cache_3Hz"]
         )
