@@ -11,6 +11,7 @@ with a logged reason.
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -156,38 +157,88 @@ def test_realtime_publishes_sensors_at_the_configured_rate(ros_graph: RosGraph) 
     assert np.allclose(ts.last.velocity_rad_s, 0.0, atol=1e-3)
 
 
+def _driver_diag(dg, n0: int = 0) -> list[tuple[int, dict]]:
+    """(stamp ns, values) of the ``valve_sim: driver`` statuses in ``dg[n0:]``."""
+    out = []
+    for arr in list(dg)[n0:]:
+        for st in arr.status:
+            if st.name == "valve_sim: driver":
+                out.append((stamp_ns(arr.header.stamp), {kv.key: kv.value for kv in st.values}))
+    return out
+
+
 @pytest.mark.slow
 def test_realtime_command_timeout_takes_the_spool_to_neutral(ros_graph: RosGraph) -> None:
-    from excavator_control.nodes.qos import COMMAND, SENSOR
+    """The driver's own safety (docs/driver_contract.md section 7), measured on the driver's
+    clock: its receipt of the last command (from /diagnostics: stamp - command_age_s) and the
+    stamps of /sim/true_state. The spool stays commanded until command_timeout_s after the last
+    command and is neutral within the contract's 0.5 s of it, and stays neutral."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
     from excavator_msgs.msg import TrueState, ValveCommand
 
+    timeout_s = ValveSimParams().command_timeout_s  # 0.05 s (config/valve_sim.yaml)
     sim = ros_graph.start("valve_sim", params_files=[CONFIG])
     probe = ros_graph.probe()
     ts = probe.subscribe("/sim/true_state", TrueState, SENSOR)
+    dg = probe.subscribe("/diagnostics", DiagnosticArray, STATUS)
     pub = probe.publisher("/valve/command", ValveCommand, COMMAND)
     assert probe.wait_matched(pub, 1, 20), sim.output()
-    assert probe.spin_until(lambda: len(ts) > 5, 20)
+    assert probe.spin_until(lambda: len(ts) > 5 and _driver_diag(dg), 20), sim.output()
+    # command (~100 Hz) until the spool is open: right after discovery the sim's side of the
+    # match can take a while on a loaded machine, so wait for the effect, not a count
     cmd = ValveCommand(joint_names=NAMES, spool=[0.0, 0.0, 0.2])
-    last_sent = 0
-    for _ in range(30):  # 0.3 s of commands at ~100 Hz
+    t0 = probe.now_ns()
+    t_sent = 0  # probe clock just before the last publish: the sim received it after this
+
+    def spool_open() -> bool:
+        return bool(ts) and stamp_ns(ts.last) > t0 and ts.last.spool[2] > 0.15
+
+    deadline = time.monotonic() + 20.0
+    while not spool_open() and time.monotonic() < deadline:
+        t_sent = probe.now_ns()
         pub.publish(cmd)
-        last_sent = probe.now_ns()
         probe.spin_for(0.01)
-    assert ts.last.spool[2] > 0.15, ts.last.spool
+    assert spool_open(), (list(ts.last.spool) if ts else None, sim.output())
     ts.clear()
-    probe.spin_for(0.3)
-    # spool position (first order, 30 Hz) after command_timeout_s = 0.05 s
-    t = (np.array([stamp_ns(m) for m in ts]) - last_sent) * 1e-9
+    n_dg = len(dg)
+    skipped0 = int(_driver_diag(dg)[-1][1]["skipped_steps"])  # the last status before
+
+    def neutral_seen() -> bool:
+        return any(stamp_ns(m) > t_sent and abs(m.spool[2]) < 0.01 for m in ts)
+
+    def receipt_known() -> bool:  # a driver status after the timeout: the last command's age
+        return any(s > t_sent + timeout_s * 1e9 for s, _ in _driver_diag(dg, n_dg))
+
+    assert probe.spin_until(lambda: neutral_seen() and receipt_known(), 5.0), (
+        [round(m.spool[2], 4) for m in ts][-20:], sim.output())
+    probe.spin_for(0.2)  # and it stays neutral
+    stamp, values = next(
+        (s, v) for s, v in _driver_diag(dg, n_dg) if s > t_sent + timeout_s * 1e9)
+    t_rx = stamp - int(float(values["command_age_s"]) * 1e9)
+    skipped = int(values["skipped_steps"]) - skipped0
+    t = np.array([stamp_ns(m) for m in ts])
     spool = np.array([m.spool[2] for m in ts])
-    neutral = t[np.abs(spool) < 0.01]
-    assert neutral.size, spool
-    print(f"\nspool < 0.01 {neutral[0]:.3f} s after the last command (timeout 0.05 s + valve)")
-    # alone this measures ~0.07 s (0.05 s timeout + the 30 Hz spool); inside the full suite it
-    # has measured 0.25 s (cause not found: the probe's own timing in a long-lived pytest
-    # process is the suspect). The bound is the contract's (docs/driver_contract.md: stop
-    # within 0.5 s), which is what a driver must guarantee.
-    assert neutral[0] <= 0.5, neutral[0]
-    assert np.all(np.abs(spool[t > neutral[0]]) < 0.01)
+    i_neutral = int(np.flatnonzero((t > t_sent) & (np.abs(spool) < 0.01))[0])
+    delay = (t[i_neutral] - t_rx) * 1e-9
+    print(
+        f"\nspool < 0.01 {delay:.3f} s after the sim received the last command (timeout "
+        f"{timeout_s:g} s + valve; received {(t_rx - t_sent) * 1e-9:.3f} s after it was sent; "
+        f"{skipped} integration steps skipped around it)"
+    )
+    assert t_sent <= t_rx, "receipt before sending: the diagnostics' command age is wrong"
+    # the last command stays in force until the timeout (exact in stamp time: a sample stamped
+    # s integrated the command in force at s - 1/rate)
+    assert np.all(spool[t <= t_sent + timeout_s * 1e9] > 0.15), spool[t <= t_sent + timeout_s * 1e9]
+    # ... then neutral, and it stays neutral
+    assert np.all(np.abs(spool[i_neutral:]) < 0.01), spool[i_neutral:]
+    # within the contract's bound (docs/driver_contract.md: the joint stops within 0.5 s), on
+    # the sim's own clock; alone ~0.07 s. Steps a starved sim skipped (its stamps jump by them
+    # without integrating the valve) are sim time in which it did not run, not time the spool
+    # was kept open: they extend the bound
+    skipped_s = skipped / ValveSimParams().sensor_rate_hz
+    assert delay <= 0.5 + skipped_s, (delay, skipped_s)
 
 
 def _answerer(probe: RosProbe, spool_of_k, start_ns: int, dt_ns: int,
