@@ -3,7 +3,11 @@
 The main check: a bag of the whole excavation trajectory, recorded from the OFFLINE closed loop
 (the simulator's plant with LuGre friction, compliance springs, quantised encoders and noisy
 pressures), gives back the plant's TRUE actuator-side viscous friction within 10 % per joint,
-from /joint_states only.
+from /joint_states only, and the friction the plant actually applied at the fit's bandwidth
+(its own friction torque, observed while the bag is made) within a few %: that is where the
+Coulomb levels are checked, because the spool chatter of the default machine averages the
+boom's Coulomb friction over a 46 Hz oscillation of the actuator velocity, so its
+low-frequency friction is not 60 N m sign(w) (docs/analysis.md, "Limits").
 """
 
 from __future__ import annotations
@@ -39,15 +43,63 @@ def plant_truth() -> np.ndarray:
     return np.asarray(data["plant"]["friction"]["viscous_nm_s_rad"], dtype=float)
 
 
+EXCAVATION = SessionSpec(mode="none", hold_s=0.5, duration_s=13.5, topics=("/joint_states",))
+
+
 @pytest.fixture(scope="module")
-def excavation_bag(tmp_path_factory) -> Path:
+def excavation_run(tmp_path_factory) -> tuple[Path, np.ndarray]:
     """The whole excavation trajectory (feedback only, 0.5 s hold, 12 s goal, 1 s settle),
-    /joint_states at 500 Hz: ~5 s to make."""
+    /joint_states at 500 Hz: ~5 s to make. Also returns what the plant's friction did: per
+    integration sub-step the actuator velocity and the non-viscous friction torque (3 + 3
+    columns), observed by wrapping the plant's call of ``friction_torque`` (same results)."""
+    import excavator_sim.core.plant as plant_module
+
     path = tmp_path_factory.mktemp("ident") / "excavation_none_13s"
-    record_offline_session(
-        path, SessionSpec(mode="none", hold_s=0.5, duration_s=13.5, topics=("/joint_states",))
-    )
-    return path
+    real = plant_module.friction_torque
+    log: list[np.ndarray] = []
+
+    def observed(vel, fp, **kw):
+        tau = real(vel, fp, **kw)
+        log.append(np.concatenate([vel, tau]))
+        return tau
+
+    with pytest.MonkeyPatch.context() as mpatch:
+        mpatch.setattr(plant_module, "friction_torque", observed)
+        record_offline_session(path, EXCAVATION)
+    assert log, "the plant no longer calls friction_torque: the friction oracle needs updating"
+    return path, np.array(log)
+
+
+@pytest.fixture(scope="module")
+def excavation_bag(excavation_run) -> Path:
+    return excavation_run[0]
+
+
+def effective_friction(log: np.ndarray, cfg: IdentConfig, dt: float = 0.002) -> np.ndarray:
+    """The plant's TRUE friction as a fit at ``cfg``'s bandwidth sees it, (3, 2): per joint
+    ``(b_eff, Fc_eff)`` from OLS of the plant's own friction torque (non-viscous part + the
+    plant's b w_a), averaged per sensor period and smoothed like the identification's torque,
+    on the TRUE actuator velocity smoothed the same way (same threshold, same smoothed
+    Coulomb regressor). Without chatter and above the Stribeck regime this is the plant's
+    (b, Fc); with chatter it is the dithered friction that any fit from these data finds."""
+    from excavator_control.core.identification import _savgol, _window
+
+    n_steps = int(round(EXCAVATION.duration_s / dt))
+    sub = log.shape[0] // n_steps
+    assert sub * n_steps == log.shape[0], (log.shape, n_steps)
+    v = log[:, :3].reshape(n_steps, sub, 3).mean(axis=1)
+    f = log[:, 3:].reshape(n_steps, sub, 3).mean(axis=1) + plant_truth() * v
+    n = _window(dt, cfg.window_s, cfg.polyorder)
+    vs, fs = _savgol(v, n, cfg.polyorder), _savgol(f, n, cfg.polyorder)
+    cs = _savgol(np.sign(vs), n, cfg.polyorder)
+    sl = slice(n // 2 + 1, n_steps - n // 2 - 1)
+    vs, fs, cs = vs[sl], fs[sl], cs[sl]
+    out = np.empty((3, 2))
+    for j, thr in enumerate(cfg.thresholds(3)):
+        m = np.abs(vs[:, j]) > thr
+        X = np.column_stack([vs[m, j], cs[m, j]])
+        out[j] = np.linalg.lstsq(X, fs[m, j], rcond=None)[0]
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -78,9 +130,27 @@ def test_recovers_the_plants_viscous_friction_within_10_percent(coulomb_fit):
     assert doc["plant"]["error_pct"] == pytest.approx(
         [100 * (j["viscous_nm_s_rad"] / b - 1) for j, b in zip(doc["joints"], truth, strict=True)]
     )
-    # Coulomb levels of the plant (60/20/6 N m) come out too
-    coul = np.array([j["coulomb_nm"] for j in doc["joints"]])
-    assert np.all(np.abs(coul / np.array([60.0, 20.0, 6.0]) - 1.0) < 0.25)
+
+
+def test_fit_matches_the_friction_the_plant_applied(coulomb_fit, excavation_run):
+    # The Coulomb levels of plant.yaml (60/20/6 N m) are not what the data hold: the spool
+    # chatter (~46 Hz on the boom, larger than the boom's speed over most of the path) averages
+    # sign(w_a) so that the boom's low-frequency friction is a smooth curve (measured: Fc_eff
+    # ~18 N m, b_eff +3 %). The fit must find that curve: b within 3 % and Fc within 15 % of
+    # the plant's nominal level of the friction the plant really applied (a fit without the
+    # springs misses the boom's Fc by 33 N m and b by 8 %, a 0.2 s window by 41 N m and 4 %).
+    doc, _ = coulomb_fit
+    eff = effective_friction(excavation_run[1], IdentConfig(coulomb=True))
+    fc_nominal = np.array([60.0, 20.0, 6.0])
+    rows = zip(doc["joints"], eff, plant_truth(), fc_nominal, strict=True)
+    for j, (b_eff, fc_eff), b, fc in rows:
+        print(
+            f"{j['name']}: b {j['viscous_nm_s_rad']:.1f} vs effective {b_eff:.1f} "
+            f"({100 * (b_eff / b - 1):+.2f} % off plant.yaml); Fc {j['coulomb_nm']:.1f} vs "
+            f"effective {fc_eff:.1f} (plant.yaml {fc:g}) N m"
+        )
+        assert j["viscous_nm_s_rad"] == pytest.approx(b_eff, rel=0.03)
+        assert abs(j["coulomb_nm"] - fc_eff) < 0.15 * fc
 
 
 def test_viscous_only_absorbs_coulomb_and_says_so(excavation_bag, tmp_path, capsys):
@@ -201,6 +271,62 @@ def test_synthetic_rigid_data_exact():
     assert res.delays_s == [pytest.approx(0.0, abs=0.001)]
 
 
+@pytest.mark.parametrize("threshold", [0.0, 0.03, 0.1, (0.03, 0.03, 0.1), 0.2])
+def test_synthetic_exact_at_any_threshold(threshold):
+    # Noise-free: the threshold only chooses samples, it must not bias the fit. With a bare
+    # sign(w) regressor the samples within half a smoothing window of a velocity reversal
+    # (smoothed Coulomb torque partly of the other sign) biased the bucket by -0.8 % at 0.1
+    # and +0.6 % at 0.03 rad/s, and by +3.5 % with every sample (threshold 0).
+    b, fc = [5000.0, 700.0, 30.0], [50.0, 15.0, 4.0]
+    js, mp, arm = synthetic(b, fc)
+    cfg = IdentConfig(coulomb=True, springs=False, velocity_threshold_rad_s=threshold)
+    res = identify([js], mp, arm, cfg)
+    for j, bt, ft, thr in zip(res.joints, b, fc, cfg.thresholds(3), strict=True):
+        if not j.fitted:  # the boom peaks at 0.13 rad/s: too few samples above 0.1
+            assert thr >= 0.1 and "samples" in j.reason, j
+            continue
+        assert j.viscous_nm_s_rad == pytest.approx(bt, rel=1e-4), (threshold, j)
+        assert j.coulomb_nm == pytest.approx(ft, rel=1e-3), (threshold, j)
+
+
+def test_threshold_per_joint_and_bad_thresholds():
+    assert list(IdentConfig(velocity_threshold_rad_s=0.05).thresholds(3)) == [0.05] * 3
+    assert list(IdentConfig().thresholds(3)) == [0.03, 0.03, 0.1]
+    for bad in (-0.01, (0.03, -1.0, 0.1), (), float("nan"), ((0.1,),)):
+        with pytest.raises(ValueError, match="velocity_threshold_rad_s"):
+            IdentConfig(velocity_threshold_rad_s=bad)
+    js, mp, arm = synthetic([1, 1, 1], [0, 0, 0], T=1.0)
+    with pytest.raises(ValueError, match="2 values for 3 joints"):
+        identify([js], mp, arm, IdentConfig(velocity_threshold_rad_s=(0.03, 0.1)))
+    # the other settings are still checked
+    with pytest.raises(ValueError, match="velocity_source"):
+        IdentConfig(velocity_source="encoder")
+    with pytest.raises(ValueError, match="min_samples"):
+        IdentConfig(min_samples=1)
+
+
+def test_threshold_option(excavation_bag, tmp_path, capsys):
+    js = tmp_path / "f.json"
+    argv = [str(excavation_bag), "--out", "", "--json", str(js)]
+    assert identify_tool.main([*argv, "--threshold", "0.03,0.05,0.12"]) == 0
+    doc = json.loads(js.read_text())
+    assert doc["config"]["velocity_threshold_rad_s"] == [0.03, 0.05, 0.12]
+    assert "|w| > 0.03/0.05/0.12 rad/s" in capsys.readouterr().out
+    assert identify_tool.main([*argv, "--threshold", "0.04"]) == 0
+    assert json.loads(js.read_text())["config"]["velocity_threshold_rad_s"] == 0.04
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        identify_tool.main([*argv, "--threshold", "0.03,fast"])
+    assert exc.value.code == 2
+    assert "expected a number or comma-separated numbers" in capsys.readouterr().err
+    assert identify_tool.main([*argv, "--threshold", "0.03,0.03"]) == 1
+    assert "2 values for 3 joints" in capsys.readouterr().err
+    assert identify_tool.main([*argv, "--threshold", "0.03,-0.1,0.1"]) == 1
+    assert "each a finite number >= 0" in capsys.readouterr().err
+    assert identify_tool.main([*argv, "--threshold", "inf"]) == 1
+    assert "each a finite number >= 0" in capsys.readouterr().err
+
+
 def test_recorded_velocity_delay_is_estimated_and_removed():
     b = [5000.0, 700.0, 30.0]
     js, mp, arm = synthetic(b, [0.0, 0.0, 0.0])
@@ -300,9 +426,15 @@ def test_a_session_without_motion_is_refused(tmp_path, capsys):
 
 
 def test_reference_bag_boom_and_arm(repo_root):
-    # 3.5 s of the goal at 250 Hz is enough for boom and arm; the bucket moves too little in it
-    # (about 10 deg, one direction) to separate viscous from Coulomb friction.
+    # 3.5 s of the goal at 250 Hz is enough for boom and arm within 10 % (measured +2.6 / +8.0
+    # %; the arm's friction the plant applied over these 3.5 s, one-directional and slow,
+    # reads +9 % the same way, see docs/analysis.md); the bucket moves too little in it (one
+    # direction, mostly below its 0.1 rad/s threshold) and is refused.
     bag = repo_root / "bags" / "reference" / "excavation_cached_4s"
     doc = identify_tool.run([str(bag)], "model.yaml", None, IdentConfig(coulomb=True), "plant.yaml")
     err = doc["plant"]["error_pct"]
     assert abs(err[0]) < 10 and abs(err[1]) < 10, err
+    bucket = doc["joints"][2]
+    assert not bucket["fitted"] and "samples" in bucket["reason"], bucket
+    for j, b in zip(doc["joints"][:2], plant_truth(), strict=False):
+        assert j["ci95_window"][0] < b < j["ci95_window"][1], j

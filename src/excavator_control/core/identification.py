@@ -20,12 +20,30 @@ Method, per recorded stretch (resampled onto a uniform grid, split at gaps):
    ``K s + D ds/dt = tau_s`` and the actuator velocity ``w_a = qd + ds/dt``; the regression is
    ``tau - tau_s - I_a dw_a/dt = b w_a [+ Fc sign(w_a)]``. Without springs it is the rigid
    ``tau - (M + I_a) qdd - v - g = b qd [+ Fc sign(qd)]``.
-3. Only samples with ``|w| > velocity_threshold_rad_s`` are used (the stiction regime is
-   excluded; the paper: viscous friction dominates path tracking). Ordinary least squares per
+3. The left-hand side is smoothed, so it holds the friction averaged over the window, and so
+   must every regressor: ``b w`` is linear (the smoothed ``b w_a`` is ``b`` times the smoothed
+   velocity) but ``Fc sign(w)`` is not, so the Coulomb column is ``sign(w)`` through the same
+   filter. Within half a window of a velocity reversal the smoothed Coulomb torque is partly
+   of the other sign; a bare ``sign(w)`` there biased ``b`` and ``Fc`` by an amount that
+   depended on how many such samples the threshold let in (exact synthetic data: bucket
+   ``b`` -0.8 % at a 0.1 rad/s threshold, +0.6 % at 0.03; now exact at every threshold).
+4. Only samples with ``|w| > velocity_threshold_rad_s`` are used (the stiction and Stribeck
+   regime is excluded, where friction is not Coulomb + viscous; the paper: viscous friction
+   dominates path tracking). The threshold is per joint: slow joints (boom) need a low one
+   to keep enough data, a joint with a wide Stribeck region (the bucket: 0.056 rad/s in
+   ``config/plant.yaml``) a higher one; the default ``(0.03, 0.03, 0.1)`` rad/s (with 0.03
+   on the bucket its viscous friction reads 11-16 % high on the excavation trajectory, most of
+   it the plant's own Stribeck excess, docs/analysis.md). Ordinary least squares per
    joint; standard errors from the OLS covariance ``sigma^2 (X^T X)^-1`` with the residual
    variance ``sigma^2 = RSS / (n - p)``. Those assume independent residuals; the smoothed
    residuals are correlated over about one window, so :attr:`JointFit.se_window` also gives the
    standard error for one independent sample per window (``se * sqrt(window_s / dt)``).
+
+What is identified is the friction as it acts at the fit's bandwidth (~4 Hz). If the
+actuator velocity oscillates faster than that (spool chatter), a Coulomb level is averaged
+over the oscillation: where the chatter's amplitude is comparable with the motion's speed the
+low-frequency friction is a smooth curve, not ``Fc sign(w)``, and the fit returns a lower
+``Fc`` and a slightly higher ``b`` that describe that curve (docs/analysis.md, "Limits").
 
 Main entry points: :func:`identify`, :func:`fitted_model_yaml`.
 """
@@ -72,7 +90,8 @@ class IdentConfig:
         window_s: Savitzky-Golay window, s (0.3 s: ~4 Hz bandwidth, below the 2.5-5 Hz
             compliance modes, above the trajectory's content).
         polyorder: its polynomial order.
-        velocity_threshold_rad_s: samples with |velocity| at or below this are not used.
+        velocity_threshold_rad_s: per joint, samples with |velocity| at or below this are not
+            used, rad/s (one value for all joints, or one per joint).
         coulomb: also fit a Coulomb level ``Fc sign(w)``.
         velocity_source: ``position`` (derivative of the encoder angle) or ``recorded`` (the
             /joint_states velocity, shifted by its estimated filter delay).
@@ -84,7 +103,7 @@ class IdentConfig:
 
     window_s: float = 0.3
     polyorder: int = 3
-    velocity_threshold_rad_s: float = 0.03
+    velocity_threshold_rad_s: float | tuple[float, ...] = (0.03, 0.03, 0.1)
     coulomb: bool = False
     velocity_source: str = "position"
     springs: bool = True
@@ -96,9 +115,11 @@ class IdentConfig:
             raise ValueError(f"window_s must be > 0, got {self.window_s}")
         if not 2 <= self.polyorder <= 6:
             raise ValueError(f"polyorder must be in [2, 6], got {self.polyorder}")
-        if self.velocity_threshold_rad_s < 0:
+        thr = np.atleast_1d(np.asarray(self.velocity_threshold_rad_s, dtype=float))
+        if thr.ndim != 1 or thr.size < 1 or not np.all(np.isfinite(thr)) or np.any(thr < 0):
             raise ValueError(
-                f"velocity_threshold_rad_s must be >= 0, got {self.velocity_threshold_rad_s}"
+                "velocity_threshold_rad_s must be one value or one per joint, each a finite "
+                f"number >= 0 (rad/s), got {self.velocity_threshold_rad_s}"
             )
         if self.velocity_source not in VELOCITY_SOURCES:
             raise ValueError(
@@ -106,6 +127,20 @@ class IdentConfig:
             )
         if self.max_gap_s <= 0 or self.min_samples < 3:
             raise ValueError("max_gap_s must be > 0 and min_samples >= 3")
+
+    def thresholds(self, joints: int) -> np.ndarray:
+        """The velocity threshold per joint, rad/s, (joints,)."""
+        thr = np.atleast_1d(np.asarray(self.velocity_threshold_rad_s, dtype=float))
+        if thr.size == 1:
+            return np.full(joints, float(thr[0]))
+        if thr.size != joints:
+            raise ValueError(f"velocity_threshold_rad_s has {thr.size} values for {joints} joints")
+        return thr
+
+    def threshold_text(self) -> str:
+        """``0.03`` or ``0.03/0.03/0.1`` for reports."""
+        thr = np.atleast_1d(np.asarray(self.velocity_threshold_rad_s, dtype=float))
+        return "/".join(f"{v:g}" for v in thr)
 
 
 @dataclass
@@ -163,7 +198,8 @@ def _window(dt: float, window_s: float, order: int) -> int:
 def estimate_delay(seg: Segment, window_s: float = 0.1, max_delay_s: float = 0.05) -> float:
     """Delay (s) of the recorded velocity behind the zero-phase derivative of the position,
     from a least-squares fit over fractional shifts (the hardware interface's velocity filter
-    is causal: ~8.5 ms for the default 30 Hz, zeta 0.8 filter)."""
+    is causal, low-frequency group delay 2 zeta / omega_n: 3.2 ms for the default 80 Hz, zeta 0.8
+    filter; 3.0 ms estimated on the excavation run)."""
     n = _window(seg.dt, window_s, 3)
     if seg.t.size <= n:
         return 0.0
@@ -184,11 +220,13 @@ def estimate_delay(seg: Segment, window_s: float = 0.1, max_delay_s: float = 0.0
 
 @dataclass
 class RegressionData:
-    """Stacked regression rows of all segments: velocity regressor ``w`` and left-hand side
-    ``y`` (N, J) with the usable-sample ``mask``; ``delays_s`` per segment (recorded source)."""
+    """Stacked regression rows of all segments: velocity regressor ``w``, left-hand side ``y``
+    and Coulomb regressor ``c`` (``sign(w)`` smoothed like ``y``), (N, J), with the
+    usable-sample ``mask``; ``delays_s`` per segment (recorded source)."""
 
     w: np.ndarray
     y: np.ndarray
+    c: np.ndarray
     mask: np.ndarray
     dt: float
     delays_s: list[float] = field(default_factory=list)
@@ -207,7 +245,7 @@ def regression_data(
     use_springs = cfg.springs and mp.compliance.enabled
     if use_springs:
         K, D = compliance_gains(mp.compliance, am)
-    ws, ys, ms, delays = [], [], [], []
+    ws, ys, ms, cs, delays = [], [], [], [], []
     dts = []
     total = 0
     for seg in segs:
@@ -248,17 +286,27 @@ def regression_data(
             w = qd
             y = tau - link - I_a * qdd
         sl = slice(trim, q.shape[0] - trim)
-        w, y = w[sl], y[sl]
+        # Coulomb regressor through the same filter as the torque (see the module docstring)
+        c = _savgol(np.sign(w), n, cfg.polyorder)
+        w, y, c = w[sl], y[sl], c[sl]
         ws.append(w)
         ys.append(y)
-        ms.append(np.abs(w) > cfg.velocity_threshold_rad_s)
+        cs.append(c)
+        ms.append(np.abs(w) > cfg.thresholds(w.shape[1]))
     if not ws:
         raise IdentificationError(
             f"no segment long enough for a {cfg.window_s:g} s window (need more than "
             f"~{2 * cfg.window_s:g} s of gap-free /joint_states)"
         )
     return RegressionData(
-        np.vstack(ws), np.vstack(ys), np.vstack(ms), float(np.median(dts)), delays, len(ws), total
+        np.vstack(ws),
+        np.vstack(ys),
+        np.vstack(cs),
+        np.vstack(ms),
+        float(np.median(dts)),
+        delays,
+        len(ws),
+        total,
     )
 
 
@@ -318,8 +366,11 @@ def fit_joint(
     dt: float,
     window_s: float,
     min_samples: int,
+    c: np.ndarray | None = None,
 ) -> JointFit:
-    """OLS of ``y = b w [+ Fc sign(w)]`` on the usable samples of one joint."""
+    """OLS of ``y = b w [+ Fc c]`` on the usable samples of one joint, with ``c`` the
+    Coulomb regressor (the smoothed ``sign(w)`` of :func:`regression_data`; ``None`` =
+    ``sign(w)``)."""
     n = int(w.size)
     if n < min_samples:
         return JointFit(
@@ -329,7 +380,7 @@ def fit_joint(
             prior,
             reason=f"only {n} samples with |velocity| above the threshold (need {min_samples})",
         )
-    X = w[:, None] if not coulomb else np.column_stack([w, np.sign(w)])
+    X = w[:, None] if not coulomb else np.column_stack([w, np.sign(w) if c is None else c])
     p = X.shape[1]
     XtX = X.T @ X
     try:
@@ -422,6 +473,7 @@ def identify(
     """Fit viscous (and with ``cfg.coulomb`` Coulomb) friction per joint from recorded joint
     states (one :class:`JointStates` per bag; their joint order must be the arm's)."""
     sources = list(sources) if sources is not None else [f"data{i}" for i in range(len(data))]
+    cfg.thresholds(len(arm.joint_names))  # one threshold or one per joint, else ValueError
     segs: list[Segment] = []
     for js, src in zip(data, sources, strict=True):
         if list(js.names) != list(arm.joint_names):
@@ -445,6 +497,7 @@ def identify(
             dt=rd.dt,
             window_s=cfg.window_s,
             min_samples=cfg.min_samples,
+            c=rd.c[m, j],
         )
         if not cfg.coulomb and f.fitted:
             chk = fit_joint(
@@ -456,6 +509,7 @@ def identify(
                 dt=rd.dt,
                 window_s=cfg.window_s,
                 min_samples=cfg.min_samples,
+                c=rd.c[m, j],
             )
             if chk.fitted:
                 f.viscous_with_coulomb_nm_s_rad = chk.viscous_nm_s_rad
@@ -527,7 +581,7 @@ def fitted_model_yaml(
     lines += [
         f"# Method: OLS of tau - M qdd - v - g - I_a dw/dt = b w{coul}, w = {w_is},",
         f"#   velocity from {cfg.velocity_source}, Savitzky-Golay {cfg.window_s:g} s order "
-        f"{cfg.polyorder}, |w| > {cfg.velocity_threshold_rad_s:g} rad/s.",
+        f"{cfg.polyorder}, |w| > {cfg.threshold_text()} rad/s.",
     ]
     for j in res.joints:
         if j.fitted:

@@ -128,7 +128,7 @@ def _fmt_report(doc: dict[str, Any]) -> str:
         f"data: {', '.join(doc['sources'])}: {doc['segments']} segment(s), "
         f"{doc['samples_total']} samples at {doc['dt_s'] * 1000:.2f} ms",
         f"method: velocity from {c['velocity_source']}, Savitzky-Golay {c['window_s']:g} s, "
-        f"|w| > {c['velocity_threshold_rad_s']:g} rad/s, "
+        f"|w| > {'/'.join(f'{v:g}' for v in np.atleast_1d(c['velocity_threshold_rad_s']))} rad/s, "
         + (
             "actuator velocity through the model springs"
             if doc["springs_used"]
@@ -175,6 +175,17 @@ def _fmt_report(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _thresholds(text: str) -> float | tuple[float, ...]:
+    """``--threshold``: ``0.05`` or ``0.03,0.03,0.1`` (rad/s)."""
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number or comma-separated numbers (rad/s), got {text!r}"
+        ) from None
+    return vals[0] if len(vals) == 1 else vals
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Console script ``excavator_identify``."""
     ap = argparse.ArgumentParser(
@@ -190,9 +201,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "taken from the package's config directory (default model.yaml)",
     )
     ap.add_argument("--out", default="fitted_model.yaml", help="model YAML to write ('' = none)")
-    ap.add_argument("--viscous-only", action="store_true",
-                    help="fit the viscous coefficient alone (default: viscous + a Coulomb level per joint)")
-    ap.add_argument("--coulomb", action="store_true", help=argparse.SUPPRESS)  # the default; kept for old scripts
+    ap.add_argument(
+        "--viscous-only",
+        action="store_true",
+        help="fit the viscous coefficient alone (default: viscous + a Coulomb level per joint)",
+    )
+    # the default; kept for old scripts
+    ap.add_argument("--coulomb", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument(
         "--velocity-source",
         choices=("position", "recorded"),
@@ -208,9 +223,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument(
         "--threshold",
-        type=float,
+        type=_thresholds,
         default=IdentConfig.velocity_threshold_rad_s,
-        help="use samples with |velocity| above this, rad/s (default %(default)s)",
+        help="use samples with |velocity| above this, rad/s: one value, or one per joint "
+        "separated by commas (default "
+        + ",".join(f"{v:g}" for v in np.atleast_1d(IdentConfig.velocity_threshold_rad_s))
+        + ")",
     )
     ap.add_argument(
         "--no-springs",
