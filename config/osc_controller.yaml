@@ -32,7 +32,8 @@
     # are taken from the working directory.
     trajectory_dir: ""
     # Feedforward table library (*.fftable.npz, written by compensation_cacher). Relative to the
-    # working directory; absolute allowed.
+    # working directory; absolute allowed. The launch file's table_dir argument (default
+    # "tables") overrides this value: launch with table_dir:=... to change it there.
     table_dir: tables
 
     # --- which cache to look up (mode "cached") ------------------------------------------------

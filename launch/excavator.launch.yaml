@@ -31,6 +31,10 @@ launch:
       default: plant.yaml
       description: The simulated machine (relative to config_dir, or absolute).
   - arg:
+      name: table_dir
+      default: tables
+      description: Feedforward table library of osc_controller (relative to the working directory, or absolute).
+  - arg:
       name: record
       default: 'true'
       description: Start the recorder (an MCAP bag under bags/<session>/).
@@ -95,6 +99,9 @@ launch:
       on_exit: shutdown
       param:
         - from: $(var config_dir)/osc_controller.yaml
+        - name: table_dir
+          value: $(var table_dir)
+          type: str
         - name: lockstep
           value: $(var lockstep)
           type: bool

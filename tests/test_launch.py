@@ -787,10 +787,11 @@ def shipped_env(tmp_path):
 def test_shipped_launch_file_arguments():
     desc = L.load_launch_file(SHIPPED)
     args = {a.name: a for a in desc.arguments}
-    assert list(args) == ["lockstep", "config_dir", "plant_file", "record", "session"]
+    assert list(args) == ["lockstep", "config_dir", "plant_file", "table_dir", "record", "session"]
     assert args["lockstep"].default_source == "false"
     assert args["config_dir"].default_source == "$(find-pkg-share excavator_osc)/config"
     assert args["plant_file"].default_source == "plant.yaml"
+    assert args["table_dir"].default_source == "tables"
     assert args["record"].default_source == "true"
     assert args["session"].default_source == ""
 
@@ -822,7 +823,11 @@ def test_shipped_launch_file_commands(shipped_env):
         "hardware_interface", ["hardware_interface"], "lockstep:=false", "use_sim_time:=false"
     )
     assert cmds["osc_controller"] == expected(
-        "osc_controller", ["osc_controller"], "lockstep:=false", "use_sim_time:=false"
+        "osc_controller",
+        ["osc_controller"],
+        "table_dir:=tables",
+        "lockstep:=false",
+        "use_sim_time:=false",
     )
     assert cmds["recorder"] == expected(
         "recorder", ["recorder"], "session:='007'", "use_sim_time:=false"

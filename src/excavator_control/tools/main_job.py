@@ -110,6 +110,7 @@ def run_session(
         "excavator_launch",
         f"session:={session}",
         f"lockstep:={'true' if lockstep else 'false'}",
+        f"table_dir:={table_dir.resolve()}",
     ]
     launch = subprocess.Popen(
         cmd, stdout=launch_log, stderr=subprocess.STDOUT, env=env, start_new_session=True
