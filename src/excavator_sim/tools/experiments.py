@@ -83,7 +83,11 @@ def figures(cases: dict, out: Path) -> list[Path]:
         plt.close(fig)
         written.append(p)
 
-    pair("E1_online", "E1 (Fig. 3): online compensation, 3 Hz", "e1_online.png")
+    pair(
+        "E1_online",
+        "E1 (Fig. 3): online compensation, 3 Hz (plant friction viscous)",
+        "e1_online.png",
+    )
     pair("E2_cached_open_loop", "E2 (Fig. 7): cached compensation, open loop", "e2_open_loop.png")
     pair(
         "E3_cached_feedback",
