@@ -19,6 +19,8 @@ Per phase it prints:
 - latency from stamps: sensor reading stamp -> torque command computed (``header.stamp`` -
   ``state_stamp``) and sensor reading stamp -> the first valve command computed after that
   torque command (the whole graph, sensor to spool), p50/p99;
+- spool chatter: RMS of the valve command's sample-to-sample change per joint (the fast inner
+  torque loop rings on the encoder quantisation; latency makes it worse: docs/model.md);
 - CPU (% of one core, from /proc) and RSS per node;
 - in ``goals``: goal validation time p50/max (the controller's diagnostics).
 
@@ -171,6 +173,15 @@ def latency(msgs: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.array(to_cmd), np.array(to_valve)
 
 
+def chatter(msgs: dict) -> np.ndarray:
+    """RMS of the spool command's change between consecutive valve commands, per joint."""
+    valves = sorted(msgs["valve"], key=stamp_ns)
+    u = np.array([list(v.spool) for v in valves], dtype=float)
+    if len(u) < 3:
+        return np.full(3, math.nan)
+    return np.sqrt(np.mean(np.diff(u, axis=0) ** 2, axis=0))
+
+
 def run_rate(rate: float, args, work: Path, traj_name: str, table: Path) -> list[dict]:
     from rclpy.action import ActionClient
 
@@ -253,6 +264,7 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path) -> list
                     overruns=st1.overruns - st0.overruns,
                     to_cmd=to_cmd,
                     to_valve=to_valve,
+                    chatter=chatter(msgs),
                     n_cmd=len(msgs["cmd"]),
                     n_valve=len(msgs["valve"]),
                 )
@@ -298,6 +310,10 @@ def report(r: dict) -> None:
             f"  latency {label} (ms): p50 {pct(a, 50) * 1e3:.2f}, p99 {pct(a, 99) * 1e3:.2f}, "
             f"max {np.max(a) * 1e3 if len(a) else math.nan:.2f}  (n = {len(a)})"
         )
+    print(
+        "  spool chatter (RMS change between valve commands, boom/arm/bucket): "
+        + " / ".join(f"{c:.3f}" for c in r["chatter"])
+    )
     print(
         "  CPU % of one core / RSS MB: "
         + ", ".join(f"{k} {r['cpu'][k]:.0f} % / {r['rss'][k]:.0f} MB" for k in r["cpu"])
