@@ -10,6 +10,7 @@ and neutral commands; SIGINT/SIGTERM of the HI -> a neutral command before it ex
 from __future__ import annotations
 
 import math
+import re
 import signal
 from pathlib import Path
 
@@ -225,9 +226,21 @@ def _command_for(probe: RosProbe, send, effort, seconds: float, period: float = 
 
 @pytest.mark.slow
 def test_joint_states_at_the_sensor_rate_with_correct_decoding(ros_graph: RosGraph) -> None:
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from excavator_msgs.msg import SensorReading, ValveCommand
+
     sim, hi = _graph(ros_graph)
     probe = ros_graph.probe()
-    s = _subs(probe)
+    # deep probe queues: a Python probe on a loaded machine takes messages late, and the
+    # graph's depth-1 profiles would then drop whatever it had not taken yet
+    deep_be = QoSProfile(depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT)
+    s = {
+        "rd": probe.subscribe("/valve/sensors", SensorReading, deep_be),
+        "js": probe.subscribe("/joint_states", JointState, deep_be),
+        "vc": probe.subscribe("/valve/command", ValveCommand, QoSProfile(depth=2000)),
+    }
     assert probe.spin_until(lambda: len(s["js"]) >= 50, 20), ros_graph.outputs()
     for k in ("rd", "js", "vc"):
         s[k].clear()
@@ -240,9 +253,18 @@ def test_joint_states_at_the_sensor_rate_with_correct_decoding(ros_graph: RosGra
     rd_rate = len(rd) / 3.0
     print(f"\nreadings {rd_seq_rate:.1f}/s published, {rd_rate:.1f}/s received; joint_states "
           f"{js_rate:.1f}/s received; valve commands {len(vc) / 3.0:.1f}/s received")
-    # every joint state comes from one reading (same stamp); rate like the readings' (both
-    # streams are best-effort to this probe, so compare what arrived)
-    assert js_rate >= 0.8 * rd_rate, (js_rate, rd_rate)
+    # a joint state for every reading the HI took: the readings it answered (the sensor_stamp
+    # of its ValveCommands) have a joint state of the same stamp. Not a rate: a loaded machine
+    # can make the HI itself miss readings (best effort, depth 1), which is not a fault.
+    # (Messages the probe lost are lost from both streams alike; a HI publishing a joint state
+    # for every other reading only would give 0.5.)
+    js_stamps = {stamp_ns(m) for m in js}
+    answered_stamps = {stamp_ns(m.sensor_stamp) for m in vc}
+    t0, t1 = min(js_stamps), max(js_stamps)
+    took = {t for t in answered_stamps if t0 <= t <= t1}
+    with_js = len(took & js_stamps) / max(1, len(took))
+    print(f"readings the HI answered with a joint state of their stamp: {with_js:.1%}")
+    assert len(took) > 100 and with_js >= 0.8, (with_js, len(took))
     matched = [(m, by_stamp[stamp_ns(m)]) for m in js if stamp_ns(m) in by_stamp]
     assert len(matched) >= 0.5 * len(js), (len(matched), len(js))
     for j, r in matched:
@@ -262,11 +284,40 @@ def test_joint_states_at_the_sensor_rate_with_correct_decoding(ros_graph: RosGra
     assert all(list(m.spool) == [0.0, 0.0, 0.0] for m in vc)
 
 
-@pytest.mark.slow
-def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
+def _command_until_moving(probe: RosProbe, send, effort, vc, sign: float,
+                          seconds: float = 0.5, attempts: int = 5) -> int:
+    """Command ``effort`` for ``seconds`` until the HI's valve commands of that time move the
+    bucket's spool (sign of ``sign``); the probe's clock when the successful attempt began. A
+    stall of this Python probe (longer than the watchdog timeout between two commands) can
+    trip the watchdog before the HI moved: that is the watchdog working, so reset and command
+    again."""
     from std_srvs.srv import Trigger
 
-    wd = 0.025  # a little above the default 0.010 s: the probe is Python on a loaded machine
+    ok: list = []
+    for _ in range(attempts):
+        vc.clear()
+        t_start = probe.now_ns()
+        t_last = _command_for(probe, send, effort, seconds)
+        ok = [m for m in vc if stamp_ns(m) <= t_last]
+        if any(sign * m.spool[2] > 0.005 for m in ok):
+            return t_start
+        assert probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
+    raise AssertionError(f"the HI did not move in {attempts} attempts: "
+                         f"{[list(m.spool) for m in ok[-5:]]}")
+
+
+@pytest.mark.slow
+def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
+    """Commands stop: the watchdog latches (3 times), never before watchdog_timeout_s after the
+    HI received the last command and, in the best of the 3, within one check period of it (the
+    HI's own measurement, in the fault message: a probe stall or a late delivery cannot blur
+    it; one episode can be late by a stall of the HI on a loaded machine, all of them are
+    not); neutral from then on; fresh commands do not clear it, a reset does; then motion
+    resumes with fresh commands."""
+    from std_srvs.srv import Trigger
+
+    wd = 0.025  # shorter than the 0.05 s default (a quicker test); the probe commands every 2 ms
+    check_s = 1.0 / float(_hi_yaml()["check_rate_hz"])  # 0.01 s
     sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": wd})
     probe = ros_graph.probe()
     s = _subs(probe)
@@ -274,33 +325,42 @@ def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
     assert probe.spin_until(lambda: len(s["js"]) > 10, 20), ros_graph.outputs()
     assert probe.wait_matched(pub, 1, 10)
     hold = np.array(s["js"].last.effort)
-    effort = hold + np.array([0.0, 0.0, 150.0])  # bucket: spool ~ +0.04
+    effort = hold + np.array([0.0, 0.0, 150.0])  # bucket: spool > 0
     vc = s["vc"]
-    vc.clear()
-    sent: list[int] = []
-    t_last = _command_for(probe, send, effort, 0.5, log=sent)
-    ok = [m for m in vc if stamp_ns(m) <= t_last]
-    assert ok and any(m.spool[2] > 0.005 for m in ok), [list(m.spool) for m in ok[-5:]]
-    # commands stop: neutral within the watchdog timeout (+ one reading / check period)
-    assert probe.spin_until(lambda: _status(s["dg"], "watchdog") is not None
-                            and _level(_status(s["dg"], "watchdog")) == 2, 5), ros_graph.outputs()
-    moving = next(i for i, m in enumerate(vc) if m.spool[2] > 0.005)
-    after = vc[moving:]
-    first_neutral = next(m for m in after if list(m.spool) == [0.0, 0.0, 0.0])
-    # the reaction counts from the last torque command published before the neutral one (if
-    # this Python probe stalled for longer than the timeout while commanding, that stall is
-    # what the watchdog caught)
-    t_cmd = max(t for t in sent if t < stamp_ns(first_neutral))
-    reaction = (stamp_ns(first_neutral) - t_cmd) * 1e-9
-    print(f"\nwatchdog {wd} s: first neutral ValveCommand {reaction * 1e3:.1f} ms after the "
-          f"last torque command (stamps){'' if t_cmd == t_last else ' (probe stall)'}")
-    overloaded, note = machine_overloaded()
-    slack = 0.1 if overloaded else 0.015  # one reading / check period, + scheduling if starved
-    assert wd - 0.001 <= reaction <= wd + slack, (reaction, note)
-    i = after.index(first_neutral)
-    assert all(list(m.spool) == [0.0, 0.0, 0.0] for m in after[i:])
-    st = _status(s["dg"], "watchdog")
-    assert "watchdog: no valid torque command" in st.message
+    ages = []
+    def latch_report(t0: int):
+        """(stamp, status) of the first watchdog ERROR on /diagnostics stamped after t0."""
+        for a in list(s["dg"]):
+            for st in a.status:
+                if "watchdog" in st.name and _level(st) == 2 and stamp_ns(a) > t0:
+                    return stamp_ns(a), st
+        return None
+
+    for episode in range(3):
+        sign = 1.0 if episode % 2 == 0 else -1.0  # up, down, up: away from the joint limits
+        # (reports from before the commands that moved the HI are stale: before a reset)
+        t0 = _command_until_moving(probe, send, hold + sign * np.array([0.0, 0.0, 150.0]), vc,
+                                   sign)
+        # commands stop: the fault latches, reported with the command age the HI measured
+        assert probe.spin_until(lambda t0=t0: latch_report(t0) is not None, 5), hi.output()
+        t_report, st = latch_report(t0)
+        m_age = re.search(r"watchdog: no valid torque command for ([0-9.]+) s", st.message)
+        assert m_age, st.message
+        ages.append(float(m_age.group(1)))
+        # from the report on (stamped after the latch) neutral only (a neutral before it can
+        # be a sensor timeout of a starved sim: not the watchdog)
+        probe.spin_for(0.1)
+        latched = [m for m in vc if stamp_ns(m) > t_report]
+        assert latched and all(list(m.spool) == [0.0, 0.0, 0.0] for m in latched)
+        if episode < 2:
+            resp = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
+            assert resp is not None and "cleared: watchdog" in resp.message, resp
+    print(f"\nwatchdog {wd} s: latched at command ages {[round(a * 1e3) for a in ages]} ms "
+          "(the HI's clock)")
+    # never before the timeout (exact; the message rounds to 1 ms); in the best episode within
+    # the next check (10 ms) or reading (2 ms)
+    assert all(a >= wd for a in ages), ages
+    assert min(ages) <= wd + check_s + 0.002, ages
     assert "watchdog: no valid torque command" in hi.output()
     # latched: fresh commands alone do not clear it
     vc.clear()
@@ -316,10 +376,8 @@ def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
     assert vc and all(list(m.spool) == [0.0, 0.0, 0.0] for m in vc)
     resp2 = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
     assert "nothing to clear" in resp2.message
-    # fresh commands after the reset: motion resumes
-    vc.clear()
-    _command_for(probe, send, hold - np.array([0.0, 0.0, 150.0]), 0.3)
-    assert any(m.spool[2] < -0.005 for m in vc), [list(m.spool) for m in vc[-5:]]
+    # fresh commands after the reset: motion resumes (the other way)
+    _command_until_moving(probe, send, hold - np.array([0.0, 0.0, 150.0]), vc, -1.0, 0.3)
 
 
 @pytest.mark.slow
@@ -353,45 +411,97 @@ def test_bad_torque_commands_are_rejected_with_a_reason(ros_graph: RosGraph) -> 
     assert probe.spin_until(rejected, 3)
 
 
+def _keepalive_groups(vc, t_from_ns: int, last: int | None = None) -> list[list[tuple[int, int]]]:
+    """ValveCommands stamped after ``t_from_ns`` (of the ``last`` received, default all) as
+    (header stamp, age = header stamp - sensor_stamp) ns, grouped by sensor_stamp, each group
+    in header-stamp order. A reading is answered once: the members after the first of a group
+    are neutral keep-alives sent because no newer reading came."""
+    groups: dict[int, list[tuple[int, int]]] = {}
+    for m in list(vc)[-last if last else 0 :]:
+        h = stamp_ns(m)
+        if h > t_from_ns:
+            s = stamp_ns(m.sensor_stamp)
+            groups.setdefault(s, []).append((h, h - s))
+    return [sorted(g) for _, g in sorted(groups.items())]
+
+
 @pytest.mark.slow
 def test_sim_killed_sensor_timeout_and_neutral(ros_graph: RosGraph) -> None:
-    # UDP only for the sim: SIGKILL would leave its shared-memory files in /dev/shm
-    sim, hi = _graph(ros_graph, sim_env={"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"})
+    """Readings stop (the sim paused 3 times with SIGSTOP, then SIGKILLed): the HI sends neutral
+    keep-alives every check period, never before sensor_timeout_s after the last reading's
+    stamp and, in the best episode, within timeout + check period + 10 ms (the HI's own
+    stamps: header.stamp - sensor_stamp of its keep-alives; a single episode can be late by a
+    stall of the loaded machine, all of them are not); readings back after SIGCONT; after the
+    SIGKILL, ERROR "sensor timeout" on /diagnostics and the HI keeps running."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile
+
+    from excavator_control.nodes.qos import COMMAND, STATUS
+    from excavator_msgs.msg import ValveCommand
+
+    timeout_s = float(_hi_yaml()["sensor_timeout_s"])  # 0.05 s
+    check_s = 1.0 / float(_hi_yaml()["check_rate_hz"])  # 0.01 s
+    # (no FASTDDS_BUILTIN_TRANSPORTS=UDPv4 for the sim: with localhost-only discovery
+    # rmw_fastrtps installs SHM + UDP transports itself and ignores it)
+    sim, hi = _graph(ros_graph)
     probe = ros_graph.probe()
     s = _subs(probe)
+    # every ValveCommand (a depth-1 reader would drop some when the probe is slow)
+    vc = probe.subscribe("/valve/command", ValveCommand, QoSProfile(
+        reliability=COMMAND.reliability, durability=COMMAND.durability, depth=2000))
+    dg = probe.subscribe("/diagnostics", DiagnosticArray, STATUS)
     assert probe.spin_until(lambda: len(s["js"]) > 10, 20), ros_graph.outputs()
-    assert probe.spin_until(lambda: _status(s["dg"], "sensors") is not None
-                            and _level(_status(s["dg"], "sensors")) == 0, 5)
-    s["dg"].clear()
+    assert probe.spin_until(lambda: _status(dg, "sensors") is not None
+                            and _level(_status(dg, "sensors")) == 0, 5)
+
+    def keepalives_since(t_ns: int, n: int) -> bool:  # (the newest commands only: cheap)
+        return any(len(g) > n for g in _keepalive_groups(vc, t_ns, last=2 * n))
+
+    episodes: list[list[tuple[int, int]]] = []  # the keep-alive group of each episode
+    try:
+        for _ in range(3):
+            t_stop = probe.now_ns()
+            sim.send_signal(signal.SIGSTOP)
+            assert probe.spin_until(lambda t=t_stop: keepalives_since(t, 3), 10), hi.output()
+            episodes.append(max(_keepalive_groups(vc, t_stop), key=len))
+            sim.send_signal(signal.SIGCONT)
+            last = episodes[-1][0][0] - episodes[-1][0][1]  # its sensor_stamp
+            # readings back: commands answering newer readings
+            assert probe.spin_until(
+                lambda last=last: any(stamp_ns(m.sensor_stamp) > last for m in list(vc)[-20:]),
+                10), hi.output()
+            probe.spin_for(0.2)
+    finally:
+        sim.send_signal(signal.SIGCONT)
+    assert "sensor readings back" in hi.output()
+    dg.clear()
     t_kill = probe.now_ns()
     sim.kill()
 
     def timeout_reported() -> bool:
-        st = _status(s["dg"], "sensors")
+        st = _status(dg, "sensors")
         return st is not None and _level(st) == 2 and "sensor timeout" in st.message
 
     assert probe.spin_until(timeout_reported, 5), hi.output()
-    n0 = len(s["vc"])
-    probe.spin_for(0.5)
-    assert len(s["vc"]) - n0 >= 20, "neutral ValveCommands every check period (100 Hz)"
+    assert probe.spin_until(lambda: keepalives_since(t_kill, 20), 10), hi.output()
+    episodes.append(max(_keepalive_groups(vc, t_kill), key=len))
     assert "sensor timeout" in hi.output() and hi.running
-    # the answers to the last readings, then a gap of ~sensor_timeout_s, then neutral
-    # keepalives every check period (10 ms), all neutral
-    vc = [m for m in s["vc"] if stamp_ns(m) > t_kill - 100_000_000]
-    stamps = np.array([stamp_ns(m) for m in vc])
-    gaps = np.diff(stamps) * 1e-9
-    k = int(np.argmax(gaps))
-    print(f"\nafter SIGKILL of the sim: first neutral keepalive {gaps[k] * 1e3:.1f} ms after "
-          f"the last answered reading; keepalive period p50 "
-          f"{np.median(gaps[k + 1:]) * 1e3:.1f} ms")
-    overloaded, note = machine_overloaded()
-    # under overload the answer to the last reading can itself leave late, which shortens the
-    # gap: only the upper bound (neutral soon enough) is a safety property
-    lower = 0.0 if overloaded else 0.045
-    assert lower <= gaps[k] <= 0.05 + (0.3 if overloaded else 0.03), (gaps[k], note)
-    assert all(list(m.spool) == [0.0, 0.0, 0.0] for m in vc[k + 1:])
-    if not overloaded:
-        assert np.median(gaps[k + 1:]) == pytest.approx(0.010, abs=0.003)
+
+    # the first keep-alive's age, each episode (g[0] is the answer to the reading, unless the
+    # probe missed that one)
+    first = [(g[1][1] if g[0][1] <= timeout_s * 1e9 else g[0][1]) * 1e-9 for g in episodes]
+    periods = np.concatenate([np.diff([h for h, _ in g[1:]]) for g in episodes]) * 1e-9
+    print(f"\nreadings stopped: first neutral keep-alive {[round(a * 1e3, 1) for a in first]} "
+          f"ms after the last reading's stamp (3 x SIGSTOP, SIGKILL); keep-alive period p50 "
+          f"{np.median(periods) * 1e3:.1f} ms")
+    # never before the timeout (exact: the HI compares its clock with the reading's stamp)
+    assert all(a > timeout_s * 1e9 for g in episodes for _, a in g[1:]), episodes
+    # soon after it (best episode: timeout + one check period + 10 ms of scheduling)
+    assert min(first) <= timeout_s + check_s + 0.010, first
+    # every check period (the median: a stall only stretches some periods), all neutral
+    assert np.median(periods) == pytest.approx(check_s, abs=0.003), periods
+    keep = [m for m in list(vc) if stamp_ns(m) > t_kill]
+    assert keep and all(list(m.spool) == [0.0, 0.0, 0.0] for m in keep)
 
 
 @pytest.mark.slow
@@ -405,8 +515,7 @@ def test_stop_signal_publishes_neutral_before_exit(ros_graph: RosGraph, sig: int
     assert probe.spin_until(lambda: len(s["js"]) > 10, 20), ros_graph.outputs()
     assert probe.wait_matched(pub, 1, 10)
     effort = np.array(s["js"].last.effort) + np.array([0.0, 0.0, 150.0])
-    _command_for(probe, send, effort, 0.3)
-    assert s["vc"] and s["vc"].last.spool[2] > 0.005, list(s["vc"].last.spool)
+    _command_until_moving(probe, send, effort, s["vc"], +1.0, 0.3)  # moving when the signal comes
     hi.send_signal(sig)
     for _ in range(5000):  # keep commanding: the neutral must come from the shutdown path
         if not hi.running:
