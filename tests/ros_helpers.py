@@ -33,7 +33,8 @@ What it guarantees (DESIGN.md §5 "Isolation", §7 "Tests"):
   when a test needs to observe a stream for a while.
 
 Also: :func:`cpu_seconds` (user + system CPU of a pid from ``/proc``) for CPU figures,
-:func:`stamp_ns` for message stamps.
+:func:`stamp_ns` for message stamps, :func:`set_autogroup_nice` to raise a process's priority
+against other sessions' jobs.
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ __all__ = [
     "ros_args",
     "ros_env",
     "ros_graph",
+    "set_autogroup_nice",
     "stamp_ns",
     "unique_domain_id",
     "wait_until",
@@ -196,6 +198,26 @@ def machine_overloaded(factor: float = 1.5) -> tuple[bool, str]:
     cpus = os.cpu_count() or 1
     over = load > factor * cpus
     return over, f"load average {load:.1f} on {cpus} CPUs" + (" (overloaded)" if over else "")
+
+
+def set_autogroup_nice(pid: int, nice: int) -> str:
+    """Give the session of ``pid`` (a :class:`NodeProcess` leads its own) the niceness ``nice``
+    against other sessions; '' when done (or not needed), else why not.
+
+    With ``kernel.sched_autogroup_enabled`` (on here) the scheduler first shares the CPUs
+    between autogroups (sessions) and only then between the tasks of a group: ``nice -n -5``
+    on a process in a session of its own ranks it only against itself. The autogroup's own
+    niceness (``/proc/<pid>/autogroup``) is what ranks it against the other sessions' jobs.
+    """
+    try:
+        with open("/proc/sys/kernel/sched_autogroup_enabled") as f:
+            if f.read().strip() != "1":
+                return ""
+        with open(f"/proc/{pid}/autogroup", "w") as f:
+            f.write(str(int(nice)))
+    except OSError as exc:
+        return f"autogroup nice {nice} not set for pid {pid} ({exc})"
+    return ""
 
 
 def cpu_seconds(pid: int) -> float:

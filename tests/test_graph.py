@@ -47,8 +47,6 @@ ros_graph = ros_helpers.ros_graph  # the per-test graph fixture
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 TIMEOUT = 30.0
-#: For processes a test SIGKILLs: no Fast DDS shared-memory files left in /dev/shm.
-UDP = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 #: the first pose of step_x / hold_test (1.90, -0.40, -120 deg), elbow down
 STEP_POSE_DEG = (16.3, -52.3, -84.0)
 
@@ -72,13 +70,24 @@ def plant_at(directory: Path, q_deg) -> Path:
 #: Niceness of the graph's processes in the real-time tests. A real machine runs its control
 #: nodes at raised priority; here it keeps other sessions' jobs on the shared 2 cores from
 #: starving valve_sim (it then drops integration steps and the real-time loop degrades). Without
-#: the privilege ``nice`` says so and runs them at normal priority.
+#: the privilege ``nice`` says so and runs them at normal priority. Each process leads its own
+#: session, so with the kernel's autogroup scheduling it is the session's niceness that counts
+#: against other jobs (:func:`_prioritise`); ``nice`` alone ranks a process only in its session.
 RT_NICE = -5
 
 
 def _script(name: str, nice: int) -> list[str]:
     argv = [ros_helpers.console_script(name)]
     return ["nice", "-n", str(nice), *argv] if nice else argv
+
+
+def _prioritise(proc, nice: int):
+    """Apply ``nice`` to the session of ``proc`` too (see :data:`RT_NICE`); the process."""
+    if nice:
+        note = ros_helpers.set_autogroup_nice(proc.pid, nice)
+        if note:
+            print(f"\nnote: {note}")
+    return proc
 
 
 def start_nodes(
@@ -131,6 +140,7 @@ def start_nodes(
                 params=ctl_p,
                 env=ctl_env,
             )
+        _prioritise(procs[name], nice)
     return procs
 
 
@@ -371,12 +381,15 @@ def _sim_time(clock) -> float:
 
 
 def test_lockstep_joint_states_every_sensor_step(ls_graph) -> None:
-    from excavator_control.nodes.qos import SENSOR
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     g, launch, probe, w, clock = ls_graph
     stamps: list[int] = []
+    # best effort like the graph's SENSOR profile, but a deep queue: this probe takes messages
+    # late on a loaded machine, and a depth-1 reader would then drop them itself
+    deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
     sub = probe.node.create_subscription(
-        msgs()["JointState"], "/joint_states", lambda m: stamps.append(stamp_ns(m)), SENSOR
+        msgs()["JointState"], "/joint_states", lambda m: stamps.append(stamp_ns(m)), deep
     )
     try:
         assert probe.spin_until(lambda: len(stamps) >= 300, 60.0)
@@ -563,10 +576,13 @@ def _spool_zero(msg) -> bool:
 
 def _reset_until_moving(probe: RosProbe, w: Watch, attempts: int = 5) -> None:
     """Reset the HI watchdog until valve commands computed after the reset move again (the HI
-    re-arms after commands have flowed for watchdog_arm_s; a stall of the loaded machine can
-    trip it again)."""
+    re-arms once torque commands have flowed for watchdog_arm_s without a gap longer than
+    watchdog_timeout_s; a stall of the loaded machine can restart that or trip it again).
+    When it never does and the controller's own commands had such gaps (a stalled controller
+    is not a HI that does not re-arm), skip, saying so."""
     from std_srvs.srv import Trigger
 
+    t_first = probe.now_ns()
     for _ in range(attempts):
         res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
         assert res is not None and res.success
@@ -575,9 +591,36 @@ def _reset_until_moving(probe: RosProbe, w: Watch, attempts: int = 5) -> None:
         def moving(t=t_reset) -> bool:
             return any(stamp_ns(v) > t and not _spool_zero(v) for v in list(w.valve)[-200:])
 
-        if probe.spin_until(moving, 3.0):
+        if probe.spin_until(moving, 5.0):
             return
-    raise AssertionError("valve commands stay neutral after reset")
+    gap = _max_command_gap(w, t_first)
+    if gap > float(_hi_param("watchdog_timeout_s")):
+        over, note = ros_helpers.machine_overloaded()
+        pytest.skip(
+            f"the HI did not re-arm in {attempts} resets, but the controller's torque commands "
+            f"had gaps up to {gap * 1e3:.0f} ms ({note}): the machine does not run the graph "
+            "in real time now"
+        )
+    raise AssertionError(
+        f"valve commands stay neutral after reset (torque commands flowing, gaps <= "
+        f"{gap * 1e3:.0f} ms)"
+    )
+
+
+def _max_command_gap(w: Watch, t_from_ns: int) -> float:
+    """The longest gap between the controller's torque commands (send stamps) since t_from, s."""
+    t = sorted(stamp_ns(c) for c in list(w.cmds) if stamp_ns(c) > t_from_ns)
+    return float(np.max(np.diff(t))) * 1e-9 if len(t) > 1 else float("inf")
+
+
+def _watchdog_report(w: Watch, t_from_ns: int):
+    """(array stamp ns, values) of the first ``hardware_interface: watchdog`` ERROR on
+    /diagnostics stamped after t_from (or None)."""
+    for arr in list(w.diags):
+        d = diag_values(arr, "hardware_interface: watchdog")
+        if d is not None and d["_level"] == 2 and stamp_ns(arr.header.stamp) > t_from_ns:
+            return stamp_ns(arr.header.stamp), d
+    return None
 
 
 def _hi_param(name: str):
@@ -589,7 +632,12 @@ def _hi_param(name: str):
 
 
 def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
-    p = start_nodes(ros_graph, ctl_env=UDP)  # the configured watchdog
+    """SIGKILL of the controller while the arm moves: the HI commands no motion later than
+    watchdog_timeout_s after its receipt of the last torque command (from its /diagnostics:
+    stamp - command_age_s; a stalled HI sends nothing, which the driver's own timeout covers),
+    goes neutral and latches the fault; a fresh controller does not move the arm and gets its
+    goals refused until /hardware_interface/reset."""
+    p = start_nodes(ros_graph)  # the configured watchdog
     probe = ros_graph.probe("graph_probe")
     w = Watch(probe, "cmds", "valve", "track", maxlen=5000)
     CS = msgs()["ControllerStatus"]
@@ -634,56 +682,67 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
             f"no goal kept running for 1.5 s in 5 attempts ({note}): the machine does "
             "not run the graph in real time now (see the notes above)"
         )
-    _reset_until_moving(probe, w)  # start from an un-faulted HI, mid-motion
 
     def moving_now() -> bool:
-        """The HI has been moving for a while (armed again after the reset) and still is."""
+        """The HI has been moving for a while and still is: its last 25 valve commands move,
+        over > 30 ms, and the newest is no older than the controller's newest command (both
+        streams alive; the senders' stamps, not this probe's receive times)."""
         vs = list(w.valve)[-25:]
         return (
             len(vs) == 25
+            and w.cmds.last is not None
             and not any(_spool_zero(v) for v in vs)
             and stamp_ns(vs[-1]) - stamp_ns(vs[0]) > 30_000_000
-            and probe.now_ns() - stamp_ns(vs[-1]) < 20_000_000
+            and stamp_ns(vs[-1]) > stamp_ns(w.cmds.last) - 20_000_000
         )
 
-    assert probe.spin_until(moving_now, 10.0), "no fresh non-neutral valve command"
+    for _ in range(3):
+        _reset_until_moving(probe, w)  # start from an un-faulted HI, mid-motion
+        if probe.spin_until(moving_now, 5.0):
+            break
+    else:
+        pytest.fail("the HI re-armed after each reset but did not keep moving for 30 ms")
+    t_kill = probe.now_ns()
     p["ctl"].send_signal(signal.SIGKILL)
     assert p["ctl"].wait(10.0) is not None
-    last_cmd = stamp_ns(w.cmds.last)  # header stamps: the same system clock for all nodes
-    before = [v for v in list(w.valve) if stamp_ns(v) <= last_cmd]
-    measurable = not (before and _spool_zero(before[-1]))
+    report = None
 
-    def first_neutral():
-        for v in list(w.valve):
-            if stamp_ns(v) > last_cmd and _spool_zero(v):
-                return v
-        return None
+    def reported():
+        nonlocal report
+        report = _watchdog_report(w, t_kill)
+        return report is not None
 
-    assert probe.spin_until(lambda: first_neutral() is not None, 5.0), "no neutral command"
-    delay = (stamp_ns(first_neutral()) - last_cmd) * 1e-9
+    assert probe.spin_until(reported, 5.0), "no watchdog fault reported"
+    t_report, d = report
+    assert "watchdog" in d["_message"], d
+    # the HI's receipt of the last torque command, on its own clock
+    t_rx = t_report - int(float(d["command_age_s"]) * 1e9)
     wd_timeout = float(_hi_param("watchdog_timeout_s"))
-    check = 0.010  # 1 / check_rate_hz
-    over, note = ros_helpers.machine_overloaded()
-    if measurable:
-        print(
-            f"\ncontroller SIGKILL: first neutral valve command {delay * 1e3:.1f} ms after the "
-            f"last torque command (stamps; watchdog {wd_timeout * 1e3:.0f} ms + check period "
-            f"{check * 1e3:.0f} ms)"
-        )
-        assert delay <= wd_timeout + check + (0.05 if over else 0.01), (delay, note)
-    else:  # e.g. valve_sim lagging > sensor_timeout_s behind the wall clock under load
-        print(
-            f"\nnote: the HI was already neutral at the kill ({note}): reaction time not "
-            "measurable in this run; latch and reset still checked"
-        )
-    d = w.diag("hardware_interface: watchdog", lambda d: d["_level"] == 2, 5.0)
-    assert d is not None and "watchdog" in d["_message"], d
+    probe.spin_for(0.2)
+    after = [v for v in list(w.valve) if stamp_ns(v) > t_rx]
+    neutral = [v for v in after if _spool_zero(v)]
+    assert neutral, "no neutral valve command after the last torque command"
+    moving_late = [
+        (stamp_ns(v) - t_rx) * 1e-9
+        for v in after
+        if not _spool_zero(v) and stamp_ns(v) > t_rx + (wd_timeout + 0.020) * 1e9
+    ]
+    print(
+        f"\ncontroller SIGKILL: first neutral valve command "
+        f"{(stamp_ns(neutral[0]) - t_rx) * 1e-6:.1f} ms after the HI received the last torque "
+        f"command (watchdog {wd_timeout * 1e3:.0f} ms); fault: {d['_message']}"
+    )
+    # never a motion command later than the watchdog timeout (+ 20 ms between the HI's clock
+    # read and the command's stamp)
+    assert not moving_late, moving_late[:10]
     # a fresh controller: commands flow again, but the fault stays latched (neutral)
-    p2 = ros_graph.start(
-        _script("osc_controller", RT_NICE),
-        name="osc_controller_2",
-        params_files=[CONFIG / "osc_controller.yaml"],
-        env=UDP,
+    p2 = _prioritise(
+        ros_graph.start(
+            _script("osc_controller", RT_NICE),
+            name="osc_controller_2",
+            params_files=[CONFIG / "osc_controller.yaml"],
+        ),
+        RT_NICE,
     )
     n_cmd = len(w.cmds)
     assert probe.spin_until(lambda: len(w.cmds) > n_cmd + 100, TIMEOUT), p2.output()
@@ -696,11 +755,11 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
     why = GoalClient(probe).rejected(make_goal("excavation", mode="none"))
     assert "hardware fault latched" in why, why
     _reset_until_moving(probe, w)
-    assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, 5.0) is not None
+    assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, TIMEOUT) is not None
 
 
 def test_sim_sigkill_sensor_timeout_and_neutral(ros_graph: RosGraph) -> None:
-    p = start_nodes(ros_graph, sim_env=UDP)
+    p = start_nodes(ros_graph)
     probe = ros_graph.probe("graph_probe")
     w = Watch(probe, "valve")
     CS = msgs()["ControllerStatus"]
