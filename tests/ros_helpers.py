@@ -352,15 +352,24 @@ class NodeProcess:
 
 class MessageLog(list):
     """Messages received by a probe subscription, in order; ``times_ns`` holds the receive
-    times (probe node clock, ns) of the same index."""
+    times (probe node clock, ns) of the same index. ``received`` counts every message ever
+    received (a log with ``maxlen`` drops the oldest, so ``len`` stops growing):
+    ``n = log.received`` now, ``log.since(n)`` later = the messages received in between."""
 
     def __init__(self) -> None:
         super().__init__()
         self.times_ns: list[int] = []
+        self.received = 0
 
     @property
     def last(self) -> Any:
         return self[-1] if self else None
+
+    def since(self, n: int) -> list:
+        """The messages still held that were received after the first ``n`` (``n``: an
+        earlier value of :attr:`received`)."""
+        first = self.received - len(self)  # the count of messages received before self[0]
+        return list(self)[max(0, n - first):]
 
     def clear(self) -> None:  # type: ignore[override]
         super().clear()
@@ -409,6 +418,7 @@ class RosProbe:
         def on_msg(msg: Any) -> None:
             log.append(msg)
             log.times_ns.append(clock.now().nanoseconds)
+            log.received += 1
             if maxlen is not None and len(log) > maxlen:
                 del log[0]
                 del log.times_ns[0]

@@ -171,11 +171,12 @@ def diag_values(arr, name: str) -> dict | None:
 
 def status_wait(probe: RosProbe, statuses, cond, timeout: float = TIMEOUT):
     """The first ControllerStatus received after now for which ``cond(msg)``, or None."""
-    n0 = len(statuses)
+    # (a log with maxlen stops growing once full: count what was received, not its length)
+    n0 = statuses.received
     found: list = []
 
     def check() -> bool:
-        for m in list(statuses)[n0:]:
+        for m in statuses.since(n0):
             if cond(m):
                 found.append(m)
                 return True
