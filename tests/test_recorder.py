@@ -485,8 +485,9 @@ def test_record_then_signal_loses_nothing(
 def test_sigkill_then_repair_recovers_all_but_last_chunk(
     tmp_path: Path, procs, domain_id: int
 ) -> None:
-    # UDP only: a SIGKILLed Fast DDS participant would leave its /dev/shm segment behind
-    env = ros_env(tmp_path, domain_id, FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+    # (FASTDDS_BUILTIN_TRANSPORTS=UDPv4 would not keep the SIGKILLed recorder off /dev/shm:
+    # with localhost-only discovery rmw_fastrtps installs SHM + UDP transports itself)
+    env = ros_env(tmp_path, domain_id)
     rec = start_recorder(procs, tmp_path, env)
     start_publisher(procs, tmp_path, env, 10.0)
     t_start = time.monotonic()
