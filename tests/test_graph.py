@@ -165,16 +165,16 @@ class Watch:
     def __init__(self, probe: RosProbe, *topics: str, maxlen: int | None = 20000) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+        from excavator_control.nodes.qos import COMMAND, STATUS
         from excavator_msgs.msg import TrueState, ValveCommand
 
         m = msgs()
         self.probe = probe
-        # ground truth (100 Hz) best effort, but a deep queue: the probe takes it late on a
-        # loaded machine, and a depth-1 reader would drop what it had not taken yet
+        # joint states and ground truth best effort, but deep queues: the probe takes them late
+        # on a loaded machine, and a depth-1 reader would drop what it had not taken yet
         deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
         table = {
-            "js": ("/joint_states", m["JointState"], SENSOR),
+            "js": ("/joint_states", m["JointState"], deep),
             "cmds": ("/joint_torque_command", m["JointTorqueCommand"], COMMAND),
             "valve": ("/valve/command", ValveCommand, COMMAND),
             "true": ("/sim/true_state", TrueState, deep),
@@ -291,7 +291,13 @@ def test_graph_starts_and_joint_states_at_the_configured_rate(rt_graph) -> None:
     loop = w.diag("osc_controller: loop", lambda d: True, 5.0)
     assert sim is not None and ctl is not None and loop is not None
     n0 = w.js.received
+
+    def two_in_a_row() -> bool:  # a starved sim publishes one reading per several steps
+        st = [stamp_ns(m) for m in w.js.since(n0)]
+        return len(st) > 100 and bool(np.any(np.diff(st) == 2_000_000))
+
     probe.spin_for(1.0)
+    probe.spin_until(two_in_a_row, 10.0)
     stamps = np.array([stamp_ns(m) for m in w.js.since(n0)])
     diffs = np.diff(stamps)
     period = float(diffs.min()) * 1e-9  # the probe may drop samples, never add any
@@ -436,7 +442,8 @@ def test_lockstep_idle_hold_10s(ls_graph) -> None:
     n0 = w.true.received
     assert probe.spin_until(lambda: len(w.true.since(n0)) > 0, 10.0)
     t_first = stamp_ns(w.true.since(n0)[0])
-    assert probe.spin_until(lambda: stamp_ns(w.true.last) >= t_first + 10_050_000_000, 90.0), (
+    # (lockstep runs at ~0.3x real time, ~0.1x with the shared machine overloaded)
+    assert probe.spin_until(lambda: stamp_ns(w.true.last) >= t_first + 10_050_000_000, 240.0), (
         launch.output()[-3000:]
     )
     rtf = (_sim_time(clock) - s0) / (time.monotonic() - w0)
@@ -451,7 +458,7 @@ def test_lockstep_idle_hold_10s(ls_graph) -> None:
 def test_lockstep_step_online_steady_state_error(ls_graph) -> None:
     g, launch, probe, w, clock = ls_graph
     goals = GoalClient(probe)
-    status, res, fb = goals.run(make_goal("step_x", mode="online"), timeout=120.0)
+    status, res, fb = goals.run(make_goal("step_x", mode="online"), timeout=240.0)  # lockstep
     ss = math.hypot(res.final_error[0], res.final_error[1])
     print(
         f"\nstep_x online (lockstep): {status}: steady-state (final) error {ss * 1e3:.1f} mm "

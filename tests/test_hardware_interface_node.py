@@ -399,7 +399,8 @@ def test_bad_torque_commands_are_rejected_with_a_reason(ros_graph: RosGraph) -> 
     s["js"].clear()
     s["vc"].clear()
     probe.spin_for(0.5)
-    assert hi.running and len(s["js"]) > 50
+    # the HI keeps publishing (a count, not a rate: the probe drops best-effort samples)
+    assert probe.spin_until(lambda: len(s["js"]) > 50, 10.0) and hi.running, hi.output()
     assert all(list(m.spool) == [0.0, 0.0, 0.0] for m in s["vc"]), "bad commands moved a valve"
 
     def rejected() -> bool:
