@@ -218,28 +218,25 @@ def clear_startup_trip(probe: RosProbe, w: Watch) -> str:
 
 class RealtimeWindow:
     """Whether the machine ran the graph in real time over a window: valve_sim dropped no
-    integration steps and hardware_interface saw no sensor timeout (both from /diagnostics).
-    When it did not (other processes starving the 2 cores), real-time behaviour is not
-    testable and the caller skips its precision checks, saying why."""
+    integration steps, hardware_interface saw no sensor timeout and its watchdog did not trip
+    (a torque-command gap: the controller stalled), all from /diagnostics. When it did not
+    (other processes starving the 2 cores), real-time behaviour is not testable and the caller
+    skips its precision checks, saying why."""
 
     def __init__(self, w: Watch) -> None:
         self.w = w
-        self.start = self._counters()
+        self.start = _stall_counters(w)
 
-    def _counters(self) -> tuple[int, int]:
-        sim = self.w.diag("valve_sim: driver", lambda d: True, 5.0)
-        hi = self.w.diag("hardware_interface: sensors", lambda d: True, 5.0)
-        assert sim is not None and hi is not None
-        return int(sim["skipped_steps"]), int(hi["sensor_timeouts"])
+    def stalls(self) -> dict[str, int]:
+        """The counters' increase since the window began."""
+        return {k: v - self.start[k] for k, v in _stall_counters(self.w).items()}
 
     def check(self) -> None:
-        end = self._counters()
-        skipped, timeouts = end[0] - self.start[0], end[1] - self.start[1]
-        if skipped or timeouts:
+        stalls = self.stalls()
+        if any(stalls.values()):
             over, note = ros_helpers.machine_overloaded()
             pytest.skip(
-                f"the machine did not run the graph in real time ({note}): valve_sim "
-                f"dropped {skipped} steps, {timeouts} sensor timeouts in the window"
+                f"the machine did not run the graph in real time ({note}): {stalls} in the window"
             )
 
 
@@ -336,7 +333,7 @@ def test_realtime_idle_hold(rt_graph) -> None:
     print(f"\nrealtime idle hold: tip within {dev * 1e3:.2f} mm over {span:.1f} s")
     if dev > 0.01:
         window.check()  # skips when the machine starved the graph
-    assert span >= 2.5 and dev <= 0.01
+    assert span >= 2.5 and dev <= 0.01, (span, dev, window.stalls(), launch.output()[-3000:])
 
 
 def test_rejections_with_reasons_in_the_graph(rt_graph) -> None:
@@ -368,9 +365,10 @@ def test_rejections_with_reasons_in_the_graph(rt_graph) -> None:
     n0 = w.true.received
     probe.spin_for(0.5)
     assert probe.spin_until(lambda: len(w.true.since(n0)) > 20, 10.0)  # >= 0.2 s of ground truth
-    if tip_deviation(w.true.since(n0))[0] > 0.01:
+    dev = tip_deviation(w.true.since(n0))[0]
+    if dev > 0.01:
         window.check()
-    assert tip_deviation(w.true.since(n0))[0] <= 0.01
+    assert dev <= 0.01, (dev, window.stalls(), launch.output()[-3000:])
     assert launch.running
 
 
