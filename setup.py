@@ -23,6 +23,7 @@ def share(subdir: str = "") -> str:
 
 CONSOLE_SCRIPTS = [
     "valve_sim = excavator_sim.nodes.valve_sim:main",
+    "driver_side = excavator_sim.nodes.driver_side:main",
     "hardware_interface = excavator_control.nodes.hardware_interface:main",
     "osc_controller = excavator_control.nodes.osc_controller:main",
     "compensation_cacher = excavator_control.nodes.compensation_cacher:main",

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT / "src", ROOT / "tests"):
+for p in (ROOT / "src", ROOT / "tests", ROOT / "bench"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
@@ -143,6 +143,19 @@ class Recorder:
             v.clear()
         return out
 
+    def answer_latency(self, after_ns: int) -> list[float]:
+        """valve_sim's answer latency p50s over the phase (its 2 Hz diagnostics windows)."""
+        out = []
+        for arr in self.diags:
+            if stamp_ns(arr) < after_ns:
+                continue
+            for s in arr.status:
+                if s.name.startswith("valve_sim"):
+                    for kv in s.values:
+                        if kv.key == "answer_latency_p50_s":
+                            out.append(float(kv.value))
+        return out
+
     def controller_diag(self, after_ns: int) -> dict | None:
         from excavator_control.nodes.common import level_int  # noqa: F401
 
@@ -156,6 +169,12 @@ class Recorder:
             if vals:
                 return vals
         return None
+
+
+def inner_loop(msgs: dict) -> np.ndarray:
+    """The hardware interface's inner loop latency (s): each ValveCommand's header stamp (when
+    it was computed) minus the stamp of the reading it answers."""
+    return np.array([(stamp_ns(v) - stamp_ns(v.sensor_stamp)) * 1e-9 for v in msgs["valve"]])
 
 
 def latency(msgs: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -182,37 +201,57 @@ def chatter(msgs: dict) -> np.ndarray:
     return np.sqrt(np.mean(np.diff(u, axis=0) ** 2, axis=0))
 
 
-def run_rate(rate: float, args, work: Path, traj_name: str, table: Path) -> list[dict]:
+#: graph variants: (label, executor, driver side in one process, controller cycle)
+VARIANTS = {
+    "events": ("events", False, "sensor"),
+    "events-driver-side": ("events", True, "sensor"),
+    "single": ("single", False, "sensor"),
+    "old": ("single", False, "timer"),  # the code path before the real-time work
+}
+
+
+def run_rate(rate: float, args, work: Path, traj_name: str, table: Path,
+             variant: str = "events") -> list[dict]:
     from rclpy.action import ActionClient
 
     from excavator_msgs.action import FollowTrajectory
 
-    g = RosGraph(work / f"rate_{int(rate)}", cwd=ROOT)
+    executor, combined, cycle = VARIANTS[variant]
+    g = RosGraph(work / f"rate_{int(rate)}_{variant}", cwd=ROOT)
     results = []
     try:
+        env = {"EXCAVATOR_EXECUTOR": executor}
+        rt = {"thread_priority": args.priority} if args.priority else {}
 
         def start(script: str, **kw):
             argv = [console_script(script)]
             if args.nice:
                 argv = ["nice", "-n", str(args.nice), *argv]
-            return g.start(argv, name=script, **kw)
+            return g.start(argv, name=script, env=env, **kw)
 
-        procs = {
-            "valve_sim": start("valve_sim", params_files=[CONFIG / "valve_sim.yaml"]),
-            "hardware_interface": start(
-                "hardware_interface", params_files=[CONFIG / "hardware_interface.yaml"]
-            ),
-            "osc_controller": start(
-                "osc_controller",
-                params_files=[CONFIG / "osc_controller.yaml"],
-                params={
-                    "rate_hz": float(rate),
-                    "stats_window_s": float(args.duration),
-                    "trajectory_dir": str(work / "trajectories"),
-                    "table_dir": str(work / "tables"),
-                },
-            ),
-        }
+        if combined:
+            procs = {"driver_side": start("driver_side", params_files=[
+                CONFIG / "valve_sim.yaml", CONFIG / "hardware_interface.yaml"], params=rt)}
+        else:
+            procs = {
+                "valve_sim": start("valve_sim", params_files=[CONFIG / "valve_sim.yaml"],
+                                   params=rt),
+                "hardware_interface": start(
+                    "hardware_interface", params_files=[CONFIG / "hardware_interface.yaml"],
+                    params=rt),
+            }
+        procs["osc_controller"] = start(
+            "osc_controller",
+            params_files=[CONFIG / "osc_controller.yaml"],
+            params={
+                "rate_hz": float(rate),
+                "cycle": cycle,
+                "stats_window_s": float(args.duration),
+                "trajectory_dir": str(work / "trajectories"),
+                "table_dir": str(work / "tables"),
+                **rt,
+            },
+        )
         probe = g.probe("bench_probe")
         rec = Recorder(probe)
         client = ActionClient(probe.node, FollowTrajectory, "/osc/follow_trajectory")
@@ -253,6 +292,9 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path) -> list
             to_cmd, to_valve = latency(msgs)
             results.append(
                 dict(
+                    variant=variant,
+                    inner=inner_loop(msgs),
+                    answer=np.array(rec.answer_latency(t0_ns)),
                     rate=rate,
                     phase=phase,
                     wall=wall,
@@ -276,6 +318,10 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path) -> list
     return results
 
 
+def _p(a, q) -> str:
+    return f"{pct(a, q) * 1e3:.2f}" if len(a) else "n/a"
+
+
 def report(r: dict) -> None:
     d = r["diag"]
 
@@ -285,31 +331,36 @@ def report(r: dict) -> None:
         except (KeyError, ValueError):
             return "n/a"
 
-    title = f"rate {r['rate']:.0f} Hz, {r['phase']}" + (
+    title = f"[{r['variant']}] rate {r['rate']:.0f} Hz, {r['phase']}" + (
         f" ({r['sent']} goals validated, each loading the table: validation p50 "
         f"{ms('validation_p50_s')} ms, max {ms('validation_max_s')} ms)"
         if r["phase"] == "goals"
         else ""
     )
     print(title)
+    n_cycles = max(r["cycles"], 1)
     print(
-        f"  controller period deviation |dt - T| (ms): p50 {ms('period_dev_p50_s')}, p99 "
+        f"  controller period deviation (ms): p50 {ms('period_dev_p50_s')}, p99 "
         f"{ms('period_dev_p99_s')}, max {ms('period_dev_max_s')}; overruns {r['overruns']} "
-        f"(compute > period); {r['n_cmd'] / r['wall']:.0f} commands/s received, "
-        f"{r['cycles'] / r['wall']:.0f} steps/s on a new joint state"
+        f"of {r['cycles']} cycles ({100.0 * r['overruns'] / n_cycles:.2f} %, compute > period); "
+        f"{r['n_cmd'] / r['wall']:.0f} commands/s received"
     )
     print(
         f"  compute per cycle (ms): p50 {ms('compute_p50_s')}, p99 {ms('compute_p99_s')}, "
         f"max {ms('compute_max_s')}"
     )
     for label, a in (
+        ("HI inner loop: sensor stamp -> its valve command", r["inner"]),
         ("sensor stamp -> torque command computed", r["to_cmd"]),
         ("sensor stamp -> valve command out (graph)", r["to_valve"]),
     ):
         print(
-            f"  latency {label} (ms): p50 {pct(a, 50) * 1e3:.2f}, p99 {pct(a, 99) * 1e3:.2f}, "
+            f"  latency {label} (ms): p50 {_p(a, 50)}, p99 {_p(a, 99)}, "
             f"max {np.max(a) * 1e3 if len(a) else math.nan:.2f}  (n = {len(a)})"
         )
+    if len(r["answer"]):
+        print(f"  valve_sim answer latency (receive - sensor stamp), median of its 0.5 s "
+              f"windows (ms): {np.median(r['answer']) * 1e3:.2f}")
     print(
         "  spool chatter (RMS change between valve commands, boom/arm/bucket): "
         + " / ".join(f"{c:.3f}" for c in r["chatter"])
@@ -320,11 +371,49 @@ def report(r: dict) -> None:
     )
 
 
+def report_floor(f: dict) -> None:
+    print(f"[floor, {f['executor']}] the graph's topology and messages, no work in the callbacks")
+    a = f["answer"]
+    print(f"  round trip sensor stamp -> ValveCommand received by the sim (ms): p50 {_p(a, 50)}, "
+          f"p99 {_p(a, 99)}, max {np.max(a) * 1e3 if len(a) else math.nan:.2f}  (n = {len(a)})")
+    if "msgs" in f:
+        inner = inner_loop(f["msgs"])
+        to_cmd, to_valve = latency(f["msgs"])
+        for label, x in (("inner loop (stamp -> its valve command)", inner),
+                         ("sensor stamp -> torque command", to_cmd),
+                         ("sensor stamp -> valve command out (graph)", to_valve)):
+            print(f"  latency {label} (ms): p50 {_p(x, 50)}, p99 {_p(x, 99)}")
+    print("  CPU % of one core: " + ", ".join(f"{k} {v:.0f} %" for k, v in f["cpu"].items()))
+
+
+def summary(floor: dict, results: list[dict]) -> None:
+    """Ratios to the floor of the same run (the figures that count on a noisy machine)."""
+    rt = pct(floor["answer"], 50)
+    print(f"\nsummary (floor round trip p50 {rt * 1e3:.2f} ms, same invocation)")
+    print("  variant              phase  inner p50/floor  inner p99 ms  graph p50/p99 ms  "
+          "overruns %  CPU sim/HI/ctrl %  chatter boom")
+    for r in results:
+        cpu = r["cpu"]
+        sim = cpu.get("valve_sim", cpu.get("driver_side", math.nan))
+        hi = cpu.get("hardware_interface", math.nan)
+        ov = 100.0 * r["overruns"] / max(r["cycles"], 1)
+        print(f"  {r['variant']:<20} {r['phase']:<6} {pct(r['inner'], 50) / rt:>14.2f}x "
+              f"{pct(r['inner'], 99) * 1e3:>12.2f}  {pct(r['to_valve'], 50) * 1e3:>7.2f} / "
+              f"{pct(r['to_valve'], 99) * 1e3:<7.2f} {ov:>9.2f}  "
+              f"{sim:>4.0f} / {hi:>3.0f} / {cpu['osc_controller']:>3.0f}   {r['chatter'][0]:.3f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=10.0, help="s per phase (default 10)")
     ap.add_argument("--warmup", type=float, default=2.0, help="s before measuring (default 2)")
-    ap.add_argument("--rates", type=float, nargs="+", default=[200.0, 500.0])
+    ap.add_argument("--rates", type=float, nargs="+", default=[200.0])
+    ap.add_argument("--variants", nargs="+", default=["old", "events", "events-driver-side"],
+                    choices=sorted(VARIANTS),
+                    help="graph variants: old = SingleThreadedExecutor + timer cycle (the code "
+                    "path before the real-time work), single, events, events-driver-side "
+                    "(valve_sim + hardware_interface in one process); default old events "
+                    "events-driver-side")
     ap.add_argument(
         "--goal-period",
         type=float,
@@ -342,10 +431,13 @@ def main(argv: list[str] | None = None) -> int:
         "--nice",
         type=int,
         default=0,
-        help="run the three nodes under `nice -n N` (e.g. -10, needs the privilege; a real "
-        "machine runs its control nodes at raised priority); default 0",
+        help="run the nodes under `nice -n N` (e.g. -10, needs the privilege); default 0",
     )
+    ap.add_argument("--priority", type=int, default=0,
+                    help="thread_priority (SCHED_FIFO) of the nodes and the floor; default 0")
     args = ap.parse_args(argv)
+    from floor import run_floor
+
     work = Path(tempfile.mkdtemp(prefix="bench_graph_"))
     try:
         (work / "trajectories").mkdir()
@@ -355,12 +447,19 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"bench_graph: {os.cpu_count()} cores, load average "
             f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; {args.duration:g} s per phase; "
-            f"nodes at nice {args.nice}; "
+            f"nodes at nice {args.nice}, thread_priority {args.priority}; "
             f"table {table.stat().st_size / 1e6:.1f} MB"
         )
+        floor = run_floor(work, args.duration, "events", warmup=args.warmup,
+                          recorder_factory=Recorder)
+        report_floor(floor)
+        results = []
         for rate in args.rates:
-            for r in run_rate(rate, args, work, name, table):
-                report(r)
+            for variant in args.variants:
+                for r in run_rate(rate, args, work, name, table, variant):
+                    report(r)
+                    results.append(r)
+        summary(floor, results)
         load = os.getloadavg()
         print(f"load average at the end {' '.join(f'{x:.2f}' for x in load)}")
         if start_load > (os.cpu_count() or 1):  # the graph itself adds ~1.5-2 to the load

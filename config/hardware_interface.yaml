@@ -89,3 +89,44 @@
     check_rate_hz: 100.0
     # /diagnostics rate (wall clock), Hz.
     diagnostics_rate_hz: 2.0
+
+    # --- fail-safe checks (core/safety.py): a fault latches like the watchdog's ----------------
+    # Joint speed limits (= machine.yaml joint_velocity_limit_rad_s), rad/s; an estimated
+    # speed above limit x overspeed_factor latches "overspeed".
+    joint_velocity_limit_rad_s: [1.4, 1.85, 4.7]
+    overspeed_factor: 1.1
+    # Readings whose angles lie beyond the joint limits by more than this are implausible
+    # (an encoder at int32 min/max), rejected and never acted on, deg.
+    joint_range_margin_deg: 5.0
+    # Plausible chamber pressures, Pa: about 0 to the 180 bar supply, plus a margin.
+    pressure_min_pa: -1.0e+6
+    pressure_max_pa: 2.1e+7
+    # realtime: readings and torque commands (header and state_stamp) stamped further than
+    # this from the node's clock, past or future, are rejected, s.
+    stamp_tolerance_s: 0.1
+    # The driver's sensor rate, Hz (0 = no rate check); while the spools move, readings at
+    # less than min_sensor_rate_fraction of it over rate_window_s latch "loop degraded".
+    expected_sensor_rate_hz: 500.0
+    min_sensor_rate_fraction: 0.4
+    rate_window_s: 0.25
+    # ... and so does a median latency reading -> valve command above this over the window,
+    # s (0 = no check): the inner loop's stability depends on it (docs/model.md).
+    max_answer_latency_s: 0.02
+    # Oscillation: at least oscillation_min_reversals reversals of a spool about its mean with
+    # an RMS swing above oscillation_min_amplitude within oscillation_window_s latch "inner
+    # loop oscillating" (a motion has a steady spool, an unstable loop swings it).
+    oscillation_window_s: 0.25
+    oscillation_min_reversals: 8
+    oscillation_min_amplitude: 0.35
+
+    # --- real-time deployment (nodes/realtime.py, docs/deployment.md) ---------------------------
+    # rclpy executor: events (EventsExecutor: about half the CPU per message, lower latency)
+    # or single (SingleThreadedExecutor). EXCAVATOR_EXECUTOR=events|single overrides it.
+    executor: events
+    # SCHED_FIFO priority 1-99 of the process's threads (0 = normal scheduling). Needs
+    # CAP_SYS_NICE or an RLIMIT_RTPRIO; refused -> one warning, normal scheduling.
+    thread_priority: 0
+    # mlockall: no page faults in the loop (needs CAP_IPC_LOCK or RLIMIT_MEMLOCK).
+    lock_memory: false
+    # CPUs the process may run on, e.g. [1]; [] = any.
+    cpu_affinity: []

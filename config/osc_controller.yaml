@@ -9,6 +9,11 @@
     # (the sensors run at 500 Hz, so at 200 Hz every 2nd or 3rd joint state is stepped on and
     # every one is answered). The loop holds 500 Hz on this machine (bench/bench_graph.py).
     rate_hz: 200.0
+    # realtime cycle: sensor = a cycle on the first joint state at or after each due time
+    # (synchronised to the sensor stream, read-update-write: no timer wait between a reading
+    # and its command); timer = a steady-clock timer at rate_hz on the newest joint state.
+    # Lockstep is always sensor-synchronised.
+    cycle: sensor
     # Lockstep with valve_sim (time_mode: lockstep) and hardware_interface (lockstep: true);
     # run with use_sim_time: true. Every /joint_states message is answered: deterministic runs.
     lockstep: false
@@ -81,3 +86,23 @@
     diagnostics_rate_hz: 2.0
     # Window of the period-deviation / compute-time statistics (p50/p99/max), s of cycles.
     stats_window_s: 5.0
+    # Joint states beyond the joint limits (machine.yaml) by more than this are implausible
+    # and refused (never commanded on), deg.
+    state_range_margin_deg: 5.0
+    # realtime: joint states stamped further than this from the node's clock (past or future)
+    # are refused, s.
+    stamp_tolerance_s: 0.1
+    # lockstep: a joint state stamped more than this after the previous one is refused, s.
+    max_state_jump_s: 1.0
+
+    # --- real-time deployment (nodes/realtime.py, docs/deployment.md) ---------------------------
+    # rclpy executor: events (EventsExecutor: about half the CPU per message, lower latency)
+    # or single (SingleThreadedExecutor). EXCAVATOR_EXECUTOR=events|single overrides it.
+    executor: events
+    # SCHED_FIFO priority 1-99 of the process's threads (0 = normal scheduling). Needs
+    # CAP_SYS_NICE or an RLIMIT_RTPRIO; refused -> one warning, normal scheduling.
+    thread_priority: 0
+    # mlockall: no page faults in the loop (needs CAP_IPC_LOCK or RLIMIT_MEMLOCK).
+    lock_memory: false
+    # CPUs the process may run on, e.g. [1]; [] = any.
+    cpu_affinity: []

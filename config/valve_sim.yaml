@@ -37,3 +37,15 @@
     realtime_thread: true
     # /diagnostics rate (wall clock), Hz.
     diagnostics_rate_hz: 2.0
+
+    # --- real-time deployment (nodes/realtime.py, docs/deployment.md) ---------------------------
+    # rclpy executor: events (EventsExecutor: about half the CPU per message, lower latency)
+    # or single (SingleThreadedExecutor). EXCAVATOR_EXECUTOR=events|single overrides it.
+    executor: events
+    # SCHED_FIFO priority 1-99 of the process's threads (0 = normal scheduling). Needs
+    # CAP_SYS_NICE or an RLIMIT_RTPRIO; refused -> one warning, normal scheduling.
+    thread_priority: 0
+    # mlockall: no page faults in the loop (needs CAP_IPC_LOCK or RLIMIT_MEMLOCK).
+    lock_memory: false
+    # CPUs the process may run on, e.g. [1]; [] = any.
+    cpu_affinity: []

@@ -52,14 +52,19 @@ def _hi_yaml() -> dict:
 
 
 def test_yaml_keys_match_params_dataclasses() -> None:
+    from excavator_control.core.safety import SafetyParams
+    from excavator_control.nodes.realtime import RealtimeParams
+
     keys = sorted(_hi_yaml())
-    assert keys == sorted(field_names(HardwareParams) + field_names(HardwareInterfaceParams))
+    assert keys == sorted(field_names(HardwareParams) + field_names(HardwareInterfaceParams)
+                          + field_names(SafetyParams) + field_names(RealtimeParams))
 
 
 def test_calibration_matches_the_simulated_machine() -> None:
     """The HI's calibration must decode what valve_sim's plant encodes (plant.yaml sensors,
     hydraulics, valve) and use the machine's limits (machine.yaml)."""
-    y = {k: (float(v) if isinstance(v, str) else v) for k, v in _hi_yaml().items()}
+    y = {k: (float(v) if isinstance(v, str) and k != "executor" else v)
+         for k, v in _hi_yaml().items()}
     pp, arm = load_plant_params(ROOT / "config" / "plant.yaml")
     pairs = {
         "joint_names": list(arm.joint_names),
@@ -73,6 +78,7 @@ def test_calibration_matches_the_simulated_machine() -> None:
         "joint_lower_deg": list(arm.joint_lower_deg),
         "joint_upper_deg": list(arm.joint_upper_deg),
         "effort_limit_nm": list(arm.joint_effort_limit_nm),
+        "joint_velocity_limit_rad_s": list(arm.joint_velocity_limit_rad_s),
     }
     for k, want in pairs.items():
         assert y[k] == want, f"hardware_interface.yaml {k} = {y[k]} but the machine has {want}"

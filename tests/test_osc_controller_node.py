@@ -192,10 +192,14 @@ def status_wait(probe: RosProbe, statuses, cond, timeout: float = TIMEOUT):
 
 
 def test_yaml_keys_match_params_dataclass() -> None:
-    assert sorted(_yaml()) == sorted(field_names(OscControllerParams))
+    from excavator_control.nodes.realtime import RealtimeParams
+
+    assert sorted(_yaml()) == sorted(field_names(OscControllerParams)
+                                     + field_names(RealtimeParams))
     defaults = OscControllerParams()
+    rt = RealtimeParams()
     for k, v in _yaml().items():
-        d = getattr(defaults, k)
+        d = getattr(defaults, k) if hasattr(defaults, k) else getattr(rt, k)
         assert (list(d) if isinstance(d, tuple) else d) == v, f"{k}: yaml {v} != default {d}"
 
 
@@ -424,10 +428,14 @@ def test_realtime_nothing_before_a_joint_state_then_commands_at_rate(rt) -> None
     assert rt.probe.spin_until(lambda: len(rt.diags) >= 1, 5.0)
     d = diag_values(rt.diags.last, "osc_controller: loop")
     rate = float(d["achieved_command_rate_hz"])
-    print(f"\nrealtime: {rate:.1f} Hz commanded ({seen:.1f} Hz received by the probe)")
+    states = float(diag_values(rt.diags.last, "osc_controller: joint states")["state_rate_hz"])
+    # the cycle is synchronised to the joint states: min(rate_hz, the states' rate)
+    want = min(200.0, states)
+    print(f"\nrealtime: {rate:.1f} Hz commanded ({seen:.1f} Hz received by the probe) on "
+          f"joint states at {states:.1f} Hz")
     over, note = ros_helpers.machine_overloaded()
-    assert (0.75 if over else 0.9) * 200 <= rate <= 1.1 * 200, (rate, note)
-    assert seen >= 0.5 * 200, seen
+    assert (0.75 if over else 0.9) * want <= rate <= 1.1 * 200, (rate, states, note)
+    assert seen >= 0.5 * want, (seen, want)
     published = set(rt.arm.stamps)
     recent = list(rt.cmds)[-100:]
     assert all(stamp_ns(c.state_stamp) in published for c in recent)

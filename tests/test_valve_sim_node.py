@@ -40,11 +40,14 @@ def test_yaml_keys_match_params_dataclass() -> None:
     data = yaml.safe_load(CONFIG.read_text())
     assert list(data) == ["/**"] and list(data["/**"]) == ["ros__parameters"]
     keys = list(data["/**"]["ros__parameters"])
-    assert sorted(keys) == sorted(field_names(ValveSimParams))
+    from excavator_control.nodes.realtime import RealtimeParams
+
+    assert sorted(keys) == sorted(field_names(ValveSimParams) + field_names(RealtimeParams))
     # the file's values are the dataclass defaults (the YAML documents them)
-    defaults = ValveSimParams()
+    defaults, rt = ValveSimParams(), RealtimeParams()
     for k, v in data["/**"]["ros__parameters"].items():
-        assert getattr(defaults, k) == v, k
+        d = getattr(defaults, k) if hasattr(defaults, k) else getattr(rt, k)
+        assert (list(d) if isinstance(d, tuple) else d) == v, k
 
 
 @pytest.mark.parametrize(

@@ -18,10 +18,11 @@ It works the same on Humble, Jazzy and Kilted:
 3. ``finally``: ``node.safe_stop()`` if the node has one (publishes the safe output),
    ``destroy_node``, ``rclpy.try_shutdown``.
 
-The executor is rclpy's ``SingleThreadedExecutor``, always spun with a finite timeout.
-``EXCAVATOR_EXECUTOR=events`` selects the experimental ``rclpy.experimental.EventsExecutor``
-where it exists (Kilted): measured on valve_sim + hardware_interface at 500 Hz it cuts their CPU
-from ~55 % / ~30 % to ~46 % / ~18 % of a core; opt-in because it is experimental.
+The executor is chosen by the node's ``executor`` parameter
+(:mod:`excavator_control.nodes.realtime`; default ``events``: rclpy's EventsExecutor, about half
+the CPU per message of the ``single`` SingleThreadedExecutor), always spun with a finite
+timeout; ``EXCAVATOR_EXECUTOR=events|single`` overrides it. :func:`run_nodes` runs several
+nodes in one process and one executor (the driver side in one process).
 
 A configuration error (``ValueError``, e.g. :class:`~excavator_control.core.errors.ConfigError`
 or :class:`~excavator_control.nodes.params.ParameterError`) while constructing the node prints
@@ -35,7 +36,7 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 # Light at import time on purpose (no rclpy here): a node module imports this first and calls
@@ -53,11 +54,13 @@ __all__ = [
     "ERROR",
     "STALE",
     "RateMeter",
+    "StatsWindow",
     "ThrottledLog",
     "diagnostic_array",
     "diagnostic_status",
     "ns_to_time",
     "run_node",
+    "run_nodes",
     "time_to_ns",
     "time_to_s",
 ]
@@ -126,6 +129,32 @@ class ThrottledLog:
         getattr(self._logger, level or self._level)(text)
         self._last[key] = now_s
         return True
+
+
+class StatsWindow:
+    """Ring buffer of the last ``n`` float samples with percentiles (writer: one thread;
+    readers copy). For per-cycle timing figures on /diagnostics."""
+
+    def __init__(self, n: int) -> None:
+        import numpy as np
+
+        self.buf = np.zeros(max(1, int(n)))
+        self.count = 0
+
+    def add(self, v: float) -> None:
+        self.buf[self.count % len(self.buf)] = v
+        self.count += 1
+
+    def stats(self) -> tuple[float, float, float]:
+        """(p50, p99, max) over the window, or NaNs when empty."""
+        import numpy as np
+
+        n = min(self.count, len(self.buf))
+        if n == 0:
+            return (math.nan, math.nan, math.nan)
+        a = self.buf[:n].copy()
+        p50, p99 = np.percentile(a, (50, 99))
+        return float(p50), float(p99), float(a.max())
 
 
 class RateMeter:
@@ -267,21 +296,6 @@ def _disable_rclpy_signal_handlers() -> dict[str, Any]:
         return {}
 
 
-def _make_executor() -> Any:
-    """SingleThreadedExecutor; ``EXCAVATOR_EXECUTOR=events`` selects rclpy's experimental
-    EventsExecutor where it exists (less CPU per wake-up; always spun with a timeout here)."""
-    from rclpy.executors import SingleThreadedExecutor
-
-    if os.environ.get("EXCAVATOR_EXECUTOR", "") == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
-
-            return EventsExecutor()
-        except ImportError:
-            pass
-    return SingleThreadedExecutor()
-
-
 def run_node(
     factory: Callable[[], Node],
     args: list[str] | None = None,
@@ -294,19 +308,36 @@ def run_node(
         factory: builds the node (called after ``rclpy.init``). If the node has a
             ``safe_stop()`` method it is called on the way out, before ``destroy_node``, while
             the context is still valid; ``safe_stop`` must not raise (errors are printed).
+            If it has an ``rt_params`` attribute (a
+            :class:`~excavator_control.nodes.realtime.RealtimeParams`), its executor is used
+            and its scheduling applied (:func:`~excavator_control.nodes.realtime.apply_realtime`).
         args: command line (default ``sys.argv``), including ``--ros-args ...``.
         name: name for error messages (default: the factory's name).
 
     Returns:
         Process exit code: 0 on a normal stop, 1 on a configuration error or a crash.
     """
+    return run_nodes([factory], args, name=name)
+
+
+def run_nodes(
+    factories: Sequence[Callable[[], Node]],
+    args: list[str] | None = None,
+    *,
+    name: str | None = None,
+) -> int:
+    """:func:`run_node` for several nodes in one process and one executor (built in order,
+    safe-stopped in reverse order). The first node's ``rt_params`` choose the executor and the
+    scheduling of the process."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    label = name or getattr(factory, "__name__", "node")
+    from excavator_control.nodes.realtime import apply_realtime, executor_name, make_executor
+
+    label = name or getattr(factories[0], "__name__", "node")
     stop = _EARLY if _EARLY is not None else _StopFlag()
     old_int = old_term = None
-    node: Node | None = None
+    nodes: list[Node] = []
     executor: Any = None
     rc = 0
     try:
@@ -320,14 +351,20 @@ def run_node(
         except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file
             print(f"{label}: cannot initialise ROS: {exc}", file=sys.stderr)
             return 1
-        node = factory()
-        label = node.get_name()
-        executor = _make_executor()
-        executor.add_node(node)
+        for factory in factories:
+            nodes.append(factory())
+            if len(factories) == 1:
+                label = nodes[0].get_name()
+        rt = getattr(nodes[0], "rt_params", None)
+        executor = make_executor(executor_name(rt))
+        for node in nodes:
+            executor.add_node(node)
+        if rt is not None:
+            apply_realtime(rt, nodes[0].get_logger())
         while not stop.event.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         if stop.signal_name:
-            node.get_logger().info(f"{stop.signal_name}: stopping")
+            nodes[0].get_logger().info(f"{stop.signal_name}: stopping")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:  # configuration: ConfigError, ParameterError, ...
@@ -344,7 +381,7 @@ def run_node(
         # Nothing may interrupt the safe output.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
+        for node in reversed(nodes):
             safe_stop = getattr(node, "safe_stop", None)
             if callable(safe_stop):
                 try:
@@ -352,12 +389,14 @@ def run_node(
                 except Exception as exc:  # noqa: BLE001
                     print(f"{label}: safe_stop failed: {exc!r}", file=sys.stderr)
                     rc = 1
-            if executor is not None:
-                try:
+        if executor is not None:
+            try:
+                for node in nodes:
                     executor.remove_node(node)
-                    executor.shutdown(timeout_sec=0.1)
-                except Exception:  # noqa: BLE001
-                    pass
+                executor.shutdown(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001
+                pass
+        for node in reversed(nodes):
             try:
                 node.destroy_node()
             except Exception:  # noqa: BLE001

@@ -52,6 +52,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from excavator_control.core.hardware import CommandRejected, HardwareCore, HardwareParams
+from excavator_control.core.safety import LoopMonitor, SafetyParams
 from excavator_control.nodes.common import (
     ERROR,
     OK,
@@ -66,6 +67,7 @@ from excavator_control.nodes.common import (
 )
 from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+from excavator_control.nodes.realtime import RealtimeParams
 from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
 
 __all__ = ["HardwareInterface", "HardwareInterfaceParams", "main"]
@@ -113,10 +115,17 @@ class HardwareInterface(Node):
         # parameters
         self.hw_params = declare_dataclass(self, HardwareParams)
         self.params = p = declare_dataclass(self, HardwareInterfaceParams)
+        self.safety_params = declare_dataclass(self, SafetyParams)
+        self.rt_params = declare_dataclass(self, RealtimeParams)
         reject_unknown_parameters(self)
         # core objects
         self.core = HardwareCore(self.hw_params)
         self.names = list(self.hw_params.joint_names)
+        hp = self.hw_params
+        self.monitor = LoopMonitor(self.safety_params, self.names,
+                                   np.radians(hp.joint_lower_deg), np.radians(hp.joint_upper_deg))
+        #: the node clock is the system clock (no sim time): read it without rclpy's Clock
+        self._system_clock = not (self.get_parameter("use_sim_time").value or p.lockstep)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._log = ThrottledLog(self.get_logger(), period_s=1.0)
         self._rate = RateMeter(window_s=2.0)
@@ -125,7 +134,7 @@ class HardwareInterface(Node):
             "readings": 0, "readings_rejected": 0, "reading_gaps": 0, "duplicate_readings": 0,
             "torque_commands": 0, "lockstep_answers": 0, "lockstep_wait_timeouts": 0,
             "lockstep_immediate": 0, "lockstep_unmatched": 0, "lockstep_dropped": 0,
-            "neutral_keepalives": 0,
+            "neutral_keepalives": 0, "monitor_trips": 0,
         }
         self.last_reading_reject = ""
         self._last_seq: int | None = None
@@ -143,6 +152,12 @@ class HardwareInterface(Node):
         self._had_readings = False
         self._fault_seen = ""
         self._last_spool = np.zeros(3)
+        self._latched_by_monitor = False
+        self._torque_pub_count = 0
+        self._torque_pub_checked = -1e9
+        # messages prepared once (the hot path only overwrites their fields)
+        self._cmd_msg = ValveCommand(joint_names=self.names)
+        self._js_msg = JointState(name=self.names)
         # publishers / subscriptions / service
         self.pub_js = self.create_publisher(JointState, "/joint_states", SENSOR)
         self.pub_cmd = self.create_publisher(ValveCommand, "/valve/command", COMMAND)
@@ -168,7 +183,15 @@ class HardwareInterface(Node):
         """The core's time base, s: node clock in realtime, the latest sim time in lockstep."""
         if self.params.lockstep:
             return self._sim_t
+        if self._system_clock:
+            return time.time_ns() * 1e-9
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _stamp_now(self) -> TimeMsg:
+        if self._system_clock:
+            sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+            return TimeMsg(sec=sec, nanosec=nsec)
+        return self.get_clock().now().to_msg()
 
     def _order(self, names: list[str]) -> np.ndarray:
         """Index array mapping a reading's joint order onto ours; ValueError if they differ."""
@@ -189,15 +212,22 @@ class HardwareInterface(Node):
 
     def _publish_spool(self, u: np.ndarray, sensor_stamp: TimeMsg,
                        stamp: TimeMsg | None = None) -> ValveCommand:
-        msg = ValveCommand()
-        msg.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
+        msg = self._cmd_msg  # prepared: joint names set once
+        msg.header.stamp = stamp if stamp is not None else self._stamp_now()
         msg.sensor_stamp = sensor_stamp
-        msg.joint_names = self.names
-        msg.spool = [float(x) for x in u]
+        msg.spool = u.tolist()
         self.pub_cmd.publish(msg)
-        self._last_spool = np.asarray(u, dtype=float)
+        self._last_spool = u
         self._last_cmd_msg = msg
         return msg
+
+    def _latch(self, fault: str) -> None:
+        """Latch a fault of the loop monitor (spool neutral until ~/reset), like the
+        watchdog's."""
+        if not self.core.fault:
+            self.core.fault = fault
+            self.counters["monitor_trips"] += 1
+            self._latched_by_monitor = True
 
     def _note_fault(self) -> None:
         """Log a newly latched fault once (ERROR)."""
@@ -235,17 +265,28 @@ class HardwareInterface(Node):
                 )
             t = stamp_ns * 1e-9
             if not p.lockstep:
-                ahead = t - self._now()
-                if ahead > self.hw_params.sensor_timeout_s:
-                    raise ValueError(f"stamp {ahead:.3f} s ahead of this node's clock "
-                                     "(driver clock not synchronised?)")
+                self.monitor.check_stamp("SensorReading", t, self._now())
             counts = np.asarray(msg.encoder_counts, dtype=np.int64)[idx]
             p_a = np.asarray(msg.pressure_a_pa, dtype=float)[idx]
             p_b = np.asarray(msg.pressure_b_pa, dtype=float)[idx]
+            q, _ = self.core.decode(counts, p_a, p_b)
+            self.monitor.check_reading(q, p_a, p_b)
             est = self.core.update_sensors(t, counts, p_a, p_b)
         except ValueError as exc:
             self._reject_reading(str(exc))
             return
+        if not p.lockstep:
+            # the inner loop first: the valve command answering this reading goes out before
+            # anything else is done with it
+            now = self._now()
+            u = self.core.compute_spool(now)
+            moving = not self.core.fault and bool(np.any(u))
+            fault = self.monitor.after_cycle(t, est.velocity, u if moving else None, now - t)
+            if fault:
+                self._latch(fault)
+                u = self.core.neutral()
+            self._publish_spool(u, msg.header.stamp)
+            self._note_fault()
         w = self._wall()
         self.counters["readings"] += 1
         self._rate.tick(w)
@@ -260,9 +301,8 @@ class HardwareInterface(Node):
             self._sim_t = t
         else:
             self._stamp_offset_s = self._now() - t
-        js = JointState()
+        js = self._js_msg  # prepared: joint names set once
         js.header.stamp = msg.header.stamp
-        js.name = self.names
         js.position = est.position.tolist()
         js.velocity = est.velocity.tolist()
         js.effort = est.effort.tolist()
@@ -272,13 +312,9 @@ class HardwareInterface(Node):
             if self._pending is not None:
                 self.counters["lockstep_dropped"] += 1  # the sim moved on without our answer
             self._pending = (stamp_ns, w + p.lockstep_wait_s)
-            if self.count_publishers(TORQUE_TOPIC) == 0:
+            if self._torque_publishers() == 0:
                 self.counters["lockstep_immediate"] += 1
                 self._answer_pending()
-        else:
-            u = self.core.compute_spool(self._now())
-            self._note_fault()
-            self._publish_spool(u, msg.header.stamp)
 
     # -- torque commands -----------------------------------------------------------------
     def _on_torque(self, msg: JointTorqueCommand) -> None:
@@ -288,7 +324,18 @@ class HardwareInterface(Node):
                 return
         self.counters["torque_commands"] += 1
         try:
-            self.core.set_command(self._now(), list(msg.joint_names),
+            now = self._now()
+            if not self.params.lockstep:
+                try:
+                    self.monitor.check_stamp("JointTorqueCommand", time_to_ns(msg.header.stamp)
+                                             * 1e-9, now)
+                    self.monitor.check_stamp("JointTorqueCommand state_stamp",
+                                             time_to_ns(msg.state_stamp) * 1e-9, now)
+                except ValueError as exc:
+                    self.core.counters["rejected"] += 1
+                    self.core.last_reject_reason = str(exc)
+                    raise CommandRejected(str(exc)) from None
+            self.core.set_command(now, list(msg.joint_names),
                                   np.asarray(msg.effort, dtype=float))
         except CommandRejected as exc:
             reason = str(exc)
@@ -303,12 +350,29 @@ class HardwareInterface(Node):
             return
         stamp_ns, _ = self._pending
         self._pending = None
-        u = self.core.compute_spool(stamp_ns * 1e-9)
+        t = stamp_ns * 1e-9
+        u = self.core.compute_spool(t)
+        est = self.core.estimate
+        if est is not None:
+            moving = not self.core.fault and bool(np.any(u))
+            fault = self.monitor.after_cycle(t, est.velocity, u if moving else None, None)
+            if fault:
+                self._latch(fault)
+                u = self.core.neutral()
         self._note_fault()
         st = ns_to_time(stamp_ns)
         self._publish_spool(u, st, stamp=st)
         self._answered_ns = stamp_ns
         self.counters["lockstep_answers"] += 1
+
+    def _torque_publishers(self) -> int:
+        """Publishers of the torque topic (lockstep: answer at once when there are none);
+        graph queries cost ~0.1 ms, so the count is refreshed every 0.5 s of wall time."""
+        w = self._wall()
+        if w - self._torque_pub_checked > 0.5 or self._torque_pub_count == 0:
+            self._torque_pub_count = self.count_publishers(TORQUE_TOPIC)
+            self._torque_pub_checked = w
+        return self._torque_pub_count
 
     # -- periodic checks -----------------------------------------------------------------
     def _on_check(self) -> None:
@@ -331,6 +395,7 @@ class HardwareInterface(Node):
                 self._publish_spool(self.core.neutral(), self._last_stamp_msg)
             stale = self.core.sensors_stale(now)
         if stale:
+            self.monitor.restart()
             if not self._timeout_reported and self._had_readings:
                 self._timeout_reported = True
                 self.core.counters["sensor_timeouts"] += 1
@@ -346,6 +411,8 @@ class HardwareInterface(Node):
     # -- reset service -------------------------------------------------------------------
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         old = self.core.reset()
+        self.monitor.restart()
+        self._latched_by_monitor = False
         self._fault_seen = ""
         if old:
             response.message = (f"cleared: {old}; spool stays neutral until a fresh "
@@ -370,13 +437,15 @@ class HardwareInterface(Node):
             wd = diagnostic_status("hardware_interface: watchdog", ERROR, core.fault,
                                    {"command_age_s": -1.0 if age is None else age,
                                     "watchdog_timeout_s": hp.watchdog_timeout_s,
-                                    "watchdog_trips": core.counters["watchdog_trips"]})
+                                    "watchdog_trips": core.counters["watchdog_trips"],
+                                    "monitor_trips": self.counters["monitor_trips"]})
         else:
             msg = "no torque command yet: neutral" if age is None else "commands fresh"
             wd = diagnostic_status("hardware_interface: watchdog", OK, msg,
                                    {"command_age_s": -1.0 if age is None else age,
                                     "watchdog_timeout_s": hp.watchdog_timeout_s,
-                                    "watchdog_trips": core.counters["watchdog_trips"]})
+                                    "watchdog_trips": core.counters["watchdog_trips"],
+                                    "monitor_trips": self.counters["monitor_trips"]})
         # sensors
         if self._stale:
             level = ERROR if self._had_readings else WARN
@@ -396,6 +465,8 @@ class HardwareInterface(Node):
                                         else w - self._last_reading_wall),
             "sensor_timeouts": core.counters["sensor_timeouts"],
             "sensor_timeout_s": hp.sensor_timeout_s,
+            "implausible_readings": self.monitor.counters["implausible"],
+            "stale_stamps": self.monitor.counters["stale_stamps"],
         }
         sens = diagnostic_status("hardware_interface: sensors", level, smsg, svals)
         # commands

@@ -49,6 +49,7 @@ from excavator_control.nodes.common import (
     OK,
     WARN,
     RateMeter,
+    StatsWindow,
     ThrottledLog,
     diagnostic_array,
     diagnostic_status,
@@ -58,6 +59,7 @@ from excavator_control.nodes.common import (
 )
 from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+from excavator_control.nodes.realtime import RealtimeParams
 from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
 from excavator_sim.core.plant import Plant, PlantState, load_plant_params
 from excavator_sim.core.sensors import SensorModel
@@ -153,7 +155,14 @@ class SimDriver:
         self.u = np.zeros(len(self.names))  # last valid command, saturated, plant order
         self.t_cmd: float | None = None  # receive time of the last valid command, s
         self.reading = self.sensors.read(self.state)
-        self.counters = {"accepted": 0, "rejected": 0, "saturated": 0}
+        self.counters = {"accepted": 0, "rejected": 0, "saturated": 0, "overspeed": 0}
+        self.overspeed_per_joint = [0] * len(self.names)
+        #: joint speed limits of the simulated machine (machine.yaml), rad/s: a spool command
+        #: that would drive a joint further in the direction it already overspeeds is held
+        #: neutral on that joint (the driver's own protection, like a real machine's
+        #: overspeed / load-holding valves)
+        self.speed_limit = np.asarray(plant.arm_params.joint_velocity_limit_rad_s, dtype=float)
+        self._order_cache: dict[tuple[str, ...], np.ndarray | str] = {}
         self.saturated_per_joint = [0] * len(self.names)
         self.last_reject_reason = ""
 
@@ -163,22 +172,30 @@ class SimDriver:
         Raises:
             CommandInvalid: wrong sizes, unknown/duplicate/missing joints, non-finite values.
         """
-        names = list(names)
         u = np.asarray(spool, dtype=float).reshape(-1)
-        if len(names) != len(u):
-            raise CommandInvalid(f"{len(u)} spool values for {len(names)} joint names")
-        unknown = [n for n in names if n not in self._index]
-        if unknown:
-            raise CommandInvalid(f"unknown joint names {unknown} (known: {list(self.names)})")
-        if len(set(names)) != len(names) or len(names) != len(self.names):
-            raise CommandInvalid(
-                f"joint names {names} must name each of {list(self.names)} exactly once"
-            )
+        key = tuple(names)
+        order = self._order_cache.get(key)
+        if order is None:
+            order = self._name_order(list(names))
+            if len(self._order_cache) < 64:
+                self._order_cache[key] = order
+        if len(key) != len(u):
+            raise CommandInvalid(f"{len(u)} spool values for {len(key)} joint names")
+        if isinstance(order, str):
+            raise CommandInvalid(order)
         if not np.all(np.isfinite(u)):
             raise CommandInvalid(f"non-finite spool {u.tolist()}")
-        out = np.empty(len(self.names))
-        out[[self._index[n] for n in names]] = u
-        return out
+        return u[order]
+
+    def _name_order(self, names: list[str]) -> np.ndarray | str:
+        """Index array taking a command's joint order to the plant's, or the reason it is
+        refused."""
+        unknown = [n for n in names if n not in self._index]
+        if unknown:
+            return f"unknown joint names {unknown} (known: {list(self.names)})"
+        if len(set(names)) != len(names) or len(names) != len(self.names):
+            return f"joint names {names} must name each of {list(self.names)} exactly once"
+        return np.array([names.index(n) for n in self.names])
 
     def set_command(self, t: float, names: list[str], spool: Any) -> np.ndarray:
         """Accept a command received at ``t`` (s); returns the saturated spool (plant order).
@@ -216,9 +233,22 @@ class SimDriver:
             return self.u
         return np.zeros(len(self.names))
 
+    def protect(self, u: np.ndarray) -> np.ndarray:
+        """``u`` with the spool of every joint that moves faster than its speed limit held
+        neutral where it would drive that joint further the same way (counted)."""
+        qd = self.state.qd
+        over = (np.abs(qd) > self.speed_limit) & (u * qd > 0)
+        if not over.any():
+            return u
+        self.counters["overspeed"] += 1
+        for i in np.flatnonzero(over):
+            self.overspeed_per_joint[i] += 1
+        return np.where(over, 0.0, u)
+
     def step(self, u: np.ndarray, dt: float) -> None:
-        """Integrate ``dt`` s with spool ``u`` and sample the sensors (once per step)."""
-        self.state = self.plant.step(self.state, u, dt)
+        """Integrate ``dt`` s with spool ``u`` (after :meth:`protect`) and sample the
+        sensors (once per step)."""
+        self.state = self.plant.step(self.state, self.protect(u), dt)
         self.reading = self.sensors.read(self.state)
 
 
@@ -230,6 +260,7 @@ class ValveSim(Node):
         super().__init__("valve_sim", parameter_overrides=overrides, **node_kwargs)
         # parameters
         self.params = p = declare_dataclass(self, ValveSimParams)
+        self.rt_params = declare_dataclass(self, RealtimeParams)
         reject_unknown_parameters(self)
         plant_path = resolve_config_path(p.plant_file, key="plant_file")
         plant_params, arm_params = load_plant_params(plant_path)
@@ -244,6 +275,9 @@ class ValveSim(Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._throttle = ThrottledLog(self.get_logger(), period_s=2.0)
         self._rate = RateMeter(window_s=2.0)
+        #: realtime: receive time - sensor_stamp of each ValveCommand (the answer latency of
+        #: the controller side: HI + DDS both ways), s, over the last ~2 s
+        self._answer_latency = StatsWindow(int(2 * p.sensor_rate_hz))
         self.sequence = -1  # of the last published reading
         self.t_ns: int | None = None  # time of the current state (= its reading's stamp)
         self.counters = {"late_ticks": 0, "skipped_steps": 0, "lockstep_timeouts": 0,
@@ -270,6 +304,10 @@ class ValveSim(Node):
                           if self.lockstep else None)
         self.sub_cmd = self.create_subscription(ValveCommand, "/valve/command", self._on_command,
                                                 COMMAND)
+        # messages prepared once (the hot path only overwrites their fields)
+        self._reading_msg = SensorReading(joint_names=self.names)
+        self._true_msg = TrueState(joint_names=self.names)
+        self._clock_msg = ClockMsg()
         # timers
         if self.lockstep:
             self.t_ns = int(round(p.lockstep_start_time_s * 1e9))
@@ -297,26 +335,27 @@ class ValveSim(Node):
     def _wall(self) -> float:
         return time.monotonic()
 
-    def _now_s(self) -> float:
-        """Node clock (system time), s."""
-        return self.get_clock().now().nanoseconds * 1e-9
+    @staticmethod
+    def _now_s() -> float:
+        """Node clock (system time: the sim never uses sim time), s."""
+        return time.time_ns() * 1e-9
 
     def _publish_reading(self, resend: bool = False) -> None:
         assert self.t_ns is not None
-        stamp = ns_to_time(self.t_ns)
+        msg = self._reading_msg  # prepared once: joint names set, fields overwritten
+        stamp = msg.header.stamp
+        stamp.sec, stamp.nanosec = divmod(self.t_ns, 1_000_000_000)
         if self.pub_clock is not None:
-            self.pub_clock.publish(ClockMsg(clock=stamp))
+            self._clock_msg.clock = stamp
+            self.pub_clock.publish(self._clock_msg)
         if not resend:
             self.sequence += 1
             self._rate.tick(self._wall())
-        counts, p_a, p_b = self.driver.reading
-        msg = SensorReading()
-        msg.header.stamp = stamp
-        msg.sequence = self.sequence
-        msg.joint_names = self.names
-        msg.encoder_counts = counts.tolist()
-        msg.pressure_a_pa = p_a.tolist()
-        msg.pressure_b_pa = p_b.tolist()
+            counts, p_a, p_b = self.driver.reading
+            msg.sequence = self.sequence
+            msg.encoder_counts = counts.tolist()
+            msg.pressure_a_pa = p_a.tolist()
+            msg.pressure_b_pa = p_b.tolist()
         self.pub_sensors.publish(msg)
         if not resend and self.sequence % self.true_every == 0:
             self._publish_true_state(stamp)
@@ -324,9 +363,8 @@ class ValveSim(Node):
     def _publish_true_state(self, stamp: Any) -> None:
         d = self.driver
         s = d.state
-        msg = TrueState()
+        msg = self._true_msg
         msg.header.stamp = stamp
-        msg.joint_names = self.names
         msg.position_rad = s.q.tolist()
         msg.velocity_rad_s = s.qd.tolist()
         msg.actuator_position_rad = s.theta_a.tolist()
@@ -339,7 +377,10 @@ class ValveSim(Node):
 
     # -- commands ------------------------------------------------------------------------
     def _on_command(self, msg: ValveCommand) -> None:
-        t_rx = self._now_s()
+        rx_ns = time.time_ns()
+        t_rx = rx_ns * 1e-9
+        if not self.lockstep:
+            self._answer_latency.add((rx_ns - time_to_ns(msg.sensor_stamp)) * 1e-9)
         try:
             with self._lock:
                 u = self.driver.set_command(t_rx, list(msg.joint_names),
@@ -366,13 +407,12 @@ class ValveSim(Node):
         step and publish the reading at most ~0.1 ms (+ wake-up jitter) after its stamp; a late
         wake integrates several (bounded) steps.
         """
-        clock = self.get_clock()
         try:
             while not self._stop_loop.is_set():
                 with self._lock:
                     self._on_realtime_tick()
                     t_next = (self.t_ns or 0) + self.dt_ns + _WAKE_LEAD_NS
-                delay = (t_next - clock.now().nanoseconds) * 1e-9
+                delay = (t_next - time.time_ns()) * 1e-9
                 if delay > 0 and self._stop_loop.wait(min(delay, 0.1)):
                     break
         except Exception as exc:  # noqa: BLE001 - e.g. the context went away at shutdown
@@ -380,7 +420,7 @@ class ValveSim(Node):
                 self.get_logger().error(f"realtime loop stopped: {exc!r}")
 
     def _on_realtime_tick(self) -> None:
-        now_ns = self.get_clock().now().nanoseconds
+        now_ns = time.time_ns()
         if self.t_ns is None:
             # half a step behind now: with the rclpy timer (fixed phase) one step per tick
             # while its jitter is < dt / 2; the thread re-phases to just after the grid
@@ -477,8 +517,8 @@ class ValveSim(Node):
                 msgs.append(f"command timeout ({age:.3f} s > {p.command_timeout_s:g} s): "
                             "spool neutral")
         totals = {**self.counters, "rejected": d.counters["rejected"],
-                  "saturated": d.counters["saturated"]}
-        for key in ("late_ticks", "skipped_steps", "lockstep_timeouts", "rejected"):
+                  "saturated": d.counters["saturated"], "overspeed": d.counters["overspeed"]}
+        for key in ("late_ticks", "skipped_steps", "lockstep_timeouts", "rejected", "overspeed"):
             if totals[key] > self._diag_prev.get(key, 0):
                 level = WARN
                 new = totals[key] - self._diag_prev.get(key, 0)
@@ -500,8 +540,14 @@ class ValveSim(Node):
             "last_reject_reason": d.last_reject_reason,
             "commands_saturated": d.counters["saturated"],
             "saturated_per_joint": d.saturated_per_joint,
+            "overspeed_steps": d.counters["overspeed"],
+            "overspeed_per_joint": d.overspeed_per_joint,
             **self.counters,
         }
+        if not self.lockstep:
+            a50, a99, amax = self._answer_latency.stats()
+            values.update(answer_latency_p50_s=a50, answer_latency_p99_s=a99,
+                          answer_latency_max_s=amax)
         status = diagnostic_status("valve_sim: driver", level, "; ".join(msgs) or "ok", values,
                                    hardware_id="valve_sim")
         if self.lockstep and self.t_ns:

@@ -1,0 +1,177 @@
+#!/usr/bin/env python3
+"""The DDS floor of the graph: its topology and message types with no work in the callbacks.
+
+Three roles, each one process, on the same topics, types and QoS as the real nodes:
+
+- ``sim`` (valve_sim's place): a thread sleeping to absolute 2 ms deadlines publishes a
+  ``SensorReading`` (3 joints, counts and pressures) at ``--rate``; ``/valve/command`` is
+  received and its answer latency (receive time - ``sensor_stamp``) kept; every second the
+  latencies of the last second go out on ``/floor/report`` (as a ``DiagnosticArray``);
+- ``hi`` (hardware_interface's place): each ``SensorReading`` is answered at once by a
+  ``ValveCommand`` (``sensor_stamp`` = the reading's stamp) and a ``JointState``;
+  ``/joint_torque_command`` is received and dropped;
+- ``ctrl`` (osc_controller's place): on the first ``JointState`` at or after each control due
+  time (``--ctrl-rate``, the real controller's sensor-synchronised cycle) a
+  ``JointTorqueCommand`` with ``state_stamp`` = the joint state's stamp goes out.
+
+``bench/bench_graph.py`` starts them (and the real graph) in the same invocation so that its
+figures are ratios to this floor. Run alone: ``python bench/floor_nodes.py sim`` etc.
+``--executor single|events`` picks rclpy's executor, as ``EXCAVATOR_EXECUTOR`` does for the
+nodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+
+from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
+
+NAMES = ["boom", "arm", "bucket"]
+
+
+def _ns(t: TimeMsg) -> int:
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+def _msg(ns: int) -> TimeMsg:
+    return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def role_sim(node, args, stop: threading.Event) -> None:
+    pub = node.create_publisher(SensorReading, "/valve/sensors", SENSOR)
+    rep = node.create_publisher(DiagnosticArray, "/floor/report", STATUS)
+    lat: list[int] = []
+    lock = threading.Lock()
+
+    def on_cmd(m: ValveCommand) -> None:
+        now = time.clock_gettime_ns(time.CLOCK_REALTIME)
+        with lock:
+            lat.append(now - _ns(m.sensor_stamp))
+
+    node.create_subscription(ValveCommand, "/valve/command", on_cmd, COMMAND)
+
+    def loop() -> None:
+        dt = int(1e9 / args.rate)
+        t = time.clock_gettime_ns(time.CLOCK_REALTIME)
+        seq = 0
+        next_report = t + 1_000_000_000
+        msg = SensorReading()
+        msg.joint_names = NAMES
+        while not stop.is_set():
+            t += dt
+            delay = (t + 100_000 - time.clock_gettime_ns(time.CLOCK_REALTIME)) * 1e-9
+            if delay > 0 and stop.wait(delay):
+                break
+            msg.header.stamp = _msg(t)
+            msg.sequence = seq
+            msg.encoder_counts = [100 + seq % 3, -300, -480]
+            msg.pressure_a_pa = [5.0e6, 3.0e6, 1.0e6]
+            msg.pressure_b_pa = [1.0e5, 1.0e5, 1.0e5]
+            pub.publish(msg)
+            seq += 1
+            if t >= next_report:
+                next_report += 1_000_000_000
+                with lock:
+                    vals, lat[:] = list(lat), []
+                st = DiagnosticStatus(name="floor: sim", message="answer latency ns")
+                st.values = [KeyValue(key="answer_latency_ns", value=",".join(map(str, vals)))]
+                arr = DiagnosticArray(status=[st])
+                arr.header.stamp = _msg(t)
+                rep.publish(arr)
+
+    threading.Thread(target=loop, daemon=True).start()
+
+
+def role_hi(node, args, stop: threading.Event) -> None:
+    pub_cmd = node.create_publisher(ValveCommand, "/valve/command", COMMAND)
+    pub_js = node.create_publisher(JointState, "/joint_states", SENSOR)
+    cmd = ValveCommand()
+    cmd.joint_names = NAMES
+    js = JointState()
+    js.name = NAMES
+
+    def on_reading(m: SensorReading) -> None:
+        cmd.header.stamp = _msg(time.time_ns())
+        cmd.sensor_stamp = m.header.stamp
+        cmd.spool = [0.0, 0.0, 0.0]
+        pub_cmd.publish(cmd)
+        js.header.stamp = m.header.stamp
+        js.position = [0.1, -0.9, -1.4]
+        js.velocity = [0.0, 0.0, 0.0]
+        js.effort = [1.0e3, 5.0e2, 1.0e2]
+        pub_js.publish(js)
+
+    node.create_subscription(SensorReading, "/valve/sensors", on_reading, SENSOR)
+    node.create_subscription(JointTorqueCommand, "/joint_torque_command", lambda m: None, COMMAND)
+
+
+def role_ctrl(node, args, stop: threading.Event) -> None:
+    pub = node.create_publisher(JointTorqueCommand, "/joint_torque_command", COMMAND)
+    period = int(1e9 / args.ctrl_rate)
+    due = [0]
+    out = JointTorqueCommand()
+    out.joint_names = NAMES
+
+    def on_js(m: JointState) -> None:
+        t = _ns(m.header.stamp)
+        if t + 1000 < due[0]:
+            return
+        due[0] = max(due[0] + period, t - period // 2)
+        out.header.stamp = _msg(time.time_ns())
+        out.state_stamp = m.header.stamp
+        out.effort = [1.0e3, 5.0e2, 1.0e2]
+        pub.publish(out)
+
+    node.create_subscription(JointState, "/joint_states", on_js, SENSOR)
+
+
+ROLES = {"sim": role_sim, "hi": role_hi, "ctrl": role_ctrl}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("role", choices=sorted(ROLES))
+    ap.add_argument("--rate", type=float, default=500.0, help="sensor rate, Hz")
+    ap.add_argument("--ctrl-rate", type=float, default=200.0, help="controller rate, Hz")
+    ap.add_argument("--executor", choices=("single", "events"), default="events")
+    args, rest = ap.parse_known_args(argv)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=rest, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f"floor_{args.role}")
+    ROLES[args.role](node, args, stop)
+    if args.executor == "events":
+        from rclpy.experimental import EventsExecutor
+
+        ex = EventsExecutor()
+    else:
+        from rclpy.executors import SingleThreadedExecutor
+
+        ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        while not stop.is_set():
+            ex.spin_once(timeout_sec=0.1)
+    finally:
+        stop.set()
+        ex.shutdown(timeout_sec=0.1)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
