@@ -114,10 +114,12 @@
     max_answer_latency_s: 0.02
     # Oscillation: at least oscillation_min_reversals reversals of a spool about its mean with
     # an RMS swing above oscillation_min_amplitude within oscillation_window_s latch "inner
-    # loop oscillating" (a motion has a steady spool, an unstable loop swings it).
+    # loop oscillating" (a motion has a steady spool, an unstable loop swings it). 0.65: a
+    # swing of about +-0.9 (saturating); the shipped inner loop's quantisation chatter reaches
+    # 0.51 RMS on the boom during an excavation goal even in lockstep (docs/model.md).
     oscillation_window_s: 0.25
     oscillation_min_reversals: 8
-    oscillation_min_amplitude: 0.35
+    oscillation_min_amplitude: 0.65
 
     # --- real-time deployment (nodes/realtime.py, docs/deployment.md) ---------------------------
     # rclpy executor: events (EventsExecutor: about half the CPU per message, lower latency)

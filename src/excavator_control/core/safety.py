@@ -80,7 +80,7 @@ class SafetyParams:
     max_answer_latency_s: float = 0.02
     oscillation_window_s: float = 0.25
     oscillation_min_reversals: int = 8
-    oscillation_min_amplitude: float = 0.35
+    oscillation_min_amplitude: float = 0.65
 
     def __post_init__(self) -> None:
         _v3("joint_velocity_limit_rad_s", self.joint_velocity_limit_rad_s, positive=True)

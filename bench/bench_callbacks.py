@@ -1,0 +1,94 @@
+#!/usr/bin/env python3
+"""CPU cost (thread CPU time: robust to a loaded machine) of the nodes' hot-path callbacks in-process (no DDS wait): a benchmark, not a test.
+
+Builds hardware_interface and osc_controller in a private context (no other node running),
+feeds their callbacks prepared messages directly and times them (median and p99 over
+``--n`` calls): the hardware interface's reading -> valve command + joint state, the
+controller's joint state -> cycle. Publishing goes to DDS with no subscriber. Run it next to
+``git stash`` / another checkout to compare code paths in the same minute.
+
+``python bench/bench_callbacks.py [--n 5000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=5000)
+    args = ap.parse_args(argv)
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from excavator_control.nodes.hardware_interface import HardwareInterface
+    from excavator_control.nodes.osc_controller import OscController
+    from excavator_msgs.msg import JointTorqueCommand, SensorReading
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=["bench", "--ros-args", "--params-file",
+                                  str(ROOT / "config" / "hardware_interface.yaml")])
+    hi = HardwareInterface(context=ctx)
+    q0 = np.radians([16.3, -52.3, -84.0])
+    counts = np.round(q0 * 572.96).astype(int).tolist()
+    msg = SensorReading(joint_names=["boom", "arm", "bucket"], encoder_counts=counts,
+                        pressure_a_pa=[6.0e6, 4.0e6, 1.0e6], pressure_b_pa=[1e5, 1e5, 1e5])
+    cmd = JointTorqueCommand(joint_names=["boom", "arm", "bucket"], effort=[3000.0, 1000.0, 50.0])
+    times = []
+    for k in range(args.n):
+        t = time.time_ns()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
+        msg.sequence = k
+        if k % 2 == 0:
+            cmd.header.stamp = msg.header.stamp
+            cmd.state_stamp = msg.header.stamp
+            hi._on_torque(cmd)
+        w0 = time.thread_time()
+        hi._on_reading(msg)
+        times.append(time.thread_time() - w0)
+    a = np.array(times[100:]) * 1e6
+    print(f"hardware_interface reading -> valve command + joint state: p50 {np.median(a):.1f} us, "
+          f"p99 {np.percentile(a, 99):.1f} us (n = {len(a)})")
+    hi.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=["bench", "--ros-args", "--params-file",
+                                  str(ROOT / "config" / "osc_controller.yaml")])
+    ctl = OscController(context=ctx)
+    js = JointState(name=["boom", "arm", "bucket"], position=q0.tolist(), velocity=[0.0] * 3,
+                    effort=[0.0] * 3)
+    times, cyc = [], []
+    for k in range(args.n):
+        t = time.time_ns()
+        js.header.stamp.sec, js.header.stamp.nanosec = divmod(t, 1_000_000_000)
+        c0 = ctl.counters["cycles"]
+        w0 = time.thread_time()
+        ctl._on_joint_state(js)
+        if hasattr(ctl, "_on_control_timer") and ctl.counters["cycles"] == c0 and k % 2 == 0:
+            pass
+        dt = time.thread_time() - w0
+        (cyc if ctl.counters["cycles"] > c0 else times).append(dt)
+        time.sleep(0.0005)
+    a = np.array(times[50:]) * 1e6
+    c = np.array(cyc[20:]) * 1e6
+    print(f"osc_controller joint state, no cycle: p50 {np.median(a) if len(a) else float('nan'):.1f}"
+          f" us; with a control cycle: p50 {np.median(c) if len(c) else float('nan'):.1f} us, "
+          f"p99 {np.percentile(c, 99) if len(c) else float('nan'):.1f} us (n = {len(c)})")
+    ctl.destroy_node()
+    rclpy.shutdown(context=ctx)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
