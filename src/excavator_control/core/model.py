@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from .arm import ArmModel, ArmParams, load_with_machine
-from .config import to_mapping
 from .config import check_joint_vector as _v3
+from .config import to_mapping
 
 __all__ = [
     "ComplianceParams",
@@ -147,6 +147,11 @@ class ModelSim:
         self.K, self.D = compliance_gains(mp.compliance, self.arm)
         if self.compliant and np.any(self.I <= 0):
             raise ValueError("a compliant model needs actuator_inertia_kgm2 > 0 on every joint")
+        from . import fastdyn
+
+        self._fast = fastdyn if fastdyn.AVAILABLE else None
+        self.use_kernel = fastdyn.AVAILABLE
+        self._consts, self._inertia, self._g0 = fastdyn.arm_consts(arm)
 
     def initial_state(self, q0: np.ndarray) -> ModelState:
         q0 = np.asarray(q0, dtype=float)
@@ -155,6 +160,36 @@ class ModelSim:
         return ModelState(0.0, q0.copy(), np.zeros(3), th, np.zeros(3))
 
     def step(self, s: ModelState, tau: np.ndarray, dt: float) -> ModelState:
+        """Advance ``dt`` s under joint torque ``tau`` (N m, (3,)) held; returns a new state.
+
+        Compiled sub-steps (:func:`fastdyn.model_substeps`, closed-form rigid body) when numba
+        is available and ``use_kernel``; otherwise :meth:`_step_reference` (pinocchio)."""
+        if not self.use_kernel:
+            return self._step_reference(s, tau, dt)
+        n = max(1, int(math.ceil(dt / self.step_s - 1e-9)))
+        h = dt / n
+        q, qd, th, om = s.q.copy(), s.qd.copy(), s.theta_a.copy(), s.omega_a.copy()
+        self._fast.model_substeps(
+            q,
+            qd,
+            th,
+            om,
+            np.asarray(tau, dtype=float),
+            n,
+            h,
+            self.I,
+            self.b,
+            self.K,
+            self.D,
+            self.compliant,
+            self._consts,
+            self._inertia,
+            self._g0,
+        )
+        return ModelState(s.t + dt, q, qd, th, om)
+
+    def _step_reference(self, s: ModelState, tau: np.ndarray, dt: float) -> ModelState:
+        """Python sub-step loop with pinocchio's rigid body (reference of :meth:`step`)."""
         n = max(1, int(math.ceil(dt / self.step_s - 1e-9)))
         h = dt / n
         q, qd, th, om = s.q.copy(), s.qd.copy(), s.theta_a.copy(), s.omega_a.copy()

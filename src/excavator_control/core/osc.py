@@ -33,6 +33,7 @@ from .kinematics import wrap_angle
 __all__ = ["TaskGains", "OscOutput", "OscLaw", "MODES", "LAW_MODES"]
 
 MODES = ("none", "online", "cached")
+_MODE_CODES = {"hold": 0, "none": 1, "online": 2, "cached": 3}
 LAW_MODES = ("hold",) + MODES
 
 
@@ -120,6 +121,14 @@ class OscLaw:
         self.emax = np.asarray(effort_limit_nm, dtype=float)
         self.gravity_compensation = gravity_compensation
         self.saturations = 0
+        from . import fastdyn
+
+        self._fast = fastdyn if fastdyn.AVAILABLE else None
+        #: compiled law (closed-form rigid body); False = :meth:`compute_reference` (pinocchio)
+        self.use_kernel = fastdyn.AVAILABLE
+        self._consts, self._inertia, self._g0 = fastdyn.arm_consts(arm.params)
+        self._Ivec = np.asarray(actuator_inertia_kgm2, dtype=float).copy()
+        self._zero3 = np.zeros(3)
 
     def compute(
         self,
@@ -132,7 +141,65 @@ class OscLaw:
         effort_ff: np.ndarray | None = None,
     ) -> OscOutput:
         """Joint torques for measured ``q`` (rad), ``qd`` (rad/s) and reference ``x_d``,
-        ``ẋ_d``, ``ẍ_d``. ``effort_ff`` (N m) is required in mode ``cached``."""
+        ``ẋ_d``, ``ẍ_d``. ``effort_ff`` (N m) is required in mode ``cached``.
+
+        Compiled (:func:`fastdyn.osc_law`) when numba is available; :meth:`compute_reference`
+        is the same law on pinocchio's terms (they agree to rounding)."""
+        if not self.use_kernel:
+            return self.compute_reference(mode, q, qd, x_d, xd_d, xdd_d, effort_ff)
+        code = _MODE_CODES.get(mode)
+        if code is None:
+            raise ValueError(
+                f"unknown compensation mode '{mode}' (expected one of {', '.join(LAW_MODES)})"
+            )
+        if code == 3:
+            if effort_ff is None:
+                raise ValueError("mode 'cached' needs effort_ff")
+            ff_in = np.asarray(effort_ff, dtype=float)
+        else:
+            ff_in = self._zero3
+        f = np.asarray
+        q = f(q, dtype=float)
+        qd = f(qd, dtype=float)
+        out = np.empty((6, 3))
+        try:
+            clipped = self._fast.osc_law(
+                code,
+                q,
+                qd,
+                f(x_d, dtype=float),
+                f(xd_d, dtype=float),
+                f(xdd_d, dtype=float),
+                ff_in,
+                self._Ivec,
+                self.b,
+                self.kp,
+                self.kd,
+                self.emax,
+                self.feedback,
+                self.gravity_compensation,
+                self._consts,
+                self._inertia,
+                self._g0,
+                out,
+            )
+        except ZeroDivisionError:
+            raise np.linalg.LinAlgError("Singular matrix") from None
+        if clipped:
+            self.saturations += 1
+        return OscOutput(out[0], out[1], out[2], out[3], out[4], out[5])
+
+    def compute_reference(
+        self,
+        mode: str,
+        q: np.ndarray,
+        qd: np.ndarray,
+        x_d: np.ndarray,
+        xd_d: np.ndarray,
+        xdd_d: np.ndarray,
+        effort_ff: np.ndarray | None = None,
+    ) -> OscOutput:
+        """:meth:`compute` on pinocchio's terms (``ArmModel.terms``): the reference."""
         t = self.arm.terms(q, qd)
         xdot = t.J @ qd
         e = x_d - t.pose

@@ -28,10 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
+from excavator_control.core import fastdyn
 from excavator_control.core.arm import ArmModel, ArmParams, load_with_machine
 from excavator_control.core.config import check_joint_vector as _v3
+from excavator_control.core.fastdyn import arm_consts
 from excavator_control.core.friction import FrictionParams, friction_torque, lugre_update
 from excavator_control.core.model import ComplianceParams, compliance_gains
+
+from .plant_kernel import FRICTION_CODES, pack_params
+from .plant_kernel import plant_substeps as _plant_substeps
 
 __all__ = [
     "ValveParams",
@@ -202,6 +207,12 @@ class Plant:
         self._r = np.asarray(params.hydraulics.moment_arm_m)
         self._lugre = params.friction.model == "lugre"
         self._nonviscous = params.friction.model != "viscous"
+        # compiled path (plant_kernel): packed parameters, closed-form rigid body constants
+        self.use_kernel = fastdyn.AVAILABLE
+        self._P = pack_params(self)
+        self._friction_code = FRICTION_CODES[params.friction.model]
+        self._consts, self._inertia, self._g0 = arm_consts(arm)
+        self._sub_cache: dict[float, tuple[int, float, np.ndarray]] = {}
 
     # -- state helpers -------------------------------------------------------------------
     def initial_state(self, q0: np.ndarray | None = None) -> PlantState:
@@ -259,7 +270,51 @@ class Plant:
 
         Sub-steps of at most ``step_s``; ``dt`` is split into equal sub-steps. Returns a new
         state; ``s`` is not modified. ``u`` outside [-1, 1] is saturated (the valve's stop).
+
+        Runs the compiled sub-step loop (:mod:`.plant_kernel`, closed-form rigid body); without
+        numba, or with ``use_kernel=False``, the Python reference :meth:`_step_reference`
+        (pinocchio rigid body). Both agree to rounding (tests/test_plant_fast.py).
         """
+        if not self.use_kernel:
+            return self._step_reference(s, u, dt)
+        u = np.asarray(u, dtype=float)
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"plant.step: non-finite spool command {u}")
+        key = dt
+        sub = self._sub_cache.get(key)
+        if sub is None:
+            n = max(1, int(math.ceil(dt / self.params.step_s - 1e-9)))
+            h = dt / n
+            sub = (n, h, 1.0 - np.exp(-h / self.T_v))
+            if len(self._sub_cache) < 64:
+                self._sub_cache[key] = sub
+        n, h, a_valve = sub
+        X = np.empty((7, 3))
+        X[0] = s.q
+        X[1] = s.qd
+        X[2] = s.theta_a
+        X[3] = s.omega_a
+        X[4] = s.tau_h
+        X[5] = s.spool
+        X[6] = s.z
+        _plant_substeps(
+            X,
+            np.clip(u, -1.0, 1.0),
+            a_valve,
+            n,
+            h,
+            self.compliant,
+            self._friction_code,
+            self._P,
+            self._consts,
+            self._inertia,
+            self._g0,
+        )
+        return PlantState(s.t + dt, X[0], X[1], X[2], X[3], X[4], X[5], X[6])
+
+    def _step_reference(self, s: PlantState, u: np.ndarray, dt: float) -> PlantState:
+        """The Python sub-step loop with pinocchio's rigid body: the reference the compiled
+        :meth:`step` is tested against (and the path without numba)."""
         if not np.all(np.isfinite(u)):
             raise ValueError(f"plant.step: non-finite spool command {u}")
         n = max(1, int(math.ceil(dt / self.params.step_s - 1e-9)))
