@@ -323,6 +323,16 @@ for pkg in ("excavator_msgs", "excavator_osc"):
 '
 done_step
 
+# numba compiles the hot loops on first use and caches the machine code next to the sources
+# (src/*/core/__pycache__, the package is installed editable); compiling here once means
+# nodes and tests start on a warm cache instead of each compiling for seconds.
+step "compile numba kernels"
+run "$VPY" -c '
+from excavator_sim.core.plant_kernel import warm_up
+print(f"numba kernels ready in {warm_up():.1f} s")
+'
+done_step
+
 # ---------------------------------------------------------------------------------------------
 if [ "$FREEZE" -eq 1 ]; then
     step "freeze constraints"

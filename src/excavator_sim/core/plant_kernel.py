@@ -225,3 +225,75 @@ def plant_substeps(
         for i in range(3):
             t = tau_h[i] + h * P[4, i] * (P[5, i] * xs[i] - act[i])
             tau_h[i] = min(max(t, P[6, i]), P[7, i])
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's on-disk cache) every kernel of the hot loops: the plant's,
+    the controller model's and the OSC law's. Returns the wall time it took, s. ``scripts/
+    setup.sh`` calls it once so that nodes and tests start on a warm cache; without numba it
+    does nothing."""
+    import time
+
+    from excavator_control.core import fastdyn
+
+    t0 = time.perf_counter()
+    if not fastdyn.AVAILABLE:
+        return 0.0
+    consts = np.array([[1.5, 0.8, 0.4], [60.0, 35.0, 14.0], [0.7, 0.2, 0.2], [0.3, 0.2, 0.1]])
+    inertia = np.array([10.0, 4.5, 0.5])
+    q = np.array([0.3, -0.7, -1.2])
+    qd = np.array([0.1, -0.2, 0.3])
+    ones = np.ones(3)
+    P = np.ones((P_ROWS, 3))
+    for code in FRICTION_CODES.values():
+        for compliant in (True, False):
+            X = np.zeros((7, 3))
+            X[0] = q
+            plant_substeps(
+                X, ones * 0.1, ones * 0.01, 1, 1e-4, compliant, code, P, consts, inertia, 9.81
+            )
+    for compliant in (True, False):
+        fastdyn.model_substeps(
+            q.copy(),
+            qd.copy(),
+            q.copy(),
+            qd.copy(),
+            ones,
+            1,
+            1e-4,
+            ones,
+            ones,
+            ones,
+            ones,
+            compliant,
+            consts,
+            inertia,
+            9.81,
+        )
+    out = np.empty((6, 3))
+    for mode in fastdyn.MODE_CODES.values():
+        for fb in (True, False):
+            fastdyn.osc_law(
+                mode,
+                q,
+                qd,
+                ones,
+                ones,
+                ones,
+                ones,
+                ones,
+                ones,
+                ones,
+                ones,
+                ones * 1e4,
+                fb,
+                fb,
+                consts,
+                inertia,
+                9.81,
+                out,
+            )
+    M, v, g, kin = np.empty((3, 3)), np.empty(3), np.empty(3), np.empty((6, 3))
+    fastdyn.rigid_body(q, qd, consts, inertia, 9.81, M, v, g, True)
+    fastdyn.terms_all(q, qd, consts, inertia, 9.81, kin)
+    return time.perf_counter() - t0
