@@ -111,7 +111,8 @@ def test_none_at_the_reference_is_gravity_when_enabled(arm):
         t = arm.terms(q, qd)
         out = law.compute("none", q, qd, t.pose.copy(), t.J @ qd, np.array([5.0, -3.0, 1.0]))
         np.testing.assert_allclose(out.effort, t.g, rtol=1e-12, atol=1e-7)
-        np.testing.assert_allclose(out.effort_ff, t.g, rtol=1e-15)
+        # the law runs the compiled closed form; pinocchio's terms agree to rounding
+        np.testing.assert_allclose(out.effort_ff, t.g, rtol=1e-12)
 
 
 def test_none_without_gravity_compensation_is_feedback_only(arm):
@@ -184,9 +185,10 @@ def test_feedback_part_is_JT_lambda_pd(arm):
         ed = xd_d - t.J @ qd
         expected = t.J.T @ Lam @ (law.kp * e + law.kd * ed)
         np.testing.assert_allclose(out.effort_fb, expected, rtol=1e-9, atol=1e-7)
-        np.testing.assert_allclose(out.error, e, atol=1e-15)
-        np.testing.assert_allclose(out.velocity, t.J @ qd, rtol=1e-15)
-        np.testing.assert_allclose(out.pose, t.pose, rtol=0)
+        # compiled closed form vs pinocchio's terms: equal to rounding (tests/test_fast_paths.py)
+        np.testing.assert_allclose(out.error, e, atol=1e-12)
+        np.testing.assert_allclose(out.velocity, t.J @ qd, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(out.pose, t.pose, rtol=1e-14, atol=1e-14)
         # same feedback in every mode
         on = law.compute("online", q, qd, x_d, xd_d, np.zeros(3))
         np.testing.assert_allclose(on.effort_fb, expected, rtol=1e-9, atol=1e-7)

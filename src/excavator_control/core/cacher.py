@@ -78,6 +78,28 @@ def controller_description(spec: CacheSpec, model: ModelParams) -> dict:
     }
 
 
+class _Presampled:
+    """A trajectory sampled once (vectorised) at the cacher's control times: :meth:`sample` at
+    one of those times returns the stored sample (the same numbers ``trajectory.sample`` gives:
+    ``sample`` is ``sample_many`` of one time, element-wise arithmetic), any other time asks the
+    trajectory. Saves ~20 us of numpy overhead per control step."""
+
+    def __init__(self, trajectory, times: np.ndarray) -> None:
+        self._traj = trajectory
+        self.end_time_s = trajectory.end_time_s
+        self.name = trajectory.name
+        self.content_hash = trajectory.content_hash
+        pose, vel, acc = trajectory.sample_many(times)
+        self._rows = {float(t): (pose[i], vel[i], acc[i]) for i, t in enumerate(times)}
+
+    def sample(self, t_s: float):
+        r = self._rows.get(t_s)
+        return r if r is not None else self._traj.sample(t_s)
+
+    def sample_many(self, ts_s):
+        return self._traj.sample_many(ts_s)
+
+
 def cache_trajectory(
     model: ModelParams,
     arm: ArmParams,
@@ -110,10 +132,11 @@ def cache_trajectory(
     efforts = np.zeros((n, 3))
     qs = np.zeros((n, 3))
     poses = np.zeros((n, 3))
-    ctrl.start_goal(trajectory, "online", 0.0)
+    times = np.array([k * dt for k in range(n)])
+    ctrl.start_goal(_Presampled(trajectory, times), "online", 0.0)
     every = max(1, n // 100)
     for k in range(n):
-        t = k * dt
+        t = times[k]
         cs = ctrl.step(t, s.q, s.qd)
         efforts[k] = cs.out.effort
         qs[k] = s.q

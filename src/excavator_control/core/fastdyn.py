@@ -63,6 +63,20 @@ __all__ = [
 MODE_CODES = {"hold": 0, "none": 1, "online": 2, "cached": 3}
 
 
+def as_f64(x) -> np.ndarray:
+    """``x`` as a writeable C-contiguous float64 array (copied only when it is not one): the
+    one array type the kernels are compiled for (a read-only or strided input would make numba
+    compile another specialisation at run time)."""
+    if (
+        type(x) is np.ndarray
+        and x.dtype == np.float64
+        and x.flags.c_contiguous
+        and x.flags.writeable
+    ):
+        return x
+    return np.array(x, dtype=np.float64, order="C")
+
+
 def arm_consts(params) -> tuple[np.ndarray, np.ndarray, float]:
     """``(consts (4,3), inertia (3,), g0)`` from an :class:`ArmParams` (``mass_scale`` applied
     exactly as :func:`arm.urdf_from_params` applies it)."""

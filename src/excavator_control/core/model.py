@@ -174,7 +174,7 @@ class ModelSim:
             qd,
             th,
             om,
-            np.asarray(tau, dtype=float),
+            self._fast.as_f64(tau),
             n,
             h,
             self.I,

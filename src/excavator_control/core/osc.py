@@ -155,21 +155,21 @@ class OscLaw:
         if code == 3:
             if effort_ff is None:
                 raise ValueError("mode 'cached' needs effort_ff")
-            ff_in = np.asarray(effort_ff, dtype=float)
+            ff_in = self._fast.as_f64(effort_ff)
         else:
             ff_in = self._zero3
-        f = np.asarray
-        q = f(q, dtype=float)
-        qd = f(qd, dtype=float)
+        f = self._fast.as_f64
+        q = f(q)
+        qd = f(qd)
         out = np.empty((6, 3))
         try:
             clipped = self._fast.osc_law(
                 code,
                 q,
                 qd,
-                f(x_d, dtype=float),
-                f(xd_d, dtype=float),
-                f(xdd_d, dtype=float),
+                f(x_d),
+                f(xd_d),
+                f(xdd_d),
                 ff_in,
                 self._Ivec,
                 self.b,
