@@ -206,7 +206,7 @@ WRONG_LENGTH = [
 @pytest.mark.parametrize("name, pattern, key", WRONG_LENGTH)
 def test_wrong_length_list_rejected_naming_file_and_key(cfg_copy, name, pattern, key):
     _edit(cfg_copy / name, pattern, _drop_last)
-    with pytest.raises(ConfigError, match="expected a list of 3 values, got 2") as ei:
+    with pytest.raises(ConfigError, match=r"expected a list of 3 (numbers|integers), got 2 values") as ei:
         _load(cfg_copy, name)
     _assert_names(ei.value, cfg_copy / name, key)
 
@@ -265,7 +265,7 @@ def test_invalid_value_rejected_naming_file_and_section(cfg_copy):
     with pytest.raises(ConfigError, match="link_mass_kg") as ei:
         _load(cfg_copy, "machine.yaml")
     assert ei.value.file == str(cfg_copy / "machine.yaml")
-    assert ei.value.key == "arm"
+    assert ei.value.key == "arm.link_mass_kg"  # the field the validation message names
 
 
 def test_error_in_the_named_machine_file_names_that_file(cfg_copy):

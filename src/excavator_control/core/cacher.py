@@ -15,7 +15,10 @@ Deterministic: same inputs, same table contents (only ``created_utc`` differs).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -27,39 +30,132 @@ from .model import ModelParams, ModelSim
 from .osc import TaskGains
 from .table import FeedforwardTable
 
-__all__ = ["CacheSpec", "cache_trajectory", "controller_description", "CACHER_VERSION"]
+__all__ = [
+    "CACHER_VERSION",
+    "DEFAULT_CACHE_SPEC",
+    "CacheSpec",
+    "CacherParams",
+    "cache_trajectory",
+    "controller_description",
+]
 
 CACHER_VERSION = "1"
 
 
 @dataclass(frozen=True)
 class CacheSpec:
-    """The simulated controller of a cache.
+    """The simulated controller of a cache: THE one definition (with its defaults) used by
+    ``compensation_cacher`` (:class:`CacherParams`, keys as in :attr:`SETTINGS`),
+    ``osc_controller`` (``cache_<key>`` parameters, elbow = its own ``elbow``), the main job
+    and the table hash (:func:`controller_description`).
 
     Attributes:
-        gains: task-space PD of the simulated controller.
-        rate_hz: simulated control rate = table rate, Hz.
-        settle_s: simulated time after the trajectory's end, s.
-        step_s: model integration step, s.
-        elbow: IK branch for the start pose.
+        gains: task-space PD of the simulated controller (default: 3 Hz, zeta 0.7, all axes).
+        rate_hz: simulated control rate = table rate, Hz, [1, 10000].
+        settle_s: simulated time after the trajectory's end, s, [0, 3600].
+        step_s: model integration step, s, (0, 1/rate_hz].
+        elbow: IK branch for the start pose, ``down`` or ``up``.
         compliant: simulate the model with its springs (if the model has them enabled);
             False = the "stiff model" of Fig. 11.
     """
 
-    gains: TaskGains
+    gains: TaskGains = field(default_factory=lambda: TaskGains.uniform(3.0, 0.7))
     rate_hz: float = 500.0
     settle_s: float = 1.0
     step_s: float = 5e-4
     elbow: str = "down"
     compliant: bool = True
 
+    #: The flat settings (YAML / ROS parameter keys, without prefix) that make a spec.
+    SETTINGS: ClassVar[tuple[str, ...]] = (
+        "natural_frequency_hz",
+        "damping_ratio",
+        "rate_hz",
+        "settle_s",
+        "step_s",
+        "compliant",
+        "elbow",
+    )
+
     def __post_init__(self) -> None:
+        if not isinstance(self.gains, TaskGains):
+            raise ValueError(f"gains must be TaskGains, got {type(self.gains).__name__}")
+        for name in ("rate_hz", "settle_s", "step_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+        g = self.gains
+        if not all(math.isfinite(v) for v in (*g.natural_frequency_hz, *g.damping_ratio)):
+            raise ValueError(f"natural_frequency_hz and damping_ratio must be finite, got {g}")
+        if not all(0 < z <= 10.0 for z in g.damping_ratio):
+            raise ValueError(f"damping_ratio must be in (0, 10], got {list(g.damping_ratio)}")
         if not 1.0 <= self.rate_hz <= 10000.0:
             raise ValueError(f"rate_hz must be in [1, 10000], got {self.rate_hz}")
-        if self.settle_s < 0:
-            raise ValueError(f"settle_s must be >= 0, got {self.settle_s}")
+        if not max(g.natural_frequency_hz) < self.rate_hz / 2.0:
+            raise ValueError(
+                f"natural_frequency_hz must be below the Nyquist frequency rate_hz / 2 = "
+                f"{self.rate_hz / 2.0:g} Hz, got {list(g.natural_frequency_hz)}"
+            )
+        if not 0 <= self.settle_s <= 3600.0:
+            raise ValueError(f"settle_s must be in [0, 3600], got {self.settle_s}")
         if not 0 < self.step_s <= 1.0 / self.rate_hz:
             raise ValueError(f"step_s must be in (0, 1/rate_hz], got {self.step_s}")
+        if self.elbow not in ("down", "up"):
+            raise ValueError(f"elbow must be 'down' or 'up', got {self.elbow!r}")
+        if not isinstance(self.compliant, bool):
+            raise ValueError(f"compliant must be true or false, got {self.compliant!r}")
+
+    @classmethod
+    def from_settings(
+        cls, values: Mapping[str, Any], prefix: str = "", *, elbow: str | None = None
+    ) -> CacheSpec:
+        """The spec from flat settings ``values[prefix + key]`` for every key of
+        :attr:`SETTINGS` (uniform gains on all axes); ``elbow`` given here replaces
+        ``values[prefix + "elbow"]`` (osc_controller: its own ``elbow`` parameter).
+
+        Raises:
+            ValueError: a setting is missing or invalid (the message starts with the key,
+                without ``prefix``).
+        """
+        v: dict[str, Any] = {}
+        for key in cls.SETTINGS:
+            if key == "elbow" and elbow is not None:
+                v[key] = elbow
+                continue
+            if prefix + key not in values:
+                raise ValueError(f"{key}: missing (the simulated controller of the cache)")
+            v[key] = values[prefix + key]
+        try:
+            return cls(
+                TaskGains.uniform(v["natural_frequency_hz"], v["damping_ratio"]),
+                rate_hz=v["rate_hz"],
+                settle_s=v["settle_s"],
+                step_s=v["step_s"],
+                elbow=v["elbow"],
+                compliant=v["compliant"],
+            )
+        except TypeError as exc:
+            raise ValueError(str(exc)) from None
+
+    def settings(self) -> dict[str, Any]:
+        """Inverse of :meth:`from_settings` (``prefix`` not applied); uniform gains only."""
+        fn, zeta = self.gains.natural_frequency_hz, self.gains.damping_ratio
+        if len(set(fn)) != 1 or len(set(zeta)) != 1:
+            raise ValueError("settings: only uniform gains have flat settings")
+        return {
+            "natural_frequency_hz": float(fn[0]),
+            "damping_ratio": float(zeta[0]),
+            "rate_hz": float(self.rate_hz),
+            "settle_s": float(self.settle_s),
+            "step_s": float(self.step_s),
+            "compliant": bool(self.compliant),
+            "elbow": self.elbow,
+        }
+
+
+#: The default simulated controller (the shipped config files select exactly this one).
+DEFAULT_CACHE_SPEC = CacheSpec()
+_DEFAULT = DEFAULT_CACHE_SPEC.settings()
 
 
 def controller_description(spec: CacheSpec, model: ModelParams) -> dict:
@@ -167,34 +263,32 @@ class CacherParams:
     trajectories: tuple[str, ...] = ()
     trajectory_dir: str = ""
     table_dir: str = "tables"
-    natural_frequency_hz: float = 3.0
-    damping_ratio: float = 0.7
-    rate_hz: float = 500.0
-    settle_s: float = 1.0
-    step_s: float = 5e-4
-    compliant: bool = True
-    elbow: str = "down"
+    natural_frequency_hz: float = _DEFAULT["natural_frequency_hz"]
+    damping_ratio: float = _DEFAULT["damping_ratio"]
+    rate_hz: float = _DEFAULT["rate_hz"]
+    settle_s: float = _DEFAULT["settle_s"]
+    step_s: float = _DEFAULT["step_s"]
+    compliant: bool = _DEFAULT["compliant"]
+    elbow: str = _DEFAULT["elbow"]
     friction_scale: float = 1.0
     joint_speed_margin: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.elbow not in ("down", "up"):
-            raise ValueError(f"elbow must be 'down' or 'up', got '{self.elbow}'")
-        if self.friction_scale < 0:
-            raise ValueError(f"friction_scale must be >= 0, got {self.friction_scale}")
-        if self.joint_speed_margin <= 0:
-            raise ValueError(f"joint_speed_margin must be > 0, got {self.joint_speed_margin}")
-        self.spec()  # validates the rest
+        if not 0 <= self.friction_scale <= 100.0:
+            raise ValueError(f"friction_scale must be in [0, 100], got {self.friction_scale}")
+        if not 0 < self.joint_speed_margin <= 1.0:
+            raise ValueError(
+                f"joint_speed_margin must be in (0, 1], got {self.joint_speed_margin}"
+            )
+        if not self.model_file:
+            raise ValueError("model_file must not be empty")
+        if not self.table_dir:
+            raise ValueError("table_dir must not be empty")
+        self.spec()  # validates the simulated controller (CacheSpec)
 
     def spec(self) -> CacheSpec:
-        return CacheSpec(
-            TaskGains.uniform(self.natural_frequency_hz, self.damping_ratio),
-            rate_hz=self.rate_hz,
-            settle_s=self.settle_s,
-            step_s=self.step_s,
-            elbow=self.elbow,
-            compliant=self.compliant,
-        )
+        """The simulated controller (the one definition: :class:`CacheSpec`)."""
+        return CacheSpec.from_settings(vars(self))
 
 
 def trajectory_files(params: CacherParams) -> list:

@@ -1,7 +1,10 @@
 """Shared domain errors for the ROS-free core.
 
-Every error is a :class:`ValueError` subclass, so callers that only know "bad input" can catch
-``ValueError``; callers that know more catch the narrower class.
+:class:`ExcavatorError` is the one base of every domain error of the project: bad user input
+(files, parameters, goals, bags, tables), infeasible requests. ``run_node`` and the CLIs print an
+``ExcavatorError`` as one line and exit 1; any other exception is a bug and keeps its traceback.
+For compatibility every domain error is also a :class:`ValueError`, so callers that only know
+"bad input" can still catch ``ValueError``; callers that know more catch the narrower class.
 
 - :class:`ConfigError`: a file or mapping given by the user is wrong (bad YAML, unknown or
   missing key, out-of-range value). Carries ``file`` (path as given, or ``None`` for inline data
@@ -24,6 +27,7 @@ from __future__ import annotations
 import os
 
 __all__ = [
+    "ExcavatorError",
     "ConfigError",
     "JointLimitError",
     "KinematicsError",
@@ -33,7 +37,14 @@ __all__ = [
 ]
 
 
-class ConfigError(ValueError):
+class ExcavatorError(ValueError):
+    """Base of every domain error (see module docstring): a user error, never a bug.
+
+    ``str(err)`` is the complete one-line message for the user.
+    """
+
+
+class ConfigError(ExcavatorError):
     """A configuration, trajectory or table input is invalid.
 
     Args:
@@ -70,7 +81,7 @@ class TableError(ConfigError):
     """A feedforward table file is malformed, corrupt or mismatched."""
 
 
-class KinematicsError(ValueError):
+class KinematicsError(ExcavatorError):
     """A kinematic query has no valid answer."""
 
 

@@ -64,6 +64,7 @@ import json
 import math
 import os
 import re
+import stat
 import tempfile
 import zipfile
 import zlib
@@ -120,6 +121,12 @@ _META_KEYS = (
     "creator",
     "payload_sha256",
 )
+#: Largest table file read, bytes (1 h at 10 kHz of 3 joints plus two 3-column extras is
+#: 0.8 GB). A bigger file, or an array whose header claims more than the file holds, is
+#: refused before anything is allocated.
+MAX_TABLE_BYTES = 1 << 30
+#: Deflate cannot expand data by more than about this ratio (a member claiming more is a lie).
+_MAX_DEFLATE_RATIO = 1032
 #: Allowed deviation of ``time_s[k]`` from ``k / rate_hz``, s (absolute + relative to ``t``).
 _TIME_ATOL_S = 1e-9
 _TIME_RTOL = 1e-12
@@ -648,31 +655,119 @@ def save_table(table: FeedforwardTable, path: str | os.PathLike[str]) -> Path:
 
 # --------------------------------------------------------------------------- reading
 def _read_member(zf: zipfile.ZipFile, name: str, src: str) -> NDArray[Any]:
+    """One ``.npy`` member, with its size checked against the archive and its header checked
+    against its size BEFORE anything is allocated (a header claiming shape (1e11, 3) in a
+    small file is refused, not allocated)."""
     member = f"{name}.npy"
     try:
-        raw = zf.read(member)  # checks the member's CRC-32
+        info = zf.getinfo(member)
     except KeyError:
         raise TableError(
             f"missing array '{name}' (no member {member})", file=src, key=name
         ) from None
+    archive = getattr(zf, "archive_size", MAX_TABLE_BYTES)
+    bound = archive if info.compress_type == zipfile.ZIP_STORED else (
+        _MAX_DEFLATE_RATIO * max(1, info.compress_size)
+    )
+    if info.file_size > min(bound, MAX_TABLE_BYTES):
+        raise TableError(
+            f"corrupt array '{name}': the archive says {info.file_size} bytes, more than the "
+            f"file can hold ({archive} bytes) or the limit of {MAX_TABLE_BYTES}",
+            file=src,
+            key=name,
+        )
+    try:
+        with zf.open(info) as fh:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+            else:
+                raise ValueError(f"unsupported .npy format version {version}")
+            if dtype.hasobject:
+                raise ValueError("object arrays are not allowed")
+            count = 1
+            for d in shape:
+                count *= int(d)
+            nbytes = count * dtype.itemsize
+            header_len = fh.tell()
+            if header_len + nbytes != info.file_size:
+                raise ValueError(
+                    f"its header claims shape {list(shape)} of {dtype} ({nbytes} bytes) but the "
+                    f"member holds {info.file_size - header_len} data bytes"
+                )
+            data = fh.read(nbytes + 1)  # to the end: checks the member's CRC-32
     except (zipfile.BadZipFile, OSError, EOFError, ValueError, zlib.error) as exc:
         raise TableError(f"corrupt array '{name}': {exc}", file=src, key=name) from exc
-    try:
-        return np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise TableError(f"corrupt array '{name}': {exc}", file=src, key=name) from exc
+    if len(data) != nbytes:
+        raise TableError(
+            f"corrupt array '{name}': {len(data)} data bytes, header says {nbytes}",
+            file=src,
+            key=name,
+        )
+    arr = np.frombuffer(data, dtype=dtype, count=count)
+    return arr.reshape(shape, order="F" if fortran else "C").copy()
+
+
+class _TableZip(zipfile.ZipFile):
+    """A ZipFile over a file this module opened (closed with it); knows the file's size."""
+
+    archive_size: int = 0
+    _own: IO[bytes] | None = None
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            if self._own is not None:
+                self._own.close()
+                self._own = None
 
 
 def _open_zip(path: str | os.PathLike[str]) -> tuple[zipfile.ZipFile, str]:
+    """Open a table archive: a regular file (no FIFO, device, ``/dev/zero`` link: refused
+    without blocking) of at most :data:`MAX_TABLE_BYTES`."""
     src = os.fspath(path)
+
+    def check(st: os.stat_result) -> None:
+        if not stat.S_ISREG(st.st_mode):
+            kind = (
+                "a FIFO" if stat.S_ISFIFO(st.st_mode)
+                else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                else "a directory" if stat.S_ISDIR(st.st_mode)
+                else "a special file"
+            )
+            raise TableError(f"not a table file: {kind}, not a regular file", file=src)
+        if st.st_size > MAX_TABLE_BYTES:
+            raise TableError(
+                f"not a table file: {st.st_size} bytes, more than the limit of "
+                f"{MAX_TABLE_BYTES}",
+                file=src,
+            )
+
     try:
-        zf = zipfile.ZipFile(src, mode="r")
+        check(os.stat(src))
+        fd = os.open(src, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
         raise TableError("table file does not exist", file=src) from None
+    except OSError as exc:
+        raise TableError(f"cannot read table file ({exc.strerror})", file=src) from exc
+    f = os.fdopen(fd, "rb")
+    try:
+        st = os.fstat(fd)
+        check(st)
+        zf = _TableZip(f, mode="r")
+    except TableError:
+        f.close()
+        raise
     except (zipfile.BadZipFile, OSError, EOFError, ValueError) as exc:
+        f.close()
         raise TableError(
             f"not a readable feedforward table (truncated or corrupt ZIP archive: {exc})", file=src
         ) from exc
+    zf.archive_size = st.st_size
+    zf._own = f
     return zf, src
 
 

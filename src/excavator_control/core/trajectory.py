@@ -36,8 +36,10 @@ File format (YAML, one trajectory per file, conventionally ``config/trajectories
 
 Every key is checked: unknown, missing and duplicate keys, non-numbers (including YAML
 strings such as ``1e3``, which YAML 1.1 does not read as a number: write ``1.0e3``), booleans,
-non-finite values and non-increasing times are refused with a :class:`TrajectoryError` naming
-the file and the key (e.g. ``waypoints[3].t``).
+non-finite values, non-increasing times and times beyond :data:`MAX_DURATION_S` (1 h; also
+for inline goals) are refused with a :class:`TrajectoryError` naming the file and the key
+(e.g. ``waypoints[3].t``). A trajectory file must be a regular file (no FIFO or device) of at
+most ``core.config.MAX_CONFIG_BYTES``.
 
 Content hash: :attr:`content_hash` is the sha256 of a canonical JSON representation of the
 *motion* (type, times, poses with theta in rad), not of the file bytes: comments, formatting,
@@ -59,8 +61,9 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike, NDArray
+
+from .config import UniqueKeyLoader, parse_yaml
 
 from .errors import KinematicsError, TrajectoryError, UnreachableError
 from .kinematics import Elbow, PlanarArmKinematics
@@ -68,6 +71,7 @@ from .table import dict_hash
 
 __all__ = [
     "FORMAT_VERSION",
+    "MAX_DURATION_S",
     "MinimumJerkTrajectory",
     "StepTrajectory",
     "TaskTrajectory",
@@ -83,6 +87,11 @@ __all__ = [
 ]
 
 FORMAT_VERSION = 1
+#: Longest trajectory (last waypoint time, step duration), s: 1 h. Longer ones are refused
+#: (a goal with t = 1e12 s would otherwise fail deep inside sampling / table allocation).
+MAX_DURATION_S = 3600.0
+#: Most waypoints in one trajectory.
+MAX_WAYPOINTS = 100_000
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _COMMON_REQUIRED = ("name", "type", "theta_unit")
 _COMMON_OPTIONAL = ("description", "format_version")
@@ -224,10 +233,23 @@ def _check_name(name: object, source: str | None) -> str:
 
 
 def _check_times(ts: Sequence[float], source: str | None, key: str = "waypoints") -> None:
+    if len(ts) > MAX_WAYPOINTS:
+        raise TrajectoryError(
+            f"{key}: {len(ts)} waypoints, more than the limit of {MAX_WAYPOINTS}",
+            file=source,
+            key=key,
+        )
     for i, t in enumerate(ts):
         if not math.isfinite(t):
             raise TrajectoryError(
                 f"{key}[{i}].t: must be a finite number, got {t}", file=source, key=f"{key}[{i}].t"
+            )
+        if t > MAX_DURATION_S:
+            raise TrajectoryError(
+                f"{key}[{i}].t: {t:g} s is beyond the longest trajectory allowed "
+                f"({MAX_DURATION_S:g} s = 1 h)",
+                file=source,
+                key=f"{key}[{i}].t",
             )
     if ts and ts[0] < 0.0:
         raise TrajectoryError(
@@ -437,6 +459,13 @@ class StepTrajectory:
                 raise TrajectoryError(
                     f"{key}: must be a finite number, got {v}", file=self.source, key=key
                 )
+        if self.duration_s > MAX_DURATION_S:
+            raise TrajectoryError(
+                f"duration: {self.duration_s:g} s is beyond the longest trajectory allowed "
+                f"({MAX_DURATION_S:g} s = 1 h)",
+                file=self.source,
+                key="duration",
+            )
         if not 0.0 <= self.t_step_s < self.duration_s:
             raise TrajectoryError(
                 f"t_step: must satisfy 0 <= t_step < duration, got t_step = {self.t_step_s} s, "
@@ -515,23 +544,7 @@ class StepTrajectory:
 
 
 # --------------------------------------------------------------------------- parsing
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate mapping keys."""
-
-
-def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
-    seen: set[Any] = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r}", key_node.start_mark
-            )
-        seen.add(key)
-    return yaml.SafeLoader.construct_mapping(loader, node, deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_UniqueKeyLoader = UniqueKeyLoader  # the one duplicate-refusing loader (core.config)
 
 
 def _number(value: object, key: str, source: str | None) -> float:
@@ -686,13 +699,7 @@ def load_trajectory(path: str | os.PathLike[str]) -> MinimumJerkTrajectory | Ste
         TrajectoryError: unreadable file, YAML syntax error (with line), or any format error.
     """
     src = os.fspath(path)
-    try:
-        with open(path, encoding="utf-8") as stream:  # a named stream: YAML marks name the file
-            data = yaml.load(stream, Loader=_UniqueKeyLoader)  # noqa: S506 (SafeLoader subclass)
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TrajectoryError(f"cannot read trajectory file: {exc}", file=src) from exc
-    except yaml.YAMLError as exc:
-        raise TrajectoryError(f"invalid YAML: {exc}", file=src) from exc
+    data = parse_yaml(src, what="trajectory file", error=TrajectoryError)
     return parse_trajectory(data, src)
 
 

@@ -303,6 +303,8 @@ def run_node(
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    from excavator_control.core.errors import ExcavatorError
+
     label = name or getattr(factory, "__name__", "node")
     stop = _EARLY if _EARLY is not None else _StopFlag()
     old_int = old_term = None
@@ -330,7 +332,7 @@ def run_node(
             node.get_logger().info(f"{stop.signal_name}: stopping")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:  # configuration: ConfigError, ParameterError, ...
+    except ExcavatorError as exc:  # user error (ConfigError, ParameterError, ...): one line
         text = str(exc)
         print(text if text.startswith(f"{label}:") else f"{label}: {text}", file=sys.stderr)
         rc = 1

@@ -16,8 +16,9 @@ import rclpy
 from rclpy.node import Node
 
 from excavator_control.core.cacher import CacherParams, run_batch
+from excavator_control.core.errors import ExcavatorError
 
-from .params import declare_dataclass
+from .params import declare_dataclass, reject_unknown_parameters, watch_parameters
 
 
 class ProgressBar:
@@ -46,6 +47,8 @@ class CompensationCacher(Node):
     def __init__(self) -> None:
         super().__init__("compensation_cacher")
         self.params = declare_dataclass(self, CacherParams)
+        reject_unknown_parameters(self)
+        watch_parameters(self, CacherParams, lambda: self.params)  # none is live: refused
         self.written: list = []
 
     def run(self) -> None:
@@ -55,7 +58,11 @@ class CompensationCacher(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+    except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file (rcl's parser)
+        print(f"compensation_cacher: cannot initialise ROS: {exc}", file=sys.stderr)
+        return 1
     node = None
     rc = 0
     try:
@@ -63,11 +70,10 @@ def main(args: list[str] | None = None) -> int:
         node.run()
     except KeyboardInterrupt:
         rc = 130
-    except (
-        ValueError,
-        FloatingPointError,
-    ) as exc:  # ConfigError, TrajectoryError, ParameterError, ...
-        print(f"compensation_cacher: {exc}", file=sys.stderr)
+    except (ExcavatorError, FloatingPointError) as exc:  # ConfigError, ParameterError, ...
+        text = str(exc)
+        prefix = "" if text.startswith("compensation_cacher:") else "compensation_cacher: "
+        print(f"{prefix}{text}", file=sys.stderr)
         rc = 1
     finally:
         if node is not None:

@@ -80,7 +80,7 @@ from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from excavator_control.core.cacher import CacheSpec, controller_description
+from excavator_control.core.cacher import DEFAULT_CACHE_SPEC, CacheSpec, controller_description
 from excavator_control.core.controller import ControllerCore, ControlStep, GoalResult
 from excavator_control.core.errors import TableError, TrajectoryError
 from excavator_control.core.kinematics import PlanarArmKinematics, wrap_angle
@@ -101,7 +101,11 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
+from excavator_control.nodes.params import (
+    declare_dataclass,
+    reject_unknown_parameters,
+    watch_parameters,
+)
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 from excavator_msgs.action import FollowTrajectory
 from excavator_msgs.msg import ControllerStatus, JointTorqueCommand, TaskSpaceTracking
@@ -111,6 +115,7 @@ __all__ = ["OscController", "OscControllerParams", "GoalRejected", "main"]
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: Gains that may be changed while the node runs (applied at the next control cycle).
 LIVE_PARAMETERS = ("natural_frequency_hz", "damping_ratio")
+_CACHE = DEFAULT_CACHE_SPEC.settings()  # the one definition of the cache's defaults
 #: Validated feedforward tables kept in memory (per node).
 TABLE_CACHE_SIZE = 4
 
@@ -155,12 +160,12 @@ class OscControllerParams:
     model_file: str = "model.yaml"
     trajectory_dir: str = ""
     table_dir: str = "tables"
-    cache_natural_frequency_hz: float = 3.0
-    cache_damping_ratio: float = 0.7
-    cache_rate_hz: float = 500.0
-    cache_settle_s: float = 1.0
-    cache_step_s: float = 5e-4
-    cache_compliant: bool = True
+    cache_natural_frequency_hz: float = _CACHE["natural_frequency_hz"]  # defaults: CacheSpec
+    cache_damping_ratio: float = _CACHE["damping_ratio"]
+    cache_rate_hz: float = _CACHE["rate_hz"]
+    cache_settle_s: float = _CACHE["settle_s"]
+    cache_step_s: float = _CACHE["step_s"]
+    cache_compliant: bool = _CACHE["compliant"]
     gravity_compensation: bool = False
     settle_s: float = 1.0
     elbow: str = "down"
@@ -182,6 +187,11 @@ class OscControllerParams:
         except ValueError as exc:
             key = "damping_ratio" if "damping" in str(exc) else "natural_frequency_hz"
             raise ValueError(f"{key}: {exc}") from None
+        if not all(0 < z <= 10.0 for z in self.damping_ratio):  # 0 = undamped: nonsense live
+            raise ValueError(f"damping_ratio: must be in (0, 10], got {list(self.damping_ratio)}")
+        if not max(self.natural_frequency_hz) < self.rate_hz / 2.0:  # below Nyquist
+            raise ValueError(f"natural_frequency_hz: must be < rate_hz / 2, got "
+                             f"{list(self.natural_frequency_hz)}")
         if not self.model_file:
             raise ValueError("model_file: must not be empty")
         if not self.table_dir:
@@ -217,14 +227,7 @@ class OscControllerParams:
     @property
     def cache_spec(self) -> CacheSpec:
         """The simulated controller whose tables this controller looks up."""
-        return CacheSpec(
-            gains=TaskGains.uniform(self.cache_natural_frequency_hz, self.cache_damping_ratio),
-            rate_hz=self.cache_rate_hz,
-            settle_s=self.cache_settle_s,
-            step_s=self.cache_step_s,
-            elbow=self.elbow,
-            compliant=self.cache_compliant,
-        )
+        return CacheSpec.from_settings(vars(self), prefix="cache_", elbow=self.elbow)
 
 
 #: hardware_interface's /diagnostics statuses whose ERROR level is a LATCHED fault (spools held
@@ -362,7 +365,9 @@ class OscController(Node):
         # the spools are held neutral, so goals are refused / aborted with that reason
         self.hw_fault = ""
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_hw_diagnostics, STATUS)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(self._on_set_parameters)  # applies the live gains
+        # runs first: validates every change through OscControllerParams, refuses read-only ones
+        watch_parameters(self, OscControllerParams, lambda: self.params, live=LIVE_PARAMETERS)
         # action server (and monitoring) on a helper node with its own executor thread, so that
         # goal validation and blocking execute callbacks never share a thread with the loop.
         # No global arguments (remaps, params files) and no sim time: it only runs steady-clock

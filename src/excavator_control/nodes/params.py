@@ -1,67 +1,100 @@
-"""ROS parameters <-> frozen parameter dataclasses.
+"""ROS parameters <-> frozen parameter dataclasses (the ROS side of ``core.config``).
 
 Each component's parameters are a frozen dataclass (SI units in field names, validated in
 ``__post_init__``; DESIGN.md §7). :func:`declare_dataclass` declares one ROS parameter per field
-(default = the field's default) and reads the values back into a new instance of the dataclass.
+(default = the field's default), maps the rclpy values to plain Python values and builds the
+dataclass with THE converter of ``core.config`` (:func:`~excavator_control.core.config.convert_value`
+and the dataclass's own validation): the same rules as every YAML file of the project.
 
-ROS parameters are flat: a field may be
+Rules (``core.config`` module docstring has the full list):
 
-- a scalar: ``float``, ``int``, ``bool``, ``str``;
-- a tuple of scalars: ``tuple[float, ...]`` (any length) or ``tuple[float, float, float]``
-  (fixed length), same for ``int``/``bool``/``str``;
-- ``Optional[...]`` of those (an unset parameter gives the dataclass default).
+- fields may be scalars (``float``, ``int``, ``bool``, ``str``), tuples of scalars (any or a
+  fixed length) or ``Optional[...]`` of those (``""`` = ``None``);
+- an integer is accepted for a ``float``; nothing else is converted (``"1.0"`` is not a number,
+  ``1`` is not a ``bool``); non-finite and absurd (``|x| > 1e12``) values are refused;
+- the node's ``--params-file`` files are re-read strictly (``core.config.load_params_files``):
+  duplicate keys, a wrong root (no ``/**`` or node section), an empty or truncated file and
+  **missing keys** stop the node: the files must together set every parameter (``-p`` overrides
+  on top); without any ``--params-file`` the node runs on the dataclass defaults;
+- unknown parameters stop the node (:func:`reject_unknown_parameters`).
 
-Conversions are strict but forgiving where a params file is ambiguous: an integer is accepted for
-a ``float`` (``-p rate:=500``, ``[1, 2, 3]``), nothing else is converted (``"1.0"`` is not a
-number, ``1`` is not a ``bool``). Every error is a :class:`ParameterError` whose message names
-the node and the parameter, e.g.::
+Every error is a :class:`ParameterError` (an ``ExcavatorError``) whose message names the node,
+the parameter and, when the value came from a params file, the file::
 
-    hardware_interface: parameter 'encoder_sign': expected a list of 3 integers, got [1, 1]
-    valve_sim: parameter 'sensor_rate_hz': must be > 0 (got -1.0)
+    hardware_interface: parameter 'encoder_sign': expected a list of 3 integers, got 2 values [1, 1]
+    valve_sim: parameter 'sensor_rate_hz' (config/valve_sim.yaml): must be > 0 (got -1.0)
 
-A ``ValueError`` raised by the dataclass's own validation is re-raised the same way; the
-parameter named is the field its message starts with when there is one.
+Run-time changes (``ros2 param set``): :func:`watch_parameters` validates every change through
+the same dataclass (the new instance is built with the changed values, so ``__post_init__``
+rejects nonsense) and refuses, with a reason, any parameter the node does not apply while
+running (never "successful" and ignored). A node opts in with one call in its constructor.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+import sys
 import types
 import typing
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
+
+from excavator_control.core.config import (
+    convert_value,
+    from_mapping,
+    load_params_files,
+    validation_key,
+)
+from excavator_control.core.errors import ConfigError
 
 __all__ = [
     "ParameterError",
     "declare_dataclass",
     "field_names",
     "flat_value",
+    "params_files_from_args",
     "reject_unknown_parameters",
+    "watch_parameters",
 ]
 
 T = TypeVar("T")
 
 _SCALARS = (float, int, bool, str)
-_SCALAR_NAMES = {float: "number", int: "integer", bool: "boolean (true/false)", str: "string"}
-_PLURAL = {float: "numbers", int: "integers", bool: "booleans", str: "strings"}
+
+#: Parameters rclpy declares on every node (never ours, never unknown).
+_RCLPY_OWN = ("use_sim_time", "start_type_description_service")
 
 
-class ParameterError(ValueError):
-    """A ROS parameter of a node has a wrong type, shape or value.
+class ParameterError(ConfigError):
+    """A ROS parameter of a node has a wrong type, shape or value, or is missing/unknown.
 
     Attributes:
         node: the node's name.
         parameter: the parameter's name (``None`` when the error is not about one parameter).
+        file: the params file the value came from, or ``None`` (``-p``, a default, in-process).
     """
 
-    def __init__(self, node: str, parameter: str | None, message: str) -> None:
+    def __init__(
+        self, node: str, parameter: str | None, message: str, *, file: str | None = None
+    ) -> None:
         self.node = node
         self.parameter = parameter
         where = f"{node}: parameter '{parameter}'" if parameter else f"{node}: parameters"
-        super().__init__(f"{where}: {message}")
+        if file:
+            where += f" ({file})"
+        ConfigError.__init__(self, f"{where}: {message}", key=parameter)
+        self.file = file
+        self.raw_message = message
+
+    def __reduce__(self):
+        return (_rebuild, (self.node, self.parameter, self.raw_message, self.file))
+
+
+def _rebuild(node, parameter, message, file):
+    return ParameterError(node, parameter, message, file=file)
 
 
 def _unwrap_optional(tp: Any) -> tuple[Any, bool]:
@@ -73,16 +106,16 @@ def _unwrap_optional(tp: Any) -> tuple[Any, bool]:
     return tp, False
 
 
-def _shape(tp: Any) -> tuple[type, int | None, bool]:
-    """(element type, fixed length or None, is_array) of a supported field type."""
+def _check_supported(tp: Any) -> None:
+    """ROS parameters are flat: scalars or tuples of scalars."""
     if tp in _SCALARS:
-        return tp, None, False
+        return
     if typing.get_origin(tp) is tuple:
         args = typing.get_args(tp)
         if len(args) == 2 and args[1] is Ellipsis and args[0] in _SCALARS:
-            return args[0], None, True
+            return
         if args and all(a == args[0] for a in args) and args[0] in _SCALARS:
-            return args[0], len(args), True
+            return
     raise TypeError(f"unsupported parameter field type {tp!r} (use scalars or tuples of scalars)")
 
 
@@ -98,52 +131,72 @@ def flat_value(value: Any) -> Any:
     return value
 
 
-def _convert_scalar(elem: type, v: Any) -> Any:
-    if elem is float:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise TypeError
-        f = float(v)
-        if not math.isfinite(f):
-            raise OverflowError
-        return f
-    if elem is int:
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise TypeError
-        return int(v)
-    if elem is bool:
-        if not isinstance(v, bool):
-            raise TypeError
-        return v
-    if not isinstance(v, str):
-        raise TypeError
-    return v
-
-
-def _describe(elem: type, length: int | None, is_array: bool) -> str:
-    if not is_array:
-        return f"a {_SCALAR_NAMES[elem]}"
-    n = f"{length} " if length is not None else ""
-    return f"a list of {n}{_PLURAL[elem]}"
-
-
-def _convert(node: str, name: str, tp: Any, value: Any) -> Any:
-    elem, length, is_array = _shape(tp)
-    want = _describe(elem, length, is_array)
+def plain_value(value: Any) -> Any:
+    """An rclpy parameter value as a plain Python value (``array.array`` -> list)."""
+    if isinstance(value, (str, bytes, bool, int, float)) or value is None:
+        return value
     try:
-        if not is_array:
-            if isinstance(value, (list, tuple)):
-                raise TypeError
-            return _convert_scalar(elem, value)
-        if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
-            raise TypeError
-        out = tuple(_convert_scalar(elem, v) for v in value)
-    except OverflowError:
-        raise ParameterError(node, name, f"must be finite, got {value!r}") from None
+        return list(value)
     except TypeError:
-        raise ParameterError(node, name, f"expected {want}, got {value!r}") from None
-    if length is not None and len(out) != length:
-        raise ParameterError(node, name, f"expected {want}, got {len(out)} values {list(out)}")
+        return value
+
+
+def params_files_from_args(argv: Sequence[str] | None = None) -> list[str]:
+    """The ``--params-file`` arguments inside ``--ros-args`` sections of ``argv`` (default
+    ``sys.argv``), in order."""
+    argv = list(sys.argv if argv is None else argv)
+    out, in_ros = [], False
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a == "--params-file" and i + 1 < len(argv):
+            out.append(argv[i + 1])
+            i += 1
+        i += 1
     return out
+
+
+def _cli_overrides(argv: Sequence[str] | None = None) -> set[str]:
+    """Names set with ``-p name:=value`` / ``--param`` inside ``--ros-args`` (node-prefixed
+    forms ``node:name:=v`` reduced to ``name``)."""
+    argv = list(sys.argv if argv is None else argv)
+    out, in_ros = set(), False
+    for i, a in enumerate(argv):
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a in ("-p", "--param") and i + 1 < len(argv):
+            name = argv[i + 1].split(":=", 1)[0]
+            out.add(name.rsplit(":", 1)[-1])
+    return out
+
+
+def _file_values(node: Node) -> dict[str, tuple[Any, str]]:
+    """The node's parameters from its ``--params-file`` files (read strictly, once per node)."""
+    cached = getattr(node, "_excavator_file_values", None)
+    if cached is not None:
+        return cached
+    files = params_files_from_args()
+    values: dict[str, tuple[Any, str]] = {}
+    if files and getattr(node, "_use_global_arguments", True) is not False:
+        try:
+            values = load_params_files(files, node.get_fully_qualified_name())
+        except ConfigError as exc:
+            raise ParameterError(node.get_name(), exc.key, exc.message, file=exc.file) from None
+    node._excavator_file_values = values  # type: ignore[attr-defined]
+    node._excavator_params_files = files if values else []  # type: ignore[attr-defined]
+    return values
+
+
+def _strip_key(exc: ConfigError, key: str) -> str:
+    msg = exc.message
+    head = f"key '{key}': "
+    return msg[len(head):] if msg.startswith(head) else msg
 
 
 def declare_dataclass(
@@ -166,25 +219,37 @@ def declare_dataclass(
         ``cls(**values)``.
 
     Raises:
-        ParameterError: a value has the wrong type or shape, or fails the dataclass's
-            validation; the message names the node and the parameter.
+        ParameterError: a params file is malformed or incomplete, or a value has the wrong
+            type or shape, or fails the dataclass's validation; the message names the node, the
+            parameter and the file the value came from.
     """
     node_name = node.get_name()
     hints = typing.get_type_hints(cls)
-    values: dict[str, Any] = {}
     descriptions = descriptions or {}
+    from_files = _file_values(node)
+    cli = _cli_overrides() if from_files else set()
+    files = getattr(node, "_excavator_params_files", [])
+    values: dict[str, Any] = {}
+    sources: dict[str, str | None] = {}
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
         pname = prefix + f.name
         tp, optional = _unwrap_optional(hints[f.name])
-        _shape(tp)  # unsupported types fail here, at declaration, with the field named
+        _check_supported(tp)  # unsupported types fail here, at declaration, with the field named
         if f.default is not dataclasses.MISSING:
             default = f.default
         elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
             default = f.default_factory()  # type: ignore[misc]
         else:
             raise TypeError(f"{cls.__name__}.{f.name}: a parameter field needs a default")
+        if files and pname not in from_files and pname not in cli and default is not None:
+            raise ParameterError(
+                node_name, pname,
+                f"missing from the parameter file(s) {', '.join(files)}: they must set every "
+                f"parameter of the node (the shipped config/{node_name}.yaml lists them all)",
+            )
+        sources[f.name] = None if pname in cli else from_files.get(pname, (None, None))[1]
         # dynamic typing: we check types ourselves (an int for a float, clear messages);
         # an empty list or None default is declared unset (rclpy cannot type an empty list).
         descriptor = ParameterDescriptor(
@@ -199,25 +264,29 @@ def declare_dataclass(
             param = node.declare_parameter(pname, ros_default, descriptor)
         except Exception as exc:  # rclpy raises several exception types for bad overrides
             raise ParameterError(node_name, pname, f"cannot declare: {exc}") from exc
-        value = param.value
+        value = plain_value(param.value)
         if value is None:
             values[f.name] = default
             continue
+        if value == b"" or (isinstance(value, list) and not value):
+            value = []  # an empty list in a params file
         if optional and value == "":
             values[f.name] = None
             continue
-        values[f.name] = _convert(node_name, pname, tp, value)
+        try:
+            values[f.name] = convert_value(tp, value, key=pname)
+        except ConfigError as exc:
+            raise ParameterError(
+                node_name, pname, _strip_key(exc, pname), file=sources[f.name]
+            ) from None
     try:
         return cls(**values)
-    except ParameterError:
-        raise
-    except (TypeError, ValueError) as exc:
-        msg = str(exc)
-        first = msg.split(":", 1)[0].strip().split(" ")[0]
-        name = prefix + first if first in values else None
-        if name is not None and msg.startswith(first + ":"):
-            msg = msg[len(first) + 1:].strip()  # the parameter is named once, in front
-        raise ParameterError(node_name, name, msg) from exc
+    except (TypeError, ValueError, ArithmeticError) as exc:
+        field, msg = validation_key(exc, values)
+        name = prefix + field if field is not None else None
+        raise ParameterError(
+            node_name, name, msg, file=sources.get(field) if field else None
+        ) from exc
 
 
 def reject_unknown_parameters(
@@ -227,14 +296,98 @@ def reject_unknown_parameters(
     ``-p``) that it never declared: a typo such as ``watchdog_timout_s`` would otherwise be
     ignored silently and the default used. Call after every ``declare_*``.
     """
-    overrides = getattr(node, "_parameter_overrides", None) or {}
+    overrides = dict(getattr(node, "_parameter_overrides", None) or {})
+    from_files = _file_values(node)
     declared = set(node._parameters) if hasattr(node, "_parameters") else set()
+    names = set(overrides) | set(from_files)
     unknown = sorted(
-        n for n in overrides if n not in declared and not n.startswith(allowed_prefixes)
+        n for n in names
+        if n not in declared and n not in _RCLPY_OWN and not n.startswith(allowed_prefixes)
     )
     if unknown:
-        known = sorted(n for n in declared if not n.startswith(allowed_prefixes))
+        known = sorted(
+            n for n in declared if n not in _RCLPY_OWN and not n.startswith(allowed_prefixes)
+        )
         raise ParameterError(
             node.get_name(), unknown[0],
             f"unknown parameter (typo?); this node's parameters are: {', '.join(known)}",
+            file=from_files.get(unknown[0], (None, None))[1],
         )
+
+
+def watch_parameters(
+    node: Node,
+    cls: type[T],
+    current: Callable[[], T],
+    *,
+    live: Iterable[str] = (),
+    apply: Callable[[T], None] | None = None,
+    prefix: str = "",
+) -> None:
+    """Validate every run-time change of ``cls``'s parameters; refuse those not ``live``.
+
+    Registers an on-set-parameters callback on ``node``. For a change to any of ``cls``'s
+    parameters (``prefix + field``):
+
+    - a field not in ``live`` is refused read-only with a reason (restart to change it);
+    - otherwise the new dataclass is built with the changed values (the same converter as at
+      start-up, then ``__post_init__``); an invalid value is refused with the message;
+    - a valid change calls ``apply(new)`` (if given) before the parameters are set; the node
+      then uses the new instance (e.g. new gains at the next control cycle).
+
+    Other parameters (another dataclass's, ``use_sim_time``) are left to other callbacks.
+
+    Args:
+        node: the node.
+        cls: the frozen parameter dataclass.
+        current: returns the node's current instance of ``cls``.
+        live: fields the node applies while running.
+        apply: called with the new valid instance.
+        prefix: the parameter name prefix used with :func:`declare_dataclass`.
+    """
+    node_name = node.get_name()
+    fields = {prefix + n: n for n in field_names(cls)}
+    live = tuple(live)
+    unknown_live = [n for n in live if n not in fields.values()]
+    if unknown_live:
+        raise TypeError(f"watch_parameters: {unknown_live} are not fields of {cls.__name__}")
+    live_text = ", ".join(prefix + n for n in live) or "none"
+
+    def on_set(params: list[Any]) -> SetParametersResult:
+        changes: dict[str, Any] = {}
+        for prm in params:
+            field = fields.get(prm.name)
+            if field is None:
+                continue
+            if field not in live:
+                return SetParametersResult(
+                    successful=False,
+                    reason=(
+                        f"{node_name}: parameter '{prm.name}' is read-only while the node runs "
+                        f"(live parameters: {live_text}); restart the node to change it"
+                    ),
+                )
+            changes[field] = plain_value(prm.value)
+        if not changes:
+            return SetParametersResult(successful=True)
+        cur = current()
+        data = {n: getattr(cur, n) for n in fields.values()}
+        data.update(changes)
+        try:
+            new = from_mapping(cls, data)
+        except ConfigError as exc:
+            key = exc.key.split(".")[-1] if exc.key else None
+            key = key if key in fields.values() else None
+            return SetParametersResult(
+                successful=False,
+                reason=str(ParameterError(
+                    node_name, prefix + key if key else None,
+                    _strip_key(exc, key) if key else exc.message,
+                )),
+            )
+        if apply is not None:
+            apply(new)
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
+

@@ -148,39 +148,22 @@ T = typing.TypeVar("T")
 def declare_dataclass_params(node: Node, cls: type[T]) -> T:
     """Declare one ROS parameter per field of frozen dataclass ``cls``; return the instance.
 
-    Scalars (str/int/float/bool) and ``tuple[X, ...]`` arrays are supported. An array set to
-    ``[]`` in a params file arrives unset and becomes an empty tuple. A ``float`` field accepts
-    an integer value.
+    The one converter of the project (``nodes.params.declare_dataclass``: strict types, params
+    files complete, unknown parameters refused); also used by ``replay``.
 
     Raises:
-        ValueError: a value fails the dataclass's validation (message names the node).
+        ParameterError: naming the node, the parameter and the params file.
     """
-    hints = typing.get_type_hints(cls)
-    values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        if typing.get_origin(tp) is tuple:
-            elem = typing.get_args(tp)[0]
-            ptype = _ARRAY_TYPES[elem]
-            default = list(default)
-        else:
-            elem = tp
-            ptype = _PARAM_TYPES[tp]
-        descriptor = ParameterDescriptor(type=ptype, dynamic_typing=tp is float)
-        if isinstance(default, list) and not default:
-            # rclpy would infer BYTE_ARRAY from []: declare by type (unset unless overridden)
-            default = Parameter.Type(ptype)
-        value = node.declare_parameter(f.name, default, descriptor).value
-        if typing.get_origin(tp) is tuple:
-            value = tuple(value) if value is not None else ()
-        elif tp is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        values[f.name] = value
-    try:
-        return cls(**values)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{node.get_name()}: invalid parameter: {exc}") from exc
+    from excavator_control.nodes.params import (
+        declare_dataclass,
+        reject_unknown_parameters,
+        watch_parameters,
+    )
+
+    out = declare_dataclass(node, cls)
+    reject_unknown_parameters(node)
+    watch_parameters(node, cls, lambda: out)  # none is live: run-time changes refused
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -26,11 +26,11 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
 
 from excavator_control.core.cacher import CacheSpec, controller_description
+from excavator_control.core.config import load_params_files
+from excavator_control.core.errors import ExcavatorError
 from excavator_control.core.model import load_model_params
-from excavator_control.core.osc import TaskGains
 from excavator_control.core.paths import config_dir, resolve_config_path
 from excavator_control.core.table import TableLibrary, dict_hash
 from excavator_control.core.trajectory import load_trajectory
@@ -41,26 +41,29 @@ def _say(msg: str) -> None:
 
 
 def _controller_params() -> dict:
-    data = yaml.safe_load((config_dir() / "osc_controller.yaml").read_text())
-    return data["/**"]["ros__parameters"]
+    """osc_controller.yaml's parameters, read strictly (core.config: the one loader)."""
+    files = [config_dir() / "osc_controller.yaml"]
+    return {k: v for k, (v, _) in load_params_files(files, "/osc_controller").items()}
+
+
+def _cache_spec(p: dict) -> CacheSpec:
+    """The simulated controller osc_controller looks up: its cache_* keys and its elbow."""
+    return CacheSpec.from_settings(p, prefix="cache_", elbow=p.get("elbow"))
+
+
+def cacher_overrides() -> list[str]:
+    """``-p`` arguments making compensation_cacher simulate exactly that controller."""
+    out = []
+    for k, v in _cache_spec(_controller_params()).settings().items():
+        out += ["-p", f"{k}:={str(v).lower() if isinstance(v, bool) else v}"]
+    return out
 
 
 def table_present(trajectory: str, table_dir: Path) -> bool:
     """Is the table osc_controller would look up for ``trajectory`` in ``table_dir``?"""
     p = _controller_params()
-    model, arm = load_model_params(
-        resolve_config_path(p.get("model_file", "model.yaml"), key="model_file")
-    )
-    spec = CacheSpec(
-        TaskGains.uniform(
-            float(p.get("cache_natural_frequency_hz", 3.0)),
-            float(p.get("cache_damping_ratio", 0.7)),
-        ),
-        rate_hz=float(p.get("cache_rate_hz", 500.0)),
-        settle_s=float(p.get("cache_settle_s", 1.0)),
-        step_s=float(p.get("cache_step_s", 5e-4)),
-        compliant=bool(p.get("cache_compliant", True)),
-    )
+    model, arm = load_model_params(resolve_config_path(p["model_file"], key="model_file"))
+    spec = _cache_spec(p)
     traj = load_trajectory(config_dir() / "trajectories" / f"{trajectory}.yaml")
     try:
         TableLibrary(table_dir).find(
@@ -147,6 +150,15 @@ def run_session(
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the job; a bad config file is one line and exit 1 (no traceback)."""
+    try:
+        return _main(argv)
+    except ExcavatorError as exc:
+        _say(f"error: {exc}")
+        return 1
+
+
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="excavator_main_job", description=__doc__.split("\n\n")[0])
     ap.add_argument("--trajectory", default="excavation")
     mode = ap.add_mutually_exclusive_group()
@@ -179,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"trajectories:=[{a.trajectory}]",
                 "-p",
                 f"table_dir:={table_dir}",
+                *cacher_overrides(),
             ],
             env=env,
         )

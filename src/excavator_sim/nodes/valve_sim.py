@@ -56,7 +56,11 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
+from excavator_control.nodes.params import (
+    declare_dataclass,
+    reject_unknown_parameters,
+    watch_parameters,
+)
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
 from excavator_sim.core.plant import Plant, PlantState, load_plant_params
@@ -122,6 +126,8 @@ class ValveSimParams:
                      "diagnostics_rate_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if self.command_timeout_s > 1.0:  # the driver's own safety stop: not "never"
+            raise ValueError(f"command_timeout_s: must be <= 1 s, got {self.command_timeout_s}")
         if self.lockstep_start_time_s < 0:
             raise ValueError(
                 f"lockstep_start_time_s: must be >= 0, got {self.lockstep_start_time_s}")
@@ -231,6 +237,7 @@ class ValveSim(Node):
         # parameters
         self.params = p = declare_dataclass(self, ValveSimParams)
         reject_unknown_parameters(self)
+        watch_parameters(self, ValveSimParams, lambda: self.params)  # none is live: refused
         plant_path = resolve_config_path(p.plant_file, key="plant_file")
         plant_params, arm_params = load_plant_params(plant_path)
         self.lockstep = p.time_mode == "lockstep"
