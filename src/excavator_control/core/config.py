@@ -70,6 +70,7 @@ __all__ = [
     "UniqueKeyLoader",
     "check_joint_vector",
     "convert_value",
+    "describe_type",
     "from_mapping",
     "load_dataclass",
     "load_node_params",
@@ -138,6 +139,14 @@ def read_regular_file(
         os.close(fd)
 
 
+class DuplicateKeyError(yaml.YAMLError):
+    """A mapping has the same key twice (line numbers from 1)."""
+
+    def __init__(self, key: Any, line: int, first_line: int) -> None:
+        self.key, self.line, self.first_line = key, line, first_line
+        super().__init__(f"duplicate key {key!r} on line {line} (first on line {first_line})")
+
+
 class UniqueKeyLoader(yaml.SafeLoader):
     """SafeLoader that refuses duplicate mapping keys (PyYAML silently keeps the last one)."""
 
@@ -151,12 +160,7 @@ def _construct_mapping(loader: UniqueKeyLoader, node: yaml.MappingNode, deep: bo
         except TypeError:  # unhashable key: SafeLoader reports it
             break
         if first is not None:
-            raise yaml.constructor.ConstructorError(
-                f"while constructing a mapping (first '{key}' on line {first.line + 1})",
-                node.start_mark,
-                f"duplicate key {key!r}",
-                key_node.start_mark,
-            )
+            raise DuplicateKeyError(key, key_node.start_mark.line + 1, first.line + 1)
         seen[key] = key_node.start_mark
     return yaml.SafeLoader.construct_mapping(loader, node, deep)
 
@@ -190,6 +194,13 @@ def parse_yaml(
             return loader.get_single_data()
         finally:
             loader.dispose()
+    except DuplicateKeyError as exc:
+        raise error(
+            f"duplicate key '{exc.key}' on line {exc.line} (first on line {exc.first_line}); "
+            f"a YAML mapping must not repeat a key",
+            file=src,
+            key=str(exc.key),
+        ) from None
     except yaml.YAMLError as exc:
         text = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
         raise error(f"invalid YAML: {text}", file=src) from exc
@@ -228,7 +239,8 @@ _NAMES = {float: "number", int: "integer", bool: "boolean (true or false)", str:
 _PLURAL = {float: "numbers", int: "integers", bool: "booleans", str: "strings"}
 
 
-def _describe(tp: Any) -> str:
+def describe_type(tp: Any) -> str:
+    """``a number``, ``a list of 3 integers``, ... (for error messages)."""
     if tp in _NAMES:
         return f"a {_NAMES[tp]}"
     if typing.get_origin(tp) is tuple:
@@ -294,7 +306,7 @@ def convert_value(
         return value
     if origin is tuple:
         if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
-            raise _fail(file, key, f"expected {_describe(tp)}, got {_short(value)}")
+            raise _fail(file, key, f"expected {describe_type(tp)}, got {_short(value)}")
         value = list(value)
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(
@@ -302,7 +314,7 @@ def convert_value(
             )
         if len(value) != len(args):
             raise _fail(
-                file, key, f"expected {_describe(tp)}, got {len(value)} values {_short(value)}"
+                file, key, f"expected {describe_type(tp)}, got {len(value)} values {_short(value)}"
             )
         return tuple(
             convert_value(a, v, file, _join(key, i)) for i, (a, v) in enumerate(zip(args, value))

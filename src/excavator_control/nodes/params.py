@@ -44,6 +44,7 @@ from rclpy.node import Node
 
 from excavator_control.core.config import (
     convert_value,
+    describe_type,
     from_mapping,
     load_params_files,
     validation_key,
@@ -193,9 +194,9 @@ def _file_values(node: Node) -> dict[str, tuple[Any, str]]:
     return values
 
 
-def _strip_key(exc: ConfigError, key: str) -> str:
+def _strip_key(exc: ConfigError, key: str | None) -> str:
     msg = exc.message
-    head = f"key '{key}': "
+    head = f"key '{exc.key if exc.key else key}': "
     return msg[len(head):] if msg.startswith(head) else msg
 
 
@@ -276,9 +277,10 @@ def declare_dataclass(
         try:
             values[f.name] = convert_value(tp, value, key=pname)
         except ConfigError as exc:
-            raise ParameterError(
-                node_name, pname, _strip_key(exc, pname), file=sources[f.name]
-            ) from None
+            msg = _strip_key(exc, pname)
+            if exc.key != pname:  # an element: name the parameter's expected type
+                msg = f"expected {describe_type(tp)}, got {value!r} ({exc.key}: {msg})"
+            raise ParameterError(node_name, pname, msg, file=sources[f.name]) from None
     try:
         return cls(**values)
     except (TypeError, ValueError, ArithmeticError) as exc:

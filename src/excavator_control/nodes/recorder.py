@@ -485,7 +485,11 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag."""
-    rclpy.init(args=args if args is not None else sys.argv)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+    except Exception as exc:  # noqa: BLE001 - e.g. a params file rcl cannot parse
+        print(f"recorder: cannot initialise ROS: {exc}", file=sys.stderr)
+        return 1
     node: Recorder | None = None
     rc = 0
     try:
@@ -494,7 +498,7 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, BagError) as exc:
-        print(f"recorder: {exc}", file=sys.stderr)
+        print(str(exc) if str(exc).startswith("recorder:") else f"recorder: {exc}", file=sys.stderr)
         rc = 1
     finally:
         # A second Ctrl-C must not interrupt finalising the bag.

@@ -298,7 +298,11 @@ class Replay(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``replay``: publish the bag, then exit (unless ``loop``)."""
-    rclpy.init(args=args if args is not None else sys.argv)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+    except Exception as exc:  # noqa: BLE001 - e.g. a params file rcl cannot parse
+        print(f"replay: cannot initialise ROS: {exc}", file=sys.stderr)
+        return 1
     node: Replay | None = None
     rc = 0
     try:
@@ -311,7 +315,7 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, BagError) as exc:
-        print(f"replay: {exc}", file=sys.stderr)
+        print(str(exc) if str(exc).startswith("replay:") else f"replay: {exc}", file=sys.stderr)
         rc = 1
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
