@@ -33,6 +33,7 @@ running (never "successful" and ignored). A node opts in with one call in its co
 from __future__ import annotations
 
 import dataclasses
+import re
 import sys
 import types
 import typing
@@ -354,6 +355,7 @@ def watch_parameters(
     if unknown_live:
         raise TypeError(f"watch_parameters: {unknown_live} are not fields of {cls.__name__}")
     live_text = ", ".join(prefix + n for n in live) or "none"
+    hints = typing.get_type_hints(cls)
 
     def on_set(params: list[Any]) -> SetParametersResult:
         changes: dict[str, Any] = {}
@@ -378,14 +380,14 @@ def watch_parameters(
         try:
             new = from_mapping(cls, data)
         except ConfigError as exc:
-            key = exc.key.split(".")[-1] if exc.key else None
+            key = re.split(r"[.\[]", exc.key)[0] if exc.key else None
             key = key if key in fields.values() else None
+            msg = _strip_key(exc, key) if key else exc.message
+            if key and exc.key != key:  # an element: name the parameter's expected type
+                msg = f"expected {describe_type(hints[key])}, got {data[key]!r} ({exc.key}: {msg})"
             return SetParametersResult(
                 successful=False,
-                reason=str(ParameterError(
-                    node_name, prefix + key if key else None,
-                    _strip_key(exc, key) if key else exc.message,
-                )),
+                reason=str(ParameterError(node_name, prefix + key if key else None, msg)),
             )
         if apply is not None:
             apply(new)
