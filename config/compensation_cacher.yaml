@@ -3,6 +3,8 @@
 # Keys = fields of excavator_control.core.cacher.CacherParams. The defaults make the table
 # osc_controller looks up for mode "cached" (its cache_* parameters must equal the simulated
 # controller below: natural frequency, damping, rate, settle, step, compliant).
+# Complete file: every parameter must be set here (a missing, unknown, duplicate or malformed
+# key stops the node naming this file and the key); -p name:=value overrides on top.
 /**:
   ros__parameters:
     model_file: model.yaml          # the simple model (rigid body + viscous friction [+ springs])

@@ -5,6 +5,8 @@
 # tests check that they match, and that the calibration matches config/plant.yaml (the
 # simulated machine) and the limits config/machine.yaml. On a real machine the calibration
 # block comes from the machine's own encoders, cylinders and valves instead.
+# Complete file: every parameter must be set here (a missing, unknown, duplicate or malformed
+# key stops the node naming this file and the key); -p name:=value overrides on top.
 /**:
   ros__parameters:
     # Joint order of /joint_states and /valve/command (the driver may use any order).

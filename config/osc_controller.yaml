@@ -2,6 +2,8 @@
 #   osc_controller --ros-args --params-file config/osc_controller.yaml [-p lockstep:=true -p use_sim_time:=true]
 # Keys = fields of excavator_control.nodes.osc_controller.OscControllerParams (tests check that
 # they match). Task axes are (x, y, theta) of the bucket tip; docs/controller.md has the details.
+# Complete file: every parameter must be set here (a missing, unknown, duplicate or malformed
+# key stops the node naming this file and the key); -p name:=value overrides on top.
 /**:
   ros__parameters:
     # --- loop -------------------------------------------------------------------------------

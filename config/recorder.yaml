@@ -1,5 +1,7 @@
 # recorder parameters:  recorder --ros-args --params-file config/recorder.yaml [-p session:=name]
 # Keys = fields of excavator_control.nodes.recorder.RecorderParams (tests check they match).
+# Complete file: every parameter must be set here (a missing, unknown, duplicate or malformed
+# key stops the node naming this file and the key); -p name:=value overrides on top.
 /**:
   ros__parameters:
     # Topics to record. An empty list ([]) records every topic found (except exclude_topics).

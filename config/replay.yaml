@@ -1,5 +1,7 @@
 # replay parameters:  replay --ros-args --params-file config/replay.yaml -p bag:=bags/<session>
 # Keys = fields of excavator_control.nodes.replay.ReplayParams (tests check they match).
+# Complete file: every parameter must be set here (a missing, unknown, duplicate or malformed
+# key stops the node naming this file and the key); -p name:=value overrides on top.
 /**:
   ros__parameters:
     # Bag directory (bags/<session>) or one .mcap file. Required.

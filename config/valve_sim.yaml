@@ -1,6 +1,8 @@
 # valve_sim parameters:  valve_sim --ros-args --params-file config/valve_sim.yaml [-p time_mode:=lockstep]
 # Keys = fields of excavator_sim.nodes.valve_sim.ValveSimParams (tests check they match).
 # valve_sim stands in for a real valve driver: it honours docs/driver_contract.md.
+# Complete file: every parameter must be set here (a missing, unknown, duplicate or malformed
+# key stops the node naming this file and the key); -p name:=value overrides on top.
 /**:
   ros__parameters:
     # The simulated machine (plant model, sensors). Relative to this config directory.

@@ -85,22 +85,25 @@ def test_osc_controller_live_gains_validated(make_node) -> None:
         res = _set(node, name, value)
         assert not res.successful and "read-only while the node runs" in res.reason, res.reason
     assert _set(node, "use_sim_time", False).successful  # rclpy's own: not ours to refuse
+    # a live and a read-only one in one request: refused as a whole, nothing applied
+    n = len(h.applied)
+    res = node.set_parameters_atomically([Parameter("damping_ratio", value=[0.8, 0.8, 0.8]),
+                                          Parameter("rate_hz", value=100.0)])
+    assert not res.successful and "read-only" in res.reason and len(h.applied) == n
 
 
 def test_hardware_interface_and_valve_sim_refuse_what_they_do_not_apply(make_node) -> None:
+    """Nodes without live parameters need no call: every declared parameter is refused."""
     hi = make_node("hardware_interface")
-    hw = declare_dataclass(hi, HardwareParams)
-    p = declare_dataclass(hi, HardwareInterfaceParams)
-    watch_parameters(hi, HardwareParams, lambda: hw)
-    watch_parameters(hi, HardwareInterfaceParams, lambda: p)
+    declare_dataclass(hi, HardwareParams)  # no opt-in: declare_dataclass guards them
+    declare_dataclass(hi, HardwareInterfaceParams)
     for name, value in (("watchdog_timeout_s", 1e9), ("spool_limit", 5.0),
                         ("spool_limit", 0.5), ("lockstep", True)):
         res = _set(hi, name, value)
         assert not res.successful, (name, value)
         assert "read-only" in res.reason and "restart the node" in res.reason, res.reason
     sim = make_node("valve_sim")
-    sp = declare_dataclass(sim, ValveSimParams)
-    watch_parameters(sim, ValveSimParams, lambda: sp)
+    declare_dataclass(sim, ValveSimParams)
     res = _set(sim, "command_timeout_s", 1e9)
     assert not res.successful and "read-only" in res.reason, res.reason
 

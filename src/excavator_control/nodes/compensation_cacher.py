@@ -18,7 +18,7 @@ from rclpy.node import Node
 from excavator_control.core.cacher import CacherParams, run_batch
 from excavator_control.core.errors import ExcavatorError
 
-from .params import declare_dataclass, reject_unknown_parameters, watch_parameters
+from .params import declare_dataclass, reject_unknown_parameters
 
 
 class ProgressBar:
@@ -48,7 +48,6 @@ class CompensationCacher(Node):
         super().__init__("compensation_cacher")
         self.params = declare_dataclass(self, CacherParams)
         reject_unknown_parameters(self)
-        watch_parameters(self, CacherParams, lambda: self.params)  # none is live: refused
         self.written: list = []
 
     def run(self) -> None:

@@ -64,11 +64,7 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import (
-    declare_dataclass,
-    reject_unknown_parameters,
-    watch_parameters,
-)
+from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
 
@@ -118,8 +114,6 @@ class HardwareInterface(Node):
         self.hw_params = declare_dataclass(self, HardwareParams)
         self.params = p = declare_dataclass(self, HardwareInterfaceParams)
         reject_unknown_parameters(self)
-        watch_parameters(self, HardwareParams, lambda: self.hw_params)  # none is live: refused
-        watch_parameters(self, HardwareInterfaceParams, lambda: self.params)
         # core objects
         self.core = HardwareCore(self.hw_params)
         self.names = list(self.hw_params.joint_names)

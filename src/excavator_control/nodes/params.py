@@ -24,10 +24,11 @@ the parameter and, when the value came from a params file, the file::
     hardware_interface: parameter 'encoder_sign': expected a list of 3 integers, got 2 values [1, 1]
     valve_sim: parameter 'sensor_rate_hz' (config/valve_sim.yaml): must be > 0 (got -1.0)
 
-Run-time changes (``ros2 param set``): :func:`watch_parameters` validates every change through
-the same dataclass (the new instance is built with the changed values, so ``__post_init__``
-rejects nonsense) and refuses, with a reason, any parameter the node does not apply while
-running (never "successful" and ignored). A node opts in with one call in its constructor.
+Run-time changes (``ros2 param set``): every parameter declared by :func:`declare_dataclass` is
+refused read-only, with a reason, unless the node makes it live (never "successful" and
+ignored; no opt-in needed). A node with live parameters calls :func:`watch_parameters` once in
+its constructor: each change is then validated through the same dataclass (the new instance is
+built with the changed values, so ``__post_init__`` rejects nonsense) before it is applied.
 """
 
 from __future__ import annotations
@@ -195,6 +196,43 @@ def _file_values(node: Node) -> dict[str, tuple[Any, str]]:
     return values
 
 
+class _Registry:
+    """Per node: the parameters declared through :func:`declare_dataclass` and which of them
+    are live (:func:`watch_parameters`). Its guard callback refuses, with a reason, a run-time
+    change of any declared parameter that is not live: nodes need no opt-in to never answer
+    "successful" for a change they ignore."""
+
+    def __init__(self, node: Node) -> None:
+        self.node_name = node.get_name()
+        self.declared: set[str] = set()
+        self.live: set[str] = set()
+        node.add_on_set_parameters_callback(self.guard)
+
+    def refusal(self, params: list[Any]) -> SetParametersResult | None:
+        for prm in params:
+            if prm.name in self.declared and prm.name not in self.live:
+                live = ", ".join(sorted(self.live)) or "none"
+                return SetParametersResult(
+                    successful=False,
+                    reason=(
+                        f"{self.node_name}: parameter '{prm.name}' is read-only while the node "
+                        f"runs (live parameters: {live}); restart the node to change it"
+                    ),
+                )
+        return None
+
+    def guard(self, params: list[Any]) -> SetParametersResult:
+        return self.refusal(params) or SetParametersResult(successful=True)
+
+
+def _registry(node: Node) -> _Registry:
+    reg = getattr(node, "_excavator_params_registry", None)
+    if reg is None:
+        reg = _Registry(node)
+        node._excavator_params_registry = reg  # type: ignore[attr-defined]
+    return reg
+
+
 def _strip_key(exc: ConfigError, key: str | None) -> str:
     msg = exc.message
     head = f"key '{exc.key if exc.key else key}': "
@@ -283,13 +321,16 @@ def declare_dataclass(
                 msg = f"expected {describe_type(tp)}, got {value!r} ({exc.key}: {msg})"
             raise ParameterError(node_name, pname, msg, file=sources[f.name]) from None
     try:
-        return cls(**values)
+        out = cls(**values)
     except (TypeError, ValueError, ArithmeticError) as exc:
         field, msg = validation_key(exc, values)
         name = prefix + field if field is not None else None
         raise ParameterError(
             node_name, name, msg, file=sources.get(field) if field else None
         ) from exc
+    # run-time changes of these parameters are refused unless watch_parameters makes them live
+    _registry(node).declared.update(prefix + n for n in values)
+    return out
 
 
 def reject_unknown_parameters(
@@ -327,10 +368,11 @@ def watch_parameters(
     apply: Callable[[T], None] | None = None,
     prefix: str = "",
 ) -> None:
-    """Validate every run-time change of ``cls``'s parameters; refuse those not ``live``.
+    """Make ``live`` fields of ``cls`` changeable at run time, validated through ``cls``.
 
-    Registers an on-set-parameters callback on ``node``. For a change to any of ``cls``'s
-    parameters (``prefix + field``):
+    Without this call every parameter declared by :func:`declare_dataclass` is already
+    refused read-only at run time (with a reason). This registers an on-set-parameters
+    callback on ``node``; for a change to any of ``cls``'s parameters (``prefix + field``):
 
     - a field not in ``live`` is refused read-only with a reason (restart to change it);
     - otherwise the new dataclass is built with the changed values (the same converter as at
@@ -354,23 +396,20 @@ def watch_parameters(
     unknown_live = [n for n in live if n not in fields.values()]
     if unknown_live:
         raise TypeError(f"watch_parameters: {unknown_live} are not fields of {cls.__name__}")
-    live_text = ", ".join(prefix + n for n in live) or "none"
     hints = typing.get_type_hints(cls)
+    reg = _registry(node)
+    reg.declared.update(fields)
+    reg.live.update(prefix + n for n in live)
 
     def on_set(params: list[Any]) -> SetParametersResult:
+        refused = reg.refusal(params)  # a read-only one in the same request: nothing applied
+        if refused is not None:
+            return refused
         changes: dict[str, Any] = {}
         for prm in params:
             field = fields.get(prm.name)
             if field is None:
                 continue
-            if field not in live:
-                return SetParametersResult(
-                    successful=False,
-                    reason=(
-                        f"{node_name}: parameter '{prm.name}' is read-only while the node runs "
-                        f"(live parameters: {live_text}); restart the node to change it"
-                    ),
-                )
             changes[field] = plain_value(prm.value)
         if not changes:
             return SetParametersResult(successful=True)

@@ -154,15 +154,10 @@ def declare_dataclass_params(node: Node, cls: type[T]) -> T:
     Raises:
         ParameterError: naming the node, the parameter and the params file.
     """
-    from excavator_control.nodes.params import (
-        declare_dataclass,
-        reject_unknown_parameters,
-        watch_parameters,
-    )
+    from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
 
     out = declare_dataclass(node, cls)
     reject_unknown_parameters(node)
-    watch_parameters(node, cls, lambda: out)  # none is live: run-time changes refused
     return out
 
 

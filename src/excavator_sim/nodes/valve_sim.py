@@ -56,11 +56,7 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import (
-    declare_dataclass,
-    reject_unknown_parameters,
-    watch_parameters,
-)
+from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
 from excavator_sim.core.plant import Plant, PlantState, load_plant_params
@@ -237,7 +233,6 @@ class ValveSim(Node):
         # parameters
         self.params = p = declare_dataclass(self, ValveSimParams)
         reject_unknown_parameters(self)
-        watch_parameters(self, ValveSimParams, lambda: self.params)  # none is live: refused
         plant_path = resolve_config_path(p.plant_file, key="plant_file")
         plant_params, arm_params = load_plant_params(plant_path)
         self.lockstep = p.time_mode == "lockstep"
