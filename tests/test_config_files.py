@@ -206,7 +206,8 @@ WRONG_LENGTH = [
 @pytest.mark.parametrize("name, pattern, key", WRONG_LENGTH)
 def test_wrong_length_list_rejected_naming_file_and_key(cfg_copy, name, pattern, key):
     _edit(cfg_copy / name, pattern, _drop_last)
-    with pytest.raises(ConfigError, match=r"expected a list of 3 (numbers|integers), got 2 values") as ei:
+    match = r"expected a list of 3 (numbers|integers), got 2 values"
+    with pytest.raises(ConfigError, match=match) as ei:
         _load(cfg_copy, name)
     _assert_names(ei.value, cfg_copy / name, key)
 

@@ -169,11 +169,14 @@ def _drop(text: str, key: str, indent: str = "    ") -> str:
     return new
 
 
-def _generic_mutations(text: str, indent: str) -> list[tuple[str, str | bytes | Callable, str | None]]:
+Case = tuple[str, "str | bytes | Callable", "str | None"]
+
+
+def _generic_mutations(text: str, indent: str) -> list[Case]:
     """(label, new content or a path factory, key the message must name) for one file."""
     keys = _keys(text, indent)
     fkey = _first_key(text, float, indent)
-    out: list[tuple[str, str | bytes | Callable, str | None]] = [
+    out: list[Case] = [
         ("empty", "", None),
         ("comments only", "# nothing here\n", None),
         ("truncated at a line", text[: len(text) // 2].rsplit("\n", 1)[0] + "\n", None),
@@ -345,7 +348,8 @@ def test_tables_malformed(tmp_path: Path) -> None:
         ("FIFO", _fifo(lib_dir / "fifo.fftable.npz")),
         ("/dev/zero symlink", _devzero(lib_dir / "zero.fftable.npz")),
         ("directory", (lib_dir / "dir.fftable.npz", (lib_dir / "dir.fftable.npz").mkdir())[0]),
-        ("empty", (lib_dir / "empty.fftable.npz", (lib_dir / "empty.fftable.npz").write_bytes(b""))[0]),
+        ("empty", (lib_dir / "empty.fftable.npz",
+                   (lib_dir / "empty.fftable.npz").write_bytes(b""))[0]),
         ("random bytes", (lib_dir / "rnd.fftable.npz",
                           (lib_dir / "rnd.fftable.npz").write_bytes(os.urandom(5000)))[0]),
     ]

@@ -316,9 +316,8 @@ def convert_value(
             raise _fail(
                 file, key, f"expected {describe_type(tp)}, got {len(value)} values {_short(value)}"
             )
-        return tuple(
-            convert_value(a, v, file, _join(key, i)) for i, (a, v) in enumerate(zip(args, value))
-        )
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(convert_value(a, v, file, _join(key, i)) for i, (a, v) in pairs)
     if origin is dict:
         if not isinstance(value, Mapping):
             raise _fail(file, key, f"expected a mapping, got {_short(value)}")
@@ -455,7 +454,9 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any], file: str) -> None:
         out[prefix] = value
 
 
-def load_params_files(paths: Iterable[str | os.PathLike[str]], node_fqn: str) -> dict[str, tuple[Any, str]]:
+def load_params_files(
+    paths: Iterable[str | os.PathLike[str]], node_fqn: str
+) -> dict[str, tuple[Any, str]]:
     """The parameters a node gets from ROS params files, read strictly.
 
     Each file must be a mapping of node-name sections (``/**``, ``/name``, ``name``, ...) to
@@ -551,7 +552,9 @@ def load_node_params(
         if name not in known and name not in RCLPY_PARAMETERS and not name.startswith(
             "qos_overrides."
         ):
-            raise _fail(src, name, f"unknown parameter (expected one of: {', '.join(sorted(known))})")
+            raise _fail(
+                src, name, f"unknown parameter (expected one of: {', '.join(sorted(known))})"
+            )
     out = []
     last = paths[-1] if paths else ""
     for cls in classes:
@@ -563,7 +566,9 @@ def load_node_params(
                 continue
             if f.name not in values:
                 if _required(f, True):
-                    raise _fail(last, f.name, f"missing required parameter (file(s): {', '.join(paths)})")
+                    raise _fail(
+                        last, f.name, f"missing required parameter (file(s): {', '.join(paths)})"
+                    )
                 continue
             value, src = values[f.name]
             source[f.name] = src

@@ -64,7 +64,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .config import UniqueKeyLoader, parse_yaml
-
 from .errors import KinematicsError, TrajectoryError, UnreachableError
 from .kinematics import Elbow, PlanarArmKinematics
 from .table import dict_hash

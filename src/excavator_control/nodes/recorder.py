@@ -23,7 +23,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import signal
 import sys
@@ -36,10 +35,9 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from excavator_control.core.bagfile import (

@@ -26,7 +26,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from excavator_control.core.cacher import CacheSpec, controller_description
 from excavator_control.core.config import load_params_files
 from excavator_control.core.errors import ExcavatorError
