@@ -295,3 +295,54 @@ def test_missing_file_and_bad_yaml(cfg_copy):
     (cfg_copy / "machine.yaml").write_text("arm: [unclosed\n", encoding="utf-8")
     with pytest.raises(ConfigError, match="invalid YAML"):
         load_arm_params(cfg_copy / "machine.yaml")
+
+
+# ----------------------------------------------------------------------------- the cache spec
+#: controller hash of the shipped configs (3 Hz, zeta 0.7, 500 Hz, settle 1 s, step 0.5 ms,
+#: compliant, elbow down, model.yaml): the same before and after CacheSpec became the one
+#: definition; a change here makes every existing table unfindable.
+SHIPPED_CONTROLLER_HASH = "23f25d30f6836332c51b43d3f608a00c046bb448b5ac0cabc3455c93ceaad905"
+
+
+def test_one_cache_spec_for_cacher_controller_main_job_and_hash(repo_root):
+    from excavator_control.core.cacher import (
+        DEFAULT_CACHE_SPEC,
+        CacheSpec,
+        CacherParams,
+        controller_description,
+    )
+    from excavator_control.core.config import load_node_params
+    from excavator_control.core.table import dict_hash
+    from excavator_control.nodes.osc_controller import OscControllerParams
+    from excavator_control.tools import main_job
+
+    cfg = repo_root / "config"
+    (cacher,) = load_node_params(cfg / "compensation_cacher.yaml", "/compensation_cacher",
+                                 (CacherParams,))
+    (ctl,) = load_node_params(cfg / "osc_controller.yaml", "/osc_controller",
+                              (OscControllerParams,))
+    job = main_job._cache_spec(main_job._controller_params())
+    specs = {
+        "CacheSpec()": DEFAULT_CACHE_SPEC,
+        "CacherParams()": CacherParams().spec(),
+        "OscControllerParams()": OscControllerParams().cache_spec,
+        "compensation_cacher.yaml": cacher.spec(),
+        "osc_controller.yaml": ctl.cache_spec,
+        "main_job": job,
+    }
+    assert len(set(specs.values())) == 1, specs
+    model, _ = load_model_params(cfg / "model.yaml")
+    assert dict_hash(controller_description(job, model)) == SHIPPED_CONTROLLER_HASH
+    # the main job follows the controller's elbow (it used to drop it) and its cache_* keys
+    p = dict(main_job._controller_params(), elbow="up", cache_natural_frequency_hz=12.0)
+    spec = main_job._cache_spec(p)
+    assert spec.elbow == "up" and spec.gains.natural_frequency_hz == (12.0,) * 3
+    assert spec == CacheSpec.from_settings(spec.settings())
+    # the cacher the main job starts gets exactly that controller
+    args = main_job.cacher_overrides()
+    got = dict(a.split(":=", 1) for a in args[1::2])
+    assert set(got) == set(CacheSpec.SETTINGS) and got["elbow"] == "down", got
+    with pytest.raises(ValueError, match="settle_s"):
+        CacheSpec(settle_s=float("nan"))
+    with pytest.raises(ValueError, match="damping_ratio"):
+        CacheSpec.from_settings({**DEFAULT_CACHE_SPEC.settings(), "damping_ratio": 0.0})
