@@ -1,8 +1,9 @@
 # compensation_cacher parameters:
 #   compensation_cacher --ros-args --params-file config/compensation_cacher.yaml
-# Keys = fields of excavator_control.core.cacher.CacherParams. The defaults make the table
-# osc_controller looks up for mode "cached" (its cache_* parameters must equal the simulated
-# controller below: natural frequency, damping, rate, settle, step, compliant).
+# Keys = fields of excavator_control.core.cacher.CacherParams. The simulated controller
+# (natural_frequency_hz ... elbow) is excavator_control.core.cacher.CacheSpec, the one
+# definition shared with osc_controller (its cache_* keys + its elbow) and the main job; the
+# defaults make the table osc_controller looks up for mode "cached".
 # Complete file: every parameter must be set here (a missing, unknown, duplicate or malformed
 # key stops the node naming this file and the key); -p name:=value overrides on top.
 /**:
