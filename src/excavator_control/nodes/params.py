@@ -333,16 +333,24 @@ def declare_dataclass(
     return out
 
 
+#: Parameters that a node in the same process declares (several nodes in one process share
+#: its global ``--params-file`` / ``-p`` arguments): not unknown to a sibling. Set by the
+#: runner of a multi-node process (e.g. ``driver_side``) before the nodes are built.
+SIBLING_PARAMETERS: set[str] = set()
+
+
 def reject_unknown_parameters(
     node: Node, *, allowed_prefixes: tuple[str, ...] = ("qos_overrides.",)
 ) -> None:
     """Raise :class:`ParameterError` for a parameter given to the node (``--params-file``,
     ``-p``) that it never declared: a typo such as ``watchdog_timout_s`` would otherwise be
-    ignored silently and the default used. Call after every ``declare_*``.
+    ignored silently and the default used. Call after every ``declare_*``. Parameters of
+    :data:`SIBLING_PARAMETERS` (declared by another node of the same process) pass.
     """
     overrides = dict(getattr(node, "_parameter_overrides", None) or {})
     from_files = _file_values(node)
     declared = set(node._parameters) if hasattr(node, "_parameters") else set()
+    declared |= SIBLING_PARAMETERS
     names = set(overrides) | set(from_files)
     unknown = sorted(
         n for n in names
