@@ -44,23 +44,29 @@ PEAK_BYTES = 64 * 1024 * 1024
 DEADLINE_S = 20.0
 
 
-def _node_classes() -> dict[str, tuple[type, ...]]:
-    from excavator_control.core.cacher import CacherParams
-    from excavator_control.core.hardware import HardwareParams
-    from excavator_control.nodes.hardware_interface import HardwareInterfaceParams
-    from excavator_control.nodes.osc_controller import OscControllerParams
-    from excavator_control.nodes.recorder import RecorderParams
-    from excavator_control.nodes.replay import ReplayParams
-    from excavator_sim.nodes.valve_sim import ValveSimParams
+_NODE_MODULES = {
+    "valve_sim": "excavator_sim.nodes.valve_sim",
+    "hardware_interface": "excavator_control.nodes.hardware_interface",
+    "osc_controller": "excavator_control.nodes.osc_controller",
+    "compensation_cacher": "excavator_control.nodes.compensation_cacher",
+    "recorder": "excavator_control.nodes.recorder",
+    "replay": "excavator_control.nodes.replay",
+}
 
-    return {
-        "valve_sim": (ValveSimParams,),
-        "hardware_interface": (HardwareParams, HardwareInterfaceParams),
-        "osc_controller": (OscControllerParams,),
-        "compensation_cacher": (CacherParams,),
-        "recorder": (RecorderParams,),
-        "replay": (ReplayParams,),
-    }
+
+def _node_classes() -> dict[str, tuple[type, ...]]:
+    """Each node's parameter dataclasses, as its constructor declares them (read from its
+    source: ``declare_dataclass(self, X)``), so the test follows the nodes."""
+    import importlib
+    import inspect
+
+    out = {}
+    for node, modname in _NODE_MODULES.items():
+        mod = importlib.import_module(modname)
+        names = re.findall(r"declare_dataclass(?:_params)?\(self, (\w+)", inspect.getsource(mod))
+        assert names, f"{modname}: no declare_dataclass(self, ...) found"
+        out[node] = tuple(getattr(mod, n) for n in names)
+    return out
 
 
 NODES = ("valve_sim", "hardware_interface", "osc_controller", "compensation_cacher",
