@@ -311,7 +311,7 @@ def test_one_cache_spec_for_cacher_controller_main_job_and_hash(repo_root):
         CacherParams,
         controller_description,
     )
-    from excavator_control.core.config import load_node_params
+    from excavator_control.core.config import from_mapping, load_node_params
     from excavator_control.core.table import dict_hash
     from excavator_control.nodes.osc_controller import OscControllerParams
     from excavator_control.tools import main_job
@@ -319,8 +319,12 @@ def test_one_cache_spec_for_cacher_controller_main_job_and_hash(repo_root):
     cfg = repo_root / "config"
     (cacher,) = load_node_params(cfg / "compensation_cacher.yaml", "/compensation_cacher",
                                  (CacherParams,))
-    (ctl,) = load_node_params(cfg / "osc_controller.yaml", "/osc_controller",
-                              (OscControllerParams,))
+    fields = {f.name for f in dataclasses.fields(OscControllerParams)}
+    ctl = from_mapping(  # the file may also hold other dataclasses' keys (e.g. real-time ones)
+        OscControllerParams,
+        {k: v for k, v in main_job._controller_params().items() if k in fields},
+        file="osc_controller.yaml", complete=True,
+    )
     job = main_job._cache_spec(main_job._controller_params())
     specs = {
         "CacheSpec()": DEFAULT_CACHE_SPEC,
