@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .cacher import CacheSpec
+from .cacher import DEFAULT_CACHE_SPEC, CacheSpec
 from .osc import TaskGains
 
 __all__ = ["CYCLES", "LIVE_PARAMETERS", "OscControllerParams"]
@@ -17,6 +17,7 @@ __all__ = ["CYCLES", "LIVE_PARAMETERS", "OscControllerParams"]
 LIVE_PARAMETERS = ("natural_frequency_hz", "damping_ratio")
 #: Realtime cycle triggers.
 CYCLES = ("sensor", "timer")
+_CACHE = DEFAULT_CACHE_SPEC.settings()  # the one definition of the cache's defaults
 
 
 @dataclass(frozen=True)
@@ -70,12 +71,12 @@ class OscControllerParams:
     model_file: str = "model.yaml"
     trajectory_dir: str = ""
     table_dir: str = "tables"
-    cache_natural_frequency_hz: float = 3.0
-    cache_damping_ratio: float = 0.7
-    cache_rate_hz: float = 500.0
-    cache_settle_s: float = 1.0
-    cache_step_s: float = 5e-4
-    cache_compliant: bool = True
+    cache_natural_frequency_hz: float = _CACHE["natural_frequency_hz"]  # defaults: CacheSpec
+    cache_damping_ratio: float = _CACHE["damping_ratio"]
+    cache_rate_hz: float = _CACHE["rate_hz"]
+    cache_settle_s: float = _CACHE["settle_s"]
+    cache_step_s: float = _CACHE["step_s"]
+    cache_compliant: bool = _CACHE["compliant"]
     gravity_compensation: bool = False
     settle_s: float = 1.0
     elbow: str = "down"
@@ -100,6 +101,11 @@ class OscControllerParams:
         except ValueError as exc:
             key = "damping_ratio" if "damping" in str(exc) else "natural_frequency_hz"
             raise ValueError(f"{key}: {exc}") from None
+        if not all(0 < z <= 10.0 for z in self.damping_ratio):  # 0 = undamped: nonsense live
+            raise ValueError(f"damping_ratio: must be in (0, 10], got {list(self.damping_ratio)}")
+        if not max(self.natural_frequency_hz) < self.rate_hz / 2.0:  # below Nyquist
+            raise ValueError(f"natural_frequency_hz: must be < rate_hz / 2, got "
+                             f"{list(self.natural_frequency_hz)}")
         if self.cycle not in CYCLES:
             raise ValueError(f"cycle: must be one of {list(CYCLES)}, got {self.cycle!r}")
         for name, lo, hi in (("state_range_margin_deg", 0.0, 90.0),
@@ -141,11 +147,4 @@ class OscControllerParams:
     @property
     def cache_spec(self) -> CacheSpec:
         """The simulated controller whose tables this controller looks up."""
-        return CacheSpec(
-            gains=TaskGains.uniform(self.cache_natural_frequency_hz, self.cache_damping_ratio),
-            rate_hz=self.cache_rate_hz,
-            settle_s=self.cache_settle_s,
-            step_s=self.cache_step_s,
-            elbow=self.elbow,
-            compliant=self.cache_compliant,
-        )
+        return CacheSpec.from_settings(vars(self), prefix="cache_", elbow=self.elbow)

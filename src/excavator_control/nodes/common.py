@@ -332,6 +332,7 @@ def run_nodes(
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    from excavator_control.core.errors import ExcavatorError
     from excavator_control.nodes.realtime import apply_realtime, executor_name, make_executor
 
     label = name or getattr(factories[0], "__name__", "node")
@@ -367,7 +368,7 @@ def run_nodes(
             nodes[0].get_logger().info(f"{stop.signal_name}: stopping")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:  # configuration: ConfigError, ParameterError, ...
+    except ExcavatorError as exc:  # user error (ConfigError, ParameterError, ...): one line
         text = str(exc)
         print(text if text.startswith(f"{label}:") else f"{label}: {text}", file=sys.stderr)
         rc = 1

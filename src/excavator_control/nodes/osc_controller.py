@@ -88,7 +88,11 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
+from excavator_control.nodes.params import (
+    declare_dataclass,
+    reject_unknown_parameters,
+    watch_parameters,
+)
 from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 from excavator_control.nodes.realtime import RealtimeParams
 from excavator_msgs.action import FollowTrajectory
@@ -192,7 +196,9 @@ class OscController(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
         self.create_subscription(JointState, "/joint_states", self._on_joint_state, SENSOR)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_hw_diagnostics, STATUS)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(self._on_set_parameters)  # applies the live gains
+        # runs first: validates every change through OscControllerParams, refuses read-only ones
+        watch_parameters(self, OscControllerParams, lambda: self.params, live=LIVE_PARAMETERS)
         # the action server (and monitoring) on a helper node with its own executor thread, so
         # that goal validation never shares a thread with the loop. No global arguments and no
         # sim time: it only runs steady-clock timers.
@@ -542,26 +548,9 @@ class OscController(Node):
 
     # ---------------------------------------------------------------------- parameters
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
-        """Live gains go through the same validation as the file; everything else of ours is
-        read-only while running (refused with the reason, never accepted and ignored)."""
-        own = set(OscControllerParams.__dataclass_fields__) | set(
-            RealtimeParams.__dataclass_fields__)
-        changes: dict[str, Any] = {}
-        for prm in params:
-            if prm.name not in own:
-                continue
-            if prm.name not in LIVE_PARAMETERS:
-                return SetParametersResult(successful=False, reason=(
-                    f"'{prm.name}' is read-only while running (live: "
-                    f"{', '.join(LIVE_PARAMETERS)}); restart the node to change it"))
-            v = prm.value
-            if isinstance(v, (int, float)) and not isinstance(v, bool):
-                v = (float(v),) * 3  # one value for every axis
-            try:
-                changes[prm.name] = tuple(float(x) for x in v)
-            except (TypeError, ValueError):
-                return SetParametersResult(successful=False, reason=(
-                    f"'{prm.name}': expected a list of 3 numbers (x, y, theta), got {v!r}"))
+        """Apply live gains (:func:`watch_parameters` has validated them through
+        OscControllerParams and refused read-only parameters already)."""
+        changes = {p.name: tuple(p.value) for p in params if p.name in LIVE_PARAMETERS}
         if not changes:
             return SetParametersResult(successful=True)
         try:

@@ -23,7 +23,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import signal
 import sys
@@ -36,10 +35,9 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from excavator_control.core.bagfile import (
@@ -148,39 +146,17 @@ T = typing.TypeVar("T")
 def declare_dataclass_params(node: Node, cls: type[T]) -> T:
     """Declare one ROS parameter per field of frozen dataclass ``cls``; return the instance.
 
-    Scalars (str/int/float/bool) and ``tuple[X, ...]`` arrays are supported. An array set to
-    ``[]`` in a params file arrives unset and becomes an empty tuple. A ``float`` field accepts
-    an integer value.
+    The one converter of the project (``nodes.params.declare_dataclass``: strict types, params
+    files complete, unknown parameters refused); also used by ``replay``.
 
     Raises:
-        ValueError: a value fails the dataclass's validation (message names the node).
+        ParameterError: naming the node, the parameter and the params file.
     """
-    hints = typing.get_type_hints(cls)
-    values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        if typing.get_origin(tp) is tuple:
-            elem = typing.get_args(tp)[0]
-            ptype = _ARRAY_TYPES[elem]
-            default = list(default)
-        else:
-            elem = tp
-            ptype = _PARAM_TYPES[tp]
-        descriptor = ParameterDescriptor(type=ptype, dynamic_typing=tp is float)
-        if isinstance(default, list) and not default:
-            # rclpy would infer BYTE_ARRAY from []: declare by type (unset unless overridden)
-            default = Parameter.Type(ptype)
-        value = node.declare_parameter(f.name, default, descriptor).value
-        if typing.get_origin(tp) is tuple:
-            value = tuple(value) if value is not None else ()
-        elif tp is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        values[f.name] = value
-    try:
-        return cls(**values)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{node.get_name()}: invalid parameter: {exc}") from exc
+    from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
+
+    out = declare_dataclass(node, cls)
+    reject_unknown_parameters(node)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -502,7 +478,11 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag."""
-    rclpy.init(args=args if args is not None else sys.argv)
+    try:
+        rclpy.init(args=args if args is not None else sys.argv)
+    except Exception as exc:  # noqa: BLE001 - e.g. a params file rcl cannot parse
+        print(f"recorder: cannot initialise ROS: {exc}", file=sys.stderr)
+        return 1
     node: Recorder | None = None
     rc = 0
     try:
@@ -511,7 +491,7 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, BagError) as exc:
-        print(f"recorder: {exc}", file=sys.stderr)
+        print(str(exc) if str(exc).startswith("recorder:") else f"recorder: {exc}", file=sys.stderr)
         rc = 1
     finally:
         # A second Ctrl-C must not interrupt finalising the bag.

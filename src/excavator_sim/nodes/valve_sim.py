@@ -124,6 +124,8 @@ class ValveSimParams:
                      "diagnostics_rate_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if self.command_timeout_s > 1.0:  # the driver's own safety stop: not "never"
+            raise ValueError(f"command_timeout_s: must be <= 1 s, got {self.command_timeout_s}")
         if self.lockstep_start_time_s < 0:
             raise ValueError(
                 f"lockstep_start_time_s: must be >= 0, got {self.lockstep_start_time_s}")
