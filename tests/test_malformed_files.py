@@ -464,6 +464,11 @@ def test_nodes_exit_at_start_up_with_the_message(tmp_path: Path) -> None:
     p = tmp_path / "osc.root.yaml"
     p.write_text(_base_text("osc_controller").replace("/**:", "hardware_interface:", 1))
     cases.append(("osc_controller", p, "no section for node"))
+    # a FIFO / /dev/zero as params file: refused before rcl would block on it (the nodes with
+    # their own main; run_node's nodes need the same check before rclpy.init, see the report)
+    fifo, zero = _fifo(tmp_path / "fifo.yaml"), _devzero(tmp_path / "zero.yaml")
+    for node in ("recorder", "replay", "compensation_cacher"):
+        cases += [(node, fifo, "FIFO"), (node, zero, "not a regular file")]
     bad = []
     for batch in range(0, len(cases), 4):  # 2 cores, shared: a few at a time
         procs = [(c, _start(c[0], c[1], env)) for c in cases[batch: batch + 4]]

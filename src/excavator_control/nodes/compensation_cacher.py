@@ -18,7 +18,7 @@ from rclpy.node import Node
 from excavator_control.core.cacher import CacherParams, run_batch
 from excavator_control.core.errors import ExcavatorError
 
-from .params import declare_dataclass, reject_unknown_parameters
+from .params import check_params_files, declare_dataclass, reject_unknown_parameters
 
 
 class ProgressBar:
@@ -57,8 +57,14 @@ class CompensationCacher(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    argv = args if args is not None else sys.argv
+    try:  # before rcl reads them: a FIFO or /dev/zero given as params file would block it
+        check_params_files(argv)
+    except ExcavatorError as exc:
+        print(f"compensation_cacher: {exc}", file=sys.stderr)
+        return 1
     try:
-        rclpy.init(args=args if args is not None else sys.argv)
+        rclpy.init(args=argv)
     except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file (rcl's parser)
         print(f"compensation_cacher: cannot initialise ROS: {exc}", file=sys.stderr)
         return 1

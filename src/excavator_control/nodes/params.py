@@ -49,12 +49,14 @@ from excavator_control.core.config import (
     describe_type,
     from_mapping,
     load_params_files,
+    read_regular_file,
     validation_key,
 )
 from excavator_control.core.errors import ConfigError
 
 __all__ = [
     "ParameterError",
+    "check_params_files",
     "declare_dataclass",
     "field_names",
     "flat_value",
@@ -161,6 +163,14 @@ def params_files_from_args(argv: Sequence[str] | None = None) -> list[str]:
             i += 1
         i += 1
     return out
+
+
+def check_params_files(argv: Sequence[str] | None = None) -> None:
+    """Refuse, before ``rclpy.init`` reads them, ``--params-file`` arguments that are not
+    regular files of sane size (rcl would block forever on a FIFO, or read ``/dev/zero``
+    until memory runs out). Raises ConfigError naming the file."""
+    for f in params_files_from_args(argv):
+        read_regular_file(f, what="parameter file")
 
 
 def _cli_overrides(argv: Sequence[str] | None = None) -> set[str]:

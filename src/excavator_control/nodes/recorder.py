@@ -479,6 +479,9 @@ class Recorder(Node):
 def main(args: list[str] | None = None) -> int:
     """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag."""
     try:
+        from excavator_control.nodes.params import check_params_files
+
+        check_params_files(args if args is not None else sys.argv)  # no FIFO for rcl to block on
         rclpy.init(args=args if args is not None else sys.argv)
     except Exception as exc:  # noqa: BLE001 - e.g. a params file rcl cannot parse
         print(f"recorder: cannot initialise ROS: {exc}", file=sys.stderr)
