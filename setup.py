@@ -36,6 +36,7 @@ CONSOLE_SCRIPTS = [
     "excavator_conformance = excavator_control.tools.conformance:main",
     "excavator_bag_repair = excavator_control.tools.bag_repair:main",
     "excavator_goal = excavator_control.tools.goal:main",
+    "excavator_driver_wait = excavator_control.tools.driver_wait:main",
     "excavator_reset = excavator_control.tools.reset:main",
     "excavator_resimulate = excavator_control.tools.resimulate:main",
     "excavator_make_reference_bag = excavator_sim.tools.make_reference_bag:main",

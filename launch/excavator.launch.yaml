@@ -3,6 +3,7 @@
 #   ros2 launch excavator_osc excavator.launch.yaml [name:=value ...]   (full ROS 2 install)
 #   excavator_launch [name:=value ...]                                    (pip/venv setup)
 #   e.g. excavator_launch lockstep:=true record:=false
+#        excavator_launch driver:=external     (a real valve driver, started separately)
 #
 # excavator_launch implements a strict subset of the format (docs/launch.md); keep this file
 # inside it. Attribute values are strings ('false', not false): launch_yaml does not convert
@@ -22,6 +23,17 @@ launch:
         false - real time: valve_sim integrates against the wall clock (like the machine);
         true - lockstep: valve_sim owns /clock and advances one step only when the loop has
         answered; every other node runs on sim time and answers every step (deterministic).
+  - arg:
+      name: driver
+      default: sim
+      choice:
+        - value: sim
+        - value: external
+      description: >-
+        sim - start valve_sim (the simulated machine); external - start everything but
+        valve_sim: a valve driver started separately (docs/driver_contract.md) publishes
+        /valve/sensors, and driver_wait reports until its readings arrive. With lockstep:=true
+        the external driver must be a lockstep simulator (it owns /clock).
   - arg:
       name: config_dir
       default: $(find-pkg-share excavator_osc)/config
@@ -43,38 +55,53 @@ launch:
       default: ''
       description: Recording session name (empty - the recorder picks a timestamped one).
 
-  # valve_sim: one entry per time mode (the launch format has no expressions to turn the
-  # lockstep flag into the time_mode string). The sim always runs on its own clock.
+  # valve_sim only with driver:=sim ($(equals ...): launch >= Iron). One entry per time mode
+  # (the launch format has no expressions to turn the lockstep flag into the time_mode string).
+  # The sim always runs on its own clock.
+  - group:
+      if: $(equals $(var driver) sim)
+      children:
+        - node:
+            unless: $(var lockstep)
+            pkg: excavator_osc
+            exec: valve_sim
+            name: valve_sim
+            output: screen
+            on_exit: shutdown
+            param:
+              - from: $(var config_dir)/valve_sim.yaml
+              - name: plant_file
+                value: $(var plant_file)
+                type: str
+              - name: time_mode
+                value: realtime
+                type: str
+        - node:
+            if: $(var lockstep)
+            pkg: excavator_osc
+            exec: valve_sim
+            name: valve_sim
+            output: screen
+            on_exit: shutdown
+            param:
+              - from: $(var config_dir)/valve_sim.yaml
+              - name: plant_file
+                value: $(var plant_file)
+                type: str
+              - name: time_mode
+                value: lockstep
+                type: str
+
+  # driver:=external: nothing here publishes /valve/sensors. driver_wait says so until the
+  # driver's readings arrive, then reports the driver's rate, and a loss of its readings.
   - node:
-      unless: $(var lockstep)
+      if: $(equals $(var driver) external)
       pkg: excavator_osc
-      exec: valve_sim
-      name: valve_sim
+      exec: excavator_driver_wait
+      name: driver_wait
       output: screen
       on_exit: shutdown
-      param:
-        - from: $(var config_dir)/valve_sim.yaml
-        - name: plant_file
-          value: $(var plant_file)
-          type: str
-        - name: time_mode
-          value: realtime
-          type: str
-  - node:
-      if: $(var lockstep)
-      pkg: excavator_osc
-      exec: valve_sim
-      name: valve_sim
-      output: screen
-      on_exit: shutdown
-      param:
-        - from: $(var config_dir)/valve_sim.yaml
-        - name: plant_file
-          value: $(var plant_file)
-          type: str
-        - name: time_mode
-          value: lockstep
-          type: str
+      args: --follow
 
   - node:
       pkg: excavator_osc

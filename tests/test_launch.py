@@ -433,7 +433,11 @@ launch:
     ("text", "expected", "line"),
     [
         ("launch:\n  - include: {file: x.launch.yaml}\n", "element 'include' is valid ROS 2", 2),
-        ("launch:\n  - group: [{node: {pkg: p, exec: e}}]\n", "element 'group' is valid ROS", 2),
+        ("launch:\n  - group: {children: [{node: {pkg: p, exec: e}}], forwarding: 'false'}\n",
+         "attribute 'forwarding' of <group> is valid ROS 2", 2),
+        ("launch:\n  - group: {if: 'true'}\n", "<group> needs 'children'", 2),
+        ("launch:\n  - group: {scoped: 'false', children: [{let: {name: a, value: b}}]}\n",
+         "'scoped' must be a YAML bool", 2),
         ("launch:\n  - executable: {cmd: ls}\n", "element 'executable' is valid", 2),
         ("launch:\n  - set_env: {name: A, value: b}\n", "element 'set_env' is valid", 2),
         ("launch:\n  - nod: {pkg: p, exec: e}\n", "element 'nod' is not a known element", 2),
@@ -780,15 +784,19 @@ def shipped_env(tmp_path):
     config = tmp_path / "config"
     for name in CONFIG_FILES:
         write(config / f"{name}.yaml", "/**:\n  ros__parameters: {}\n")
-    prefix = fake_prefix(tmp_path / "prefix", {PKG: {n: "#!/bin/sh\n" for n in NODES}})
+    exes = (*NODES, "excavator_driver_wait")
+    prefix = fake_prefix(tmp_path / "prefix", {PKG: {n: "#!/bin/sh\n" for n in exes}})
     return config, L.AmentIndex([prefix]), prefix
 
 
 def test_shipped_launch_file_arguments():
     desc = L.load_launch_file(SHIPPED)
     args = {a.name: a for a in desc.arguments}
-    assert list(args) == ["lockstep", "config_dir", "plant_file", "table_dir", "record", "session"]
+    assert list(args) == [
+        "lockstep", "driver", "config_dir", "plant_file", "table_dir", "record", "session"
+    ]
     assert args["lockstep"].default_source == "false"
+    assert args["driver"].default_source == "sim" and args["driver"].choices == ("sim", "external")
     assert args["config_dir"].default_source == "$(find-pkg-share excavator_osc)/config"
     assert args["plant_file"].default_source == "plant.yaml"
     assert args["table_dir"].default_source == "tables"
@@ -849,6 +857,25 @@ def test_shipped_launch_file_options(shipped_env):
     assert all("use_sim_time:=true" in n.cmd and "lockstep:=true" in n.cmd for n in result.nodes[1:])
     with pytest.raises(L.LaunchFileError, match=r"lockstep.*evaluates to 'on\?'"):
         L.evaluate(desc, {"config_dir": str(config), "lockstep": "on?"}, ament=index)
+
+
+@pytest.mark.parametrize("lockstep", ["false", "true"])
+def test_shipped_launch_file_driver_external(shipped_env, lockstep):
+    """driver:=external: everything but valve_sim, plus driver_wait reporting the wait."""
+    config, index, prefix = shipped_env
+    desc = L.load_launch_file(SHIPPED)
+    args = {"config_dir": str(config), "lockstep": lockstep}
+    result = L.evaluate(desc, {**args, "driver": "external"}, environ={"PATH": ""}, ament=index)
+    labels = [n.label for n in result.nodes]
+    assert labels == ["driver_wait", "hardware_interface", "osc_controller", "recorder"]
+    wait = result.nodes[0]
+    assert wait.cmd[:2] == [str(prefix / "lib" / PKG / "excavator_driver_wait"), "--follow"]
+    assert all(f"use_sim_time:={lockstep}" in n.cmd for n in result.nodes[1:])
+    sim = L.evaluate(desc, {**args, "driver": "sim"}, environ={"PATH": ""}, ament=index)
+    assert [n.label for n in sim.nodes][0] == "valve_sim"
+    assert f"time_mode:={'lockstep' if lockstep == 'true' else 'realtime'}" in sim.nodes[0].cmd
+    with pytest.raises(L.LaunchFileError, match="'driver' = 'hardware' is not one of the valid"):
+        L.evaluate(desc, {**args, "driver": "hardware"}, environ={"PATH": ""}, ament=index)
 
 
 def test_shipped_launch_file_names_missing_config(shipped_env):
