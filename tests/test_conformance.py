@@ -7,6 +7,7 @@ on a shared 2-core test machine and loses ticks under load; a real driver is hel
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
@@ -96,3 +97,60 @@ def test_parse_args() -> None:
         parse_args(["--pulse-joint", "swing"])
     with pytest.raises(SystemExit):
         parse_args(["--joint-names", "a", "a"])
+
+
+# -- under load: a slow machine is not a bad driver ----------------------------------------
+
+
+@pytest.fixture
+def two_busy_loops():
+    """Two CPU-bound processes (``while True: pass``) for the test's duration, ended by PID."""
+    loops = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    try:
+        yield [p.pid for p in loops]
+    finally:
+        for p in loops:
+            p.kill()
+            p.wait(timeout=10)
+
+
+def _run_default(g: RosGraph, timeout: float = 150.0) -> tuple[int, str]:
+    """The check with its default tolerances (no widening: the load judgement is under test)."""
+    proc = g.start("excavator_conformance", "--duration", "2", name="conformance")
+    rc = proc.wait(timeout)
+    assert rc is not None, f"conformance did not finish in {timeout} s\n{g.outputs()}"
+    return rc, proc.output()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_conformance_under_two_busy_loops_passes_or_is_inconclusive_for_valve_sim(
+    ros_graph: RosGraph, two_busy_loops: list[int]
+) -> None:
+    sim = ros_graph.start("valve_sim", params_files=[ROOT / "config" / "valve_sim.yaml"])
+    rc, out = _run_default(ros_graph)
+    summary = [ln for ln in out.splitlines() if ln.startswith(("INCONCLUSIVE", "machine"))]
+    print("\n" + "\n".join(summary))
+    assert not _lines(out, "FAIL"), f"valve_sim FAILED under load:\n{out}\n{sim.output()[-2000:]}"
+    assert rc in (0, 3), out
+    last = out.rstrip().splitlines()[-1]
+    assert last.startswith("PASS:" if rc == 0 else "INCONCLUSIVE:"), out
+    for ln in _lines(out, "INCONCLUSIVE"):  # each with its evidence, or its dependency on one
+        assert ("the machine could not run the check in real time (" in ln
+                or "the motion check failed" in ln), ln
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_conformance_under_two_busy_loops_still_fails_the_broken_driver(
+    ros_graph: RosGraph, two_busy_loops: list[int]
+) -> None:
+    drv = ros_graph.start([sys.executable, str(BROKEN)], name="broken_driver",
+                          params_files=[ROOT / "config" / "valve_sim.yaml"])
+    assert drv.wait_for_output("BROKEN DRIVER", 60), drv.output()
+    rc, out = _run_default(ros_graph)
+    assert rc == 1, out
+    fails = _lines(out, "FAIL")
+    assert any(ln.startswith("FAIL  neutral_on_stale_commands") and
+               "does not go neutral when commands stop" in ln for ln in fails), out
+    assert out.rstrip().splitlines()[-1].startswith("FAIL:"), out

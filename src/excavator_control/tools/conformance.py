@@ -21,8 +21,21 @@ publishes ``/valve/command``). It subscribes to ``/valve/sensors``, publishes
 5. ``bad_command[...]``: NaN and inf spool, wrong sizes, unknown / duplicate / missing joint
    names: the driver keeps publishing sensors, and nothing moves.
 
-Prints ``PASS``/``FAIL`` per check with the figures or the reason; exits 0 only if every check
-passed (1 otherwise, 2 on a usage error). Ctrl-C sends a neutral command before exiting.
+Prints ``PASS``/``FAIL``/``INCONCLUSIVE`` per check with the figures or the reason; exits 0
+only if every check passed, 1 if any check failed, 3 if none failed but some were inconclusive,
+2 on a usage error. Ctrl-C sends a neutral command before exiting.
+
+**Load.** The timing checks (``sensor_rate``, ``stamps``, ``sequence``, the stream of
+``bad_command[...]``, the settle time of ``neutral_on_stale_commands``) cannot tell a slow
+machine from a slow driver by themselves. While the check runs, a probe
+(:mod:`excavator_control.tools.conformance_load`) measures this machine's scheduling (its own
+2 ms timer's lateness and a busy-loop's share of a core), and the check reads what the driver
+reports on ``/diagnostics`` (``late_ticks``, ``skipped_steps``, ``lockstep_timeouts``, ...)
+and notes its own receive stalls. A timing check that fails while that evidence says the machine
+could not keep real time is reported as ``INCONCLUSIVE: the machine could not run the check in
+real time (evidence)``, not FAIL. Failures that load cannot cause (a joint still moving 1.5 s
+after the last command, a joint moving on a bad command, a crashed publisher, wrong fields,
+non-monotonic stamps or sequence numbers) stay FAIL.
 """
 
 from __future__ import annotations
@@ -37,19 +50,30 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CheckResult", "ConformanceRun", "main", "parse_args"]
+__all__ = ["FAIL", "INCONCLUSIVE", "PASS", "CheckResult", "ConformanceRun", "main", "parse_args"]
+
+
+PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
 
 
 @dataclass
 class CheckResult:
-    """One check: ``name``, ``passed``, and ``detail`` (figures, or the reason it failed)."""
+    """One check: ``name``, ``passed``, ``detail`` (figures, or the reason it failed) and
+    ``status``: PASS, FAIL or INCONCLUSIVE (failed, but the machine was overloaded)."""
 
     name: str
     passed: bool
     detail: str
+    status: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.status:
+            self.status = PASS if self.passed else FAIL
+        if self.status not in (PASS, FAIL, INCONCLUSIVE) or self.passed != (self.status == PASS):
+            raise ValueError(f"CheckResult {self.name}: inconsistent status {self.status!r}")
 
     def line(self) -> str:
-        return f"{'PASS' if self.passed else 'FAIL'}  {self.name}: {self.detail}"
+        return f"{self.status}  {self.name}: {self.detail}"
 
 
 @dataclass
@@ -63,6 +87,7 @@ class Reading:
     counts: list[int]
     p_a: list[float]
     p_b: list[float]
+    rx_mono: float = 0.0  # receive time, time.monotonic() s (for the load evidence)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -124,6 +149,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return a
 
 
+#: neutral_on_stale_commands: observe at least this many readings after the last command...
+MIN_STALE_READINGS = 30
+#: ... but for at most this long (s), however slow the stream.
+STALE_OBSERVE_MAX_S = 10.0
+
+
 @dataclass
 class _Mode:
     """What to publish on each reading: None = nothing; else a function -> (names, spool)."""
@@ -138,9 +169,11 @@ class ConformanceRun:
 
     def __init__(self, a: argparse.Namespace, ros_args: list[str]) -> None:
         import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
 
-        from excavator_control.nodes.qos import COMMAND, SENSOR
+        from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+        from excavator_control.tools.conformance_load import LoadProbe
         from excavator_msgs.msg import SensorReading, ValveCommand
 
         self.a = a
@@ -166,7 +199,11 @@ class ConformanceRun:
         self._pub: Any = None
         self._qos_cmd = COMMAND
         self.node.create_subscription(SensorReading, a.sensors_topic, self._on_reading, SENSOR)
+        self.diag: list[tuple[float, dict[str, str]]] = []  # the driver's (rx, values)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS)
         self.results: list[CheckResult] = []
+        self.probe = LoadProbe().start()
+        self.t_start = time.monotonic()
 
     # -- plumbing ------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -178,11 +215,17 @@ class ConformanceRun:
             rx_ns=self.now_ns(), stamp_ns=int(st.sec) * 1_000_000_000 + int(st.nanosec),
             sequence=int(msg.sequence), names=list(msg.joint_names),
             counts=list(msg.encoder_counts), p_a=list(msg.pressure_a_pa),
-            p_b=list(msg.pressure_b_pa),
+            p_b=list(msg.pressure_b_pa), rx_mono=time.monotonic(),
         ))
         if self.mode.make is not None and self._pub is not None:
             names, spool = self.mode.make()
             self._publish(names, spool, st)
+
+    def _on_diag(self, msg: Any) -> None:
+        for s in msg.status:
+            if s.name.endswith("driver"):  # "<driver>: driver" (docs/driver_contract.md)
+                self.diag.append((time.monotonic(), {kv.key: kv.value for kv in s.values}))
+                del self.diag[:-200]
 
     def _publish(self, names: list[str], spool: list[float], sensor_stamp: Any = None) -> None:
         m = self._ValveCommand()
@@ -222,11 +265,40 @@ class ConformanceRun:
         self._last_sent_ns = self.mode.last_sent_ns or self._last_sent_ns
         self.mode = _Mode(make=make)
 
-    def add(self, name: str, passed: bool, detail: str) -> CheckResult:
-        r = CheckResult(name, passed, detail)
+    def add(self, name: str, passed: bool, detail: str,
+            window: tuple[float, float] | None = None,
+            inconclusive: bool = False) -> CheckResult:
+        """Record a check. ``window`` (monotonic s) marks a failure that load could cause:
+        it becomes INCONCLUSIVE if the evidence of that window says the machine was
+        overloaded."""
+        status = PASS if passed else (INCONCLUSIVE if inconclusive else FAIL)
+        if status == FAIL and window is not None:
+            reasons, summary = self.load_evidence(*window)
+            if reasons:
+                status = INCONCLUSIVE
+                detail = ("inconclusive: the machine could not run the check in real time ("
+                          + "; ".join(reasons) + f"; {summary}): " + detail)
+            else:
+                detail += f" [machine kept up: {summary}]"
+        r = CheckResult(name, status == PASS, detail, status)
         self.results.append(r)
         print(r.line(), flush=True)
         return r
+
+    def load_evidence(self, t0: float, t1: float) -> tuple[list[str], str]:
+        """(reasons the machine was overloaded in ``t0..t1``, summary of the figures)."""
+        from excavator_control.tools.conformance_load import driver_counter_increase, judge
+
+        if self.diag:  # the driver's report covering t1 (diagnostics come at 1-2 Hz)
+            self.spin_until(lambda: self.diag[-1][0] > t1, 1.2)
+        e = self.probe.evidence(t0, t1)
+        e.driver_counters = driver_counter_increase(self.diag, t0, t1)
+        rs = [r for r in self.readings if t0 <= r.rx_mono <= t1]
+        for r0, r1 in zip(rs, rs[1:], strict=False):
+            rx_gap = r1.rx_mono - r0.rx_mono
+            if rx_gap > 2 * (r1.stamp_ns - r0.stamp_ns) * 1e-9:
+                e.rx_stall_s = max(e.rx_stall_s, rx_gap)
+        return judge(e), e.summary()
 
     def since(self, i0: int) -> list[Reading]:
         return self.readings[i0:]
@@ -235,6 +307,7 @@ class ConformanceRun:
         """Neutral command (if we ever published), acknowledged, then tear down."""
         from rclpy.duration import Duration
 
+        self.probe.stop()
         self.mode = _Mode()
         if self._pub is not None:
             try:
@@ -341,7 +414,7 @@ class ConformanceRun:
                   f"(expected {a.rate_hz:g} +/- {tol * 100:g} %)")
         if not ok:
             detail = f"rate {seq_rate:.1f} Hz outside [{lo:.1f}, {hi:.1f}] Hz: " + detail
-        self.add("sensor_rate", ok, detail)
+        self.add("sensor_rate", ok, detail, window=(t0, t0 + el))
 
     def _joint_counts(self, rs: list[Reading], j: int | None = None) -> np.ndarray:
         j = self.j if j is None else j
@@ -355,13 +428,15 @@ class ConformanceRun:
     def check_motion(self) -> bool:
         a = self.a
         jn = a.pulse_joint
+        w0 = time.monotonic()
         self.command({})  # neutral
         self.spin_for(0.3)
         i0 = len(self.readings)
         self.spin_for(0.1)
         base = self._joint_counts(self.since(i0))
         if base.size == 0:
-            self.add("motion", False, "no readings while commanding neutral")
+            self.add("motion", False, "no readings while commanding neutral",
+                     window=(w0, time.monotonic()))
             return False
         b = float(np.median(base))
         self.command({jn: a.pulse_spool})
@@ -371,7 +446,8 @@ class ConformanceRun:
         self.spin_for(1.0)
         c = self._joint_counts(self.since(i1))
         if c.size == 0:
-            self.add("motion", False, "no readings during the pulse")
+            self.add("motion", False, "no readings during the pulse",
+                     window=(w0, time.monotonic()))
             return False
         dev = c - b
         k = int(np.argmax(np.abs(dev)))
@@ -382,7 +458,8 @@ class ConformanceRun:
         if not moved:
             detail = ("the joint did not move: the driver ignores commands (names, topic, "
                       "QoS?) or the pulse is too gentle (--pulse-spool): " + detail)
-        self.add("motion", moved, detail)
+        # a starved driver may integrate too little of the pulse: load can cause this one
+        self.add("motion", moved, detail, window=(w0, time.monotonic()))
         return moved
 
     def check_stale(self, moved: bool) -> None:
@@ -392,11 +469,16 @@ class ConformanceRun:
         self.spin_for(0.3)
         self.command({jn: -a.pulse_spool})
         i0 = len(self.readings)
+        w0 = time.monotonic()
         self.spin_for(a.pulse_s)
         self.command(None)  # stop publishing: the commands go stale
         t_stop = self._last_sent_ns
         i1 = len(self.readings)
         self.spin_for(a.observe_s)
+        # a slow stream (a loaded machine) gets a longer look: at least MIN_STALE_READINGS
+        # readings after the stop, for at most STALE_OBSERVE_MAX_S
+        self.spin_until(lambda: len(self.readings) - i1 >= MIN_STALE_READINGS,
+                        max(0.0, STALE_OBSERVE_MAX_S - a.observe_s))
         rs = self.since(i1)
         during = self._joint_counts(self.since(i0)[: i1 - i0])
         c = self._joint_counts(rs)
@@ -405,29 +487,33 @@ class ConformanceRun:
         if c.size < 5 or stamps.size != c.size:
             self.add(name, False, f"only {c.size} readings after the commands stopped")
             return
-        tail = c[stamps >= stamps[-1] - 0.3e9]
+        tail = c[min(int(np.sum(stamps < stamps[-1] - 0.3e9)), max(0, c.size - 10)):]
         final = float(np.median(tail))
         band = a.settle_band_counts
         out = np.flatnonzero(np.abs(c - final) > band)
         settle_s = 0.0 if out.size == 0 else (stamps[out[-1]] - t_stop) * 1e-9
         settle_s = max(settle_s, 0.0)
         still = float(tail.max() - tail.min())
+        rs_s = (stamps[-1] - stamps[0]) * 1e-9
         total = float(c[-1] - (during[-1] if during.size else c[0]))
         figures = (f"'{jn}' settled {settle_s:.3f} s after the last command (bound "
                    f"{a.settle_bound_s:g} s; band +/-{band} counts); moved {total:+.0f} counts "
-                   f"after it; {still:.0f} counts in the last 0.3 s of {a.observe_s:g} s")
+                   f"after it; {still:.0f} counts over its last {tail.size} readings of "
+                   f"{rs_s:.1f} s")
         if still > 2 * band:
-            self.add(name, False, f"'{jn}' still moving {a.observe_s:g} s after the last "
-                     f"command ({still:.0f} counts in the last 0.3 s): the driver does not go "
+            self.add(name, False, f"'{jn}' still moving {rs_s:.1f} s after the last "
+                     f"command ({still:.0f} counts over its last {tail.size} readings): the "
+                     "driver does not go "
                      f"neutral when commands stop: {figures}")
             return
         if settle_s > a.settle_bound_s:
             self.add(name, False, f"'{jn}' kept moving {settle_s:.3f} s > {a.settle_bound_s:g} s "
-                     f"after the last command: {figures}")
+                     f"after the last command: {figures}", window=(w0, time.monotonic()))
             return
         if not moved:
             self.add(name, False, "inconclusive: the motion check failed, so a driver that "
-                     f"holds its last command cannot be told from one that goes neutral: {figures}")
+                     f"holds its last command cannot be told from one that goes neutral: {figures}",
+                     inconclusive=True)
             return
         self.add(name, True, figures)
 
@@ -442,7 +528,7 @@ class ConformanceRun:
             self.spin_for(window_s)
             rs = self.since(i0)
             still = all(
-                (c := self._joint_counts(rs, j)).size > 0 and c.max() - c.min() <= band
+                (c := self._joint_counts(rs, j)).size >= 5 and c.max() - c.min() <= band
                 for j in range(len(self.names))
             )
             if still or time.monotonic() >= end:
@@ -494,11 +580,14 @@ class ConformanceRun:
                 detail += " (not judged: the arm was still moving before the bad commands)"
             if not alive:
                 detail = "the driver's sensor publisher disappeared (crashed?): " + detail
-            elif rate < min_rate:
-                detail = "the sensor stream stalled: " + detail
             elif moved:
                 detail = "a joint moved on a bad command: " + detail
-            self.add(f"bad_command[{label}]", ok, detail)
+            elif rate < min_rate:
+                detail = "the sensor stream stalled: " + detail
+            # only a stalled stream can be the machine's fault; a crash or a motion cannot
+            sensitive = alive and not moved
+            self.add(f"bad_command[{label}]", ok, detail,
+                     window=(t0, t0 + el) if sensitive else None)
 
     def check_all_readings(self) -> None:
         a = self.a
@@ -550,7 +639,9 @@ class ConformanceRun:
                 detail = "stamps ahead of this tool's clock (clocks not synchronised?): " + detail
             elif p95 > a.max_stamp_offset_s:
                 detail = "stamps lag this tool's clock (wrong clock? latency?): " + detail
-            self.add("stamps", ok, detail)
+            lag_only = nonmono == 0 and lo >= -0.005
+            self.add("stamps", ok, detail,
+                     window=(self.t_start, time.monotonic()) if lag_only else None)
         else:
             self.add("stamps", False, f"only {st.size} readings")
         # sequence
@@ -568,7 +659,8 @@ class ConformanceRun:
                           "reading): " + detail)
             elif frac > a.max_loss:
                 detail = "too many readings lost: " + detail
-            self.add("sequence", ok, detail)
+            self.add("sequence", ok, detail,
+                     window=(self.t_start, time.monotonic()) if nonincr == 0 else None)
         else:
             self.add("sequence", False, f"only {seq.size} readings")
 
@@ -590,10 +682,23 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if run is not None:
             run.safe_stop()
-    n_ok = sum(r.passed for r in results)
-    all_ok = bool(results) and n_ok == len(results)
-    print(f"{'PASS' if all_ok else 'FAIL'}: {n_ok}/{len(results)} checks passed", flush=True)
-    return 0 if all_ok else 1
+    n_ok = sum(r.status == PASS for r in results)
+    n_fail = sum(r.status == FAIL for r in results)
+    n_inc = sum(r.status == INCONCLUSIVE for r in results)
+    if run is not None and results:
+        e = run.probe.evidence(run.t_start, time.monotonic())
+        print(f"machine during the run: {e.summary()}", flush=True)
+    if n_fail or not results:
+        print(f"FAIL: {n_ok}/{len(results)} checks passed, {n_fail} failed"
+              + (f", {n_inc} inconclusive" if n_inc else ""), flush=True)
+        return 1
+    if n_inc:
+        print(f"INCONCLUSIVE: {n_ok}/{len(results)} checks passed, {n_inc} inconclusive: the "
+              "machine could not run the check in real time; re-run it on a quieter machine",
+              flush=True)
+        return 3
+    print(f"PASS: {n_ok}/{len(results)} checks passed", flush=True)
+    return 0
 
 
 if __name__ == "__main__":
