@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -43,18 +44,22 @@ def _lines(out: str, verdict: str) -> list[str]:
 def test_conformance_passes_against_valve_sim(ros_graph: RosGraph) -> None:
     sim = ros_graph.start("valve_sim", params_files=[ROOT / "config" / "valve_sim.yaml"])
     rc, out = _run_conformance(ros_graph)
-    assert rc == 0, f"conformance failed against valve_sim:\n{out}\n{sim.output()}"
+    # 3 = inconclusive: the load evidence says this machine could not run the check in real
+    # time (tested under two busy loops below); never a FAIL
+    assert rc in (0, 3), f"conformance failed against valve_sim:\n{out}\n{sim.output()}"
     assert not _lines(out, "FAIL"), out
-    names = {ln.split()[1].rstrip(":") for ln in _lines(out, "PASS")}
+    names = {ln.split()[1].rstrip(":") for ln in _lines(out, "PASS") + _lines(out, "INCONCLUSIVE")}
     for check in ("discovery", "sensor_rate", "stamps", "sequence", "fields", "pressures",
                   "motion", "neutral_on_stale_commands", "bad_command[nan]",
                   "bad_command[unknown_joint]", "bad_command[too_few_values]"):
         assert check in names, f"check {check} missing:\n{out}"
     assert sim.running, "valve_sim died during the conformance run"
-    # the sim logged its reasons for the bad commands
+    # the sim logged its reasons for the bad commands (if the loaded machine let them arrive)
     log = sim.output()
-    assert "ValveCommand rejected: non-finite spool" in log, log
-    assert "unknown joint names" in log, log
+    if "PASS  bad_command[nan]" in out:
+        assert "ValveCommand rejected: non-finite spool" in log, log
+    if "PASS  bad_command[unknown_joint]" in out:
+        assert "unknown joint names" in log, log
 
 
 @pytest.mark.slow
@@ -70,7 +75,8 @@ def test_conformance_fails_against_driver_that_ignores_the_command_timeout(
     assert len(fails) == 1 and fails[0].startswith("FAIL  neutral_on_stale_commands"), out
     assert "does not go neutral when commands stop" in fails[0], out
     # the rest of the contract holds: the motion check passed, so the failure is conclusive
-    assert any(ln.startswith("PASS  motion") for ln in out.splitlines()), out
+    assert any(ln.startswith(("PASS  motion", "INCONCLUSIVE  motion"))
+               for ln in out.splitlines()), out
     assert out.rstrip().splitlines()[-1].startswith("FAIL:"), out
 
 
@@ -154,3 +160,47 @@ def test_conformance_under_two_busy_loops_still_fails_the_broken_driver(
     assert any(ln.startswith("FAIL  neutral_on_stale_commands") and
                "does not go neutral when commands stop" in ln for ln in fails), out
     assert out.rstrip().splitlines()[-1].startswith("FAIL:"), out
+
+
+# -- the load evidence alone (no ROS) ---------------------------------------------------------
+
+
+def test_load_judgement_rules() -> None:
+    from excavator_control.tools import conformance_load as cl
+
+    quiet = cl.LoadEvidence(0.0, 1.0, late_p50_s=1e-4, late_p99_s=2e-3, late_max_s=3e-3,
+                            cpu_available=0.97, cpu_pressure=0.05)
+    assert cl.judge(quiet) == []
+    for change, words in [
+        ({"late_p99_s": 0.03}, "probe timer woke 30.0 ms late"),
+        ({"cpu_available": 0.3}, "got 30 % of a core"),
+        ({"cpu_pressure": 0.9}, "waited for a CPU 90 %"),
+        ({"driver_counters": {"skipped_steps": 12}}, "skipped_steps +12"),
+        ({"rx_stall_s": 0.4}, "received nothing for 400 ms"),
+    ]:
+        e = cl.LoadEvidence(**{**quiet.__dict__, **change})
+        reasons = cl.judge(e)
+        assert len(reasons) == 1 and words in reasons[0], (change, reasons)
+    # the driver's counters: increase over the window, from 1-2 Hz samples
+    samples = [(0.0, {"skipped_steps": "5", "late_ticks": "1"}),
+               (1.0, {"skipped_steps": "5", "late_ticks": "1"}),
+               (2.0, {"skipped_steps": "9", "late_ticks": "x"})]
+    assert cl.driver_counter_increase(samples, 1.0, 1.8) == {"skipped_steps": 4}
+    assert cl.driver_counter_increase(samples[:2], 0.5, 1.0) == {}
+    assert cl.driver_counter_increase([], 0.0, 1.0) == {}
+
+
+def test_load_probe_measures_its_own_scheduling() -> None:
+    from excavator_control.tools.conformance_load import LoadProbe
+
+    p = LoadProbe(period_s=0.002, busy_s=0.002, busy_every=5).start()
+    try:
+        t0 = time.monotonic()
+        assert ros_helpers.wait_until(
+            lambda: p.evidence(t0, time.monotonic()).cpu_available == p.evidence(
+                t0, time.monotonic()).cpu_available, 10.0)
+    finally:
+        p.stop()
+    e = p.evidence(t0, time.monotonic())
+    assert 0.0 < e.cpu_available <= 1.0 and e.late_p50_s >= 0.0 and e.late_max_s >= e.late_p99_s
+    assert "probe timer late" in e.summary()

@@ -149,6 +149,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return a
 
 
+#: A pulse sends at least this many commands (lengthened on a slow stream) ...
+MIN_PULSE_COMMANDS = 5
+#: ... for at most this long, s.
+PULSE_MAX_S = 3.0
 #: neutral_on_stale_commands: observe at least this many readings after the last command...
 MIN_STALE_READINGS = 30
 #: ... but for at most this long (s), however slow the stream.
@@ -433,6 +437,7 @@ class ConformanceRun:
         self.spin_for(0.3)
         i0 = len(self.readings)
         self.spin_for(0.1)
+        self.wait_readings(i0, 3)
         base = self._joint_counts(self.since(i0))
         if base.size == 0:
             self.add("motion", False, "no readings while commanding neutral",
@@ -441,9 +446,11 @@ class ConformanceRun:
         b = float(np.median(base))
         self.command({jn: a.pulse_spool})
         i1 = len(self.readings)
-        self.spin_for(a.pulse_s)
+        self.pulse()
         self.command({})
+        i2 = len(self.readings)
         self.spin_for(1.0)
+        self.wait_readings(i2, 5)
         c = self._joint_counts(self.since(i1))
         if c.size == 0:
             self.add("motion", False, "no readings during the pulse",
@@ -470,7 +477,7 @@ class ConformanceRun:
         self.command({jn: -a.pulse_spool})
         i0 = len(self.readings)
         w0 = time.monotonic()
-        self.spin_for(a.pulse_s)
+        self.pulse()
         self.command(None)  # stop publishing: the commands go stale
         t_stop = self._last_sent_ns
         i1 = len(self.readings)
@@ -516,6 +523,18 @@ class ConformanceRun:
                      inconclusive=True)
             return
         self.add(name, True, figures)
+
+    def pulse(self) -> None:
+        """Keep the current pulse for ``--pulse-s``; on a slow stream (a loaded machine: one
+        command per reading) until MIN_PULSE_COMMANDS have been sent, at most
+        PULSE_MAX_S: the driver gets about as many commands as a short pulse at full rate."""
+        self.spin_for(self.a.pulse_s)
+        self.spin_until(lambda: self.mode.sent >= MIN_PULSE_COMMANDS,
+                        max(0.0, PULSE_MAX_S - self.a.pulse_s))
+
+    def wait_readings(self, i0: int, n: int, max_s: float = 3.0) -> None:
+        """Spin until ``n`` readings arrived since index ``i0`` (at most ``max_s``)."""
+        self.spin_until(lambda: len(self.readings) - i0 >= n, max_s)
 
     def settle_neutral(self, max_s: float = 2.0, window_s: float = 0.2) -> bool:
         """Command neutral until every joint stays within the settle band for ``window_s``
