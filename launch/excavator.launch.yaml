@@ -35,6 +35,24 @@ launch:
         /valve/sensors, and driver_wait reports until its readings arrive. With lockstep:=true
         the external driver must be a lockstep simulator (it owns /clock).
   - arg:
+      name: one_process
+      default: 'false'
+      description: >-
+        With driver:=sim - true: valve_sim and hardware_interface in one process and one
+        executor (driver_side; the same topics), the deployment beside the valve driver;
+        false: separate processes.
+  - arg:
+      name: thread_priority
+      default: '0'
+      description: >-
+        SCHED_FIFO priority (1-99) of valve_sim, hardware_interface and osc_controller; 0 -
+        normal scheduling. Refused (no privilege) - one warning, normal scheduling
+        (docs/deployment.md).
+  - arg:
+      name: lock_memory
+      default: 'false'
+      description: mlockall in valve_sim, hardware_interface and osc_controller.
+  - arg:
       name: config_dir
       default: $(find-pkg-share excavator_osc)/config
       description: Directory holding the nodes' parameter files (valve_sim.yaml, plant.yaml, ...).
@@ -61,36 +79,110 @@ launch:
   - group:
       if: $(equals $(var driver) sim)
       children:
-        - node:
-            unless: $(var lockstep)
-            pkg: excavator_osc
-            exec: valve_sim
-            name: valve_sim
-            output: screen
-            on_exit: shutdown
-            param:
-              - from: $(var config_dir)/valve_sim.yaml
-              - name: plant_file
-                value: $(var plant_file)
-                type: str
-              - name: time_mode
-                value: realtime
-                type: str
-        - node:
-            if: $(var lockstep)
-            pkg: excavator_osc
-            exec: valve_sim
-            name: valve_sim
-            output: screen
-            on_exit: shutdown
-            param:
-              - from: $(var config_dir)/valve_sim.yaml
-              - name: plant_file
-                value: $(var plant_file)
-                type: str
-              - name: time_mode
-                value: lockstep
-                type: str
+        - group:
+            unless: $(var one_process)
+            children:
+              - node:
+                  unless: $(var lockstep)
+                  pkg: excavator_osc
+                  exec: valve_sim
+                  name: valve_sim
+                  output: screen
+                  on_exit: shutdown
+                  param:
+                    - from: $(var config_dir)/valve_sim.yaml
+                    - name: plant_file
+                      value: $(var plant_file)
+                      type: str
+                    - name: time_mode
+                      value: realtime
+                      type: str
+                    - name: thread_priority
+                      value: $(var thread_priority)
+                      type: int
+                    - name: lock_memory
+                      value: $(var lock_memory)
+                      type: bool
+              - node:
+                  if: $(var lockstep)
+                  pkg: excavator_osc
+                  exec: valve_sim
+                  name: valve_sim
+                  output: screen
+                  on_exit: shutdown
+                  param:
+                    - from: $(var config_dir)/valve_sim.yaml
+                    - name: plant_file
+                      value: $(var plant_file)
+                      type: str
+                    - name: time_mode
+                      value: lockstep
+                      type: str
+                    - name: thread_priority
+                      value: $(var thread_priority)
+                      type: int
+                    - name: lock_memory
+                      value: $(var lock_memory)
+                      type: bool
+
+        # one_process:=true: valve_sim + hardware_interface in one process (driver_side; no
+        # name: a launch 'name' would rename both of its nodes)
+        - group:
+            if: $(var one_process)
+            children:
+              - node:
+                  unless: $(var lockstep)
+                  pkg: excavator_osc
+                  exec: driver_side
+                  output: screen
+                  on_exit: shutdown
+                  param:
+                    - from: $(var config_dir)/valve_sim.yaml
+                    - from: $(var config_dir)/hardware_interface.yaml
+                    - name: use_sim_time
+                      value: $(var lockstep)
+                      type: bool
+                    - name: plant_file
+                      value: $(var plant_file)
+                      type: str
+                    - name: time_mode
+                      value: realtime
+                      type: str
+                    - name: lockstep
+                      value: false
+                    - name: thread_priority
+                      value: $(var thread_priority)
+                      type: int
+                    - name: lock_memory
+                      value: $(var lock_memory)
+                      type: bool
+              - node:
+                  if: $(var lockstep)
+                  pkg: excavator_osc
+                  exec: driver_side
+                  output: screen
+                  on_exit: shutdown
+                  param:
+                    - from: $(var config_dir)/valve_sim.yaml
+                    - from: $(var config_dir)/hardware_interface.yaml
+                    - name: use_sim_time
+                      value: $(var lockstep)
+                      type: bool
+                    - name: plant_file
+                      value: $(var plant_file)
+                      type: str
+                    - name: time_mode
+                      value: lockstep
+                      type: str
+                    - name: lockstep
+                      value: true
+                    - name: thread_priority
+                      value: $(var thread_priority)
+                      type: int
+                    - name: lock_memory
+                      value: $(var lock_memory)
+                      type: bool
+
 
   # driver:=external: nothing here publishes /valve/sensors. driver_wait says so until the
   # driver's readings arrive, then reports the driver's rate, and a loss of its readings.
@@ -103,20 +195,30 @@ launch:
       on_exit: shutdown
       args: --follow
 
-  - node:
-      pkg: excavator_osc
-      exec: hardware_interface
-      name: hardware_interface
-      output: screen
-      on_exit: shutdown
-      param:
-        - from: $(var config_dir)/hardware_interface.yaml
-        - name: lockstep
-          value: $(var lockstep)
-          type: bool
-        - name: use_sim_time
-          value: $(var lockstep)
-          type: bool
+  # hardware_interface in its own process, unless driver_side (one_process:=true) holds it
+  - group:
+      if: $(not-equals $(var driver)$(var one_process) simtrue)
+      children:
+        - node:
+            pkg: excavator_osc
+            exec: hardware_interface
+            name: hardware_interface
+            output: screen
+            on_exit: shutdown
+            param:
+              - from: $(var config_dir)/hardware_interface.yaml
+              - name: lockstep
+                value: $(var lockstep)
+                type: bool
+              - name: use_sim_time
+                value: $(var lockstep)
+                type: bool
+              - name: thread_priority
+                value: $(var thread_priority)
+                type: int
+              - name: lock_memory
+                value: $(var lock_memory)
+                type: bool
 
   - node:
       pkg: excavator_osc
@@ -134,6 +236,12 @@ launch:
           type: bool
         - name: use_sim_time
           value: $(var lockstep)
+          type: bool
+        - name: thread_priority
+          value: $(var thread_priority)
+          type: int
+        - name: lock_memory
+          value: $(var lock_memory)
           type: bool
 
   - node:

@@ -346,6 +346,9 @@ def run_nodes(
         old_term = signal.signal(signal.SIGTERM, stop.handler)
         if stop.event.is_set():  # stopped while importing
             return 0
+        from excavator_control.nodes.params import check_params_files
+
+        check_params_files(args if args is not None else sys.argv)  # no FIFO / device: rcl blocks
         try:
             rclpy.init(args=args if args is not None else sys.argv,
                        **_disable_rclpy_signal_handlers())
