@@ -2,24 +2,28 @@
 # Keys = fields of excavator_control.nodes.recorder.RecorderParams (tests check they match).
 /**:
   ros__parameters:
-    # Topics to record. An empty list ([]) records every topic found (except exclude_topics).
+    # Topics to record: "TOPIC [TYPE [reliable|best_effort]]". A topic with a type is
+    # subscribed at start-up (recording starts with the session, before the publishers exist)
+    # with that reliability, which must be what its publishers offer; a bare TOPIC is
+    # subscribed when discovery finds its publishers. An empty list ([]) records every topic
+    # found (except exclude_topics). The action's feedback and status are hidden topics.
     topics:
-      - /valve/command
-      - /valve/sensors
-      - /joint_states
-      - /joint_torque_command
-      - /osc/tracking
-      - /osc/status
-      - /sim/true_state
-      - /diagnostics
-      - /clock
-      - /osc/follow_trajectory/_action/feedback
-      - /osc/follow_trajectory/_action/status
+      - /valve/command excavator_msgs/msg/ValveCommand reliable
+      - /valve/sensors excavator_msgs/msg/SensorReading best_effort
+      - /joint_states sensor_msgs/msg/JointState best_effort
+      - /joint_torque_command excavator_msgs/msg/JointTorqueCommand reliable
+      - /osc/tracking excavator_msgs/msg/TaskSpaceTracking reliable
+      - /osc/status excavator_msgs/msg/ControllerStatus reliable
+      - /sim/true_state excavator_msgs/msg/TrueState best_effort
+      - /diagnostics diagnostic_msgs/msg/DiagnosticArray reliable
+      - /clock rosgraph_msgs/msg/Clock best_effort
+      - /osc/follow_trajectory/_action/feedback excavator_msgs/action/FollowTrajectory_FeedbackMessage reliable
+      - /osc/follow_trajectory/_action/status action_msgs/msg/GoalStatusArray reliable
     exclude_topics: [/parameter_events]
     # Bag directory name; "" = local time YYYYmmdd-HHMMSS. The bag is <bag_dir>/<session>/.
     session: ""
     bag_dir: bags
-    # Graph discovery period (new publishers are subscribed within this), s.
+    # Graph discovery period (topics without a type are subscribed within this), wall s.
     discovery_period_s: 1.0
     # Status log line (messages per topic, CPU) and metadata.yaml update period, s.
     status_period_s: 10.0

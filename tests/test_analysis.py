@@ -91,7 +91,9 @@ def test_reference_bag_is_small_and_says_what_it_is():
 
 def test_reference_topics_are_the_recorders(repo_root):
     cfg = yaml.safe_load((repo_root / "config" / "recorder.yaml").read_text())
-    assert sorted(cfg["/**"]["ros__parameters"]["topics"]) == sorted(TOPICS)
+    entries = [e.split() for e in cfg["/**"]["ros__parameters"]["topics"]]
+    # every recorded topic with its type (subscribed at start-up)
+    assert {e[0]: e[1] for e in entries} == {k: v.type for k, v in TOPICS.items()}
 
 
 def test_offline_bag_is_deterministic(tmp_path):

@@ -198,9 +198,21 @@ rclpy.try_shutdown()
 """
 
 
+#: The test publisher's topics as recorder ``topics`` entries (subscribed at start-up): its
+#: /valve/sensors is reliable (best effort in the graph, config/recorder.yaml).
+TEST_TOPICS = (
+    "/joint_states sensor_msgs/msg/JointState best_effort",
+    "/valve/sensors excavator_msgs/msg/SensorReading reliable",
+)
+
+
 def start_recorder(
     start: Callable[..., Proc], tmp_path: Path, env: dict[str, str], *extra: str
 ) -> Proc:
+    if not extra:
+        own = tmp_path / "test_topics.yaml"
+        own.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"topics": list(TEST_TOPICS)}}}))
+        extra = ("--params-file", str(own))
     args = [
         sys.executable,
         "-m",

@@ -14,6 +14,11 @@ What a session is made of (the topics the recorder writes, docs/bags.md):
 - ``/diagnostics``: level changes of every status (``hardware_interface: watchdog`` ERROR is the
   latched watchdog fault, ``hardware_interface: sensors`` ERROR a sensor timeout, ...).
 - ``/sim/true_state`` (simulator only): the true tip pose, for the true tracking error.
+- ``/osc/follow_trajectory/_action/status`` and ``.../feedback``: each goal's acceptance stamp
+  (``goal_info.stamp``) and feedback. :func:`goal_start_check` flags a goal whose start was
+  not recorded: recording of ``/osc/tracking``, the feedback or the status began after the goal
+  was accepted, or its first tracking sample is late in the goal (``time_from_start_s``). Such
+  a goal's metrics cover a part of it only (``start_recorded`` False in the metrics).
 
 Times in results are seconds from the first ``/osc/tracking`` header stamp (``t_s``) unless
 named otherwise; tip errors are ``desired - actual`` as the controller measured them (from the
@@ -48,6 +53,7 @@ __all__ = [
     "cycle_timing",
     "diagnostics_events",
     "goal_metrics",
+    "goal_start_check",
     "load_topics",
     "period_stats",
     "read_joint_states",
@@ -62,6 +68,11 @@ STATUS = "/osc/status"
 DIAGNOSTICS = "/diagnostics"
 TRUE_STATE = "/sim/true_state"
 JOINT_STATES = "/joint_states"
+ACTION_STATUS = "/osc/follow_trajectory/_action/status"
+ACTION_FEEDBACK = "/osc/follow_trajectory/_action/feedback"
+#: a goal's first tracking sample may be this late in the goal (control periods) and still
+#: count as its first (the first cycle after acceptance)
+START_TOLERANCE_PERIODS = 2.5
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
@@ -361,6 +372,77 @@ def goal_metrics(
     return out
 
 
+def _uuid(goal_id: Any) -> bytes:
+    return bytes(bytearray(int(v) for v in goal_id.uuid))
+
+
+def goal_start_check(
+    bt: BagTopics, tr: Tracking, goals: Sequence[Goal], nominal_s: float | None
+) -> list[dict[str, Any]]:
+    """For each goal: was its start recorded? (JSON-able, one dict per goal, in order).
+
+    The goal's acceptance is taken from the action status (``goal_info.stamp`` of the latest
+    goal accepted no later than the goal's first tracking sample; when the bag has no status
+    topic, from the first sample's ``time_from_start_s``). ``missing`` lists what began
+    recording after the acceptance: ``/osc/tracking`` (also when the first sample's
+    ``time_from_start_s`` exceeds ``START_TOLERANCE_PERIODS`` control periods), the action
+    feedback, the action status. Offsets are seconds from the acceptance to the first recorded
+    sample of the goal (tracking: header stamp; feedback and status: receive time).
+    """
+    period = nominal_s if nominal_s else 0.01
+    tol_s = START_TOLERANCE_PERIODS * period
+    accepted: dict[bytes, int] = {}
+    first_status_of: dict[bytes, int] = {}
+    for log_ns, arr in bt.get(ACTION_STATUS):
+        for gs in arr.status_list:
+            u = _uuid(gs.goal_info.goal_id)
+            accepted.setdefault(u, stamp_ns(gs.goal_info.stamp))
+            first_status_of.setdefault(u, log_ns)
+    first_fb_of: dict[bytes, int] = {}
+    for log_ns, fb in bt.get(ACTION_FEEDBACK):
+        first_fb_of.setdefault(_uuid(fb.goal_id), log_ns)
+    status_first = min((t for t, _ in bt.get(ACTION_STATUS)), default=None)
+    fb_first = min((t for t, _ in bt.get(ACTION_FEEDBACK)), default=None)
+    have_status = ACTION_STATUS in bt.topics
+    have_fb = ACTION_FEEDBACK in bt.topics
+    by_time = sorted(accepted.items(), key=lambda kv: kv[1])
+    out = []
+    for g in goals:
+        first_ns = int(tr.stamp_ns[g.start])
+        tfs0 = float(tr.time_from_start_s[g.start])
+        entry: dict[str, Any] = {
+            "index": g.index,
+            "time_from_start_first_s": tfs0,
+            "accepted_stamp_ns": None,
+            "first_tracking_offset_s": None,
+            "first_feedback_offset_s": None,
+            "first_status_offset_s": None,
+            "missing": [],
+        }
+        missing = entry["missing"]
+        if tfs0 > tol_s:
+            missing.append(TRACKING)
+        cand = [(u, a) for u, a in by_time if a <= first_ns + int(tol_s * 1e9)]
+        if cand:
+            u, acc = cand[-1]
+            entry["accepted_stamp_ns"] = acc
+            entry["first_tracking_offset_s"] = (first_ns - acc) * 1e-9
+            if int(tr.stamp_ns[0]) > acc and TRACKING not in missing:
+                missing.append(TRACKING)
+            if u in first_fb_of:
+                entry["first_feedback_offset_s"] = (first_fb_of[u] - acc) * 1e-9
+            if have_fb and (fb_first is None or fb_first > acc):
+                missing.append(ACTION_FEEDBACK)
+            entry["first_status_offset_s"] = (first_status_of[u] - acc) * 1e-9
+            if status_first is not None and status_first > acc:
+                missing.append(ACTION_STATUS)
+        elif have_status:
+            # a goal with tracking samples but no acceptance recorded: its status came too late
+            missing.append(ACTION_STATUS)
+        out.append(entry)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Controller timing and status
 # --------------------------------------------------------------------------------------------
@@ -563,7 +645,11 @@ class BagAnalysis:
 
 def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
     """Metrics of one recorded session (see module docstring). Raises AnalysisError."""
-    bt = load_topics(path, [TORQUE_CMD, STATUS, DIAGNOSTICS, TRUE_STATE], required=[TRACKING])
+    bt = load_topics(
+        path,
+        [TORQUE_CMD, STATUS, DIAGNOSTICS, TRUE_STATE, ACTION_STATUS, ACTION_FEEDBACK],
+        required=[TRACKING],
+    )
     tr = read_tracking(bt)
     goals = split_goals(tr)
     truth = bt.get(TRUE_STATE)
@@ -587,6 +673,12 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
             continue
         timing[topic] = cycle_timing(stamps, nominal)
     events = diagnostics_events(bt.get(DIAGNOSTICS), tr.t0_ns)
+    goal_list = [goal_metrics(tr, g, truth) for g in goals]
+    for gm, start in zip(goal_list, goal_start_check(bt, tr, goals, nominal), strict=True):
+        gm["start"] = start
+        gm["start_recorded"] = not start["missing"]
+        if start["missing"]:
+            gm["complete"] = False
     metrics = {
         "path": str(path),
         "label": label or Path(path).name,
@@ -596,7 +688,7 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
         "tracking_samples": len(tr),
         "span_s": float(tr.t_s[-1]),
         "joint_names": tr.joint_names,
-        "goals": [goal_metrics(tr, g, truth) for g in goals],
+        "goals": goal_list,
         "controller_period": timing,
         "controller_status": status,
         "diagnostics_messages": len(bt.get(DIAGNOSTICS)),

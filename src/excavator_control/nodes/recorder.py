@@ -6,8 +6,22 @@
 - Subscriptions are raw (serialized bytes are written untouched: no deserialisation cost) with
   QoS matched to what the publishers offer (reliable only if every publisher is reliable,
   transient local only if every publisher is); the offered QoS goes into the metadata.
-- Topics are found by periodic graph discovery (``discovery_period_s``): the configured
-  ``topics`` as their publishers appear, or every topic when ``topics`` is empty.
+- Recording starts with the session: every configured topic that names its type
+  (``"/osc/tracking excavator_msgs/msg/TaskSpaceTracking reliable"``, see :class:`TopicSpec`)
+  is subscribed at start-up, before any publisher exists, with the configured reliability
+  (volatile), so the first message a publisher sends after matching is recorded. Graph
+  discovery (``discovery_period_s``) only adds what is new: configured topics given without a
+  type, or every topic when ``topics`` is empty; it re-subscribes a configured topic only if
+  its publishers cannot match the configured QoS (a reliable subscription and a best-effort
+  publisher). A topic enters the bag (channel, offered QoS from the publishers) with its first
+  message or when discovery sees its publishers.
+- ``/recorder/status`` (``diagnostic_msgs/DiagnosticArray``, reliable, transient local, depth
+  1): one status per configured/subscribed topic, ``name`` = the topic, ``message`` =
+  ``"recording"`` (level OK) once the subscription has matched at least one publisher, else
+  ``"waiting for a publisher"`` (WARN); values ``type`` and ``messages``. Published when a
+  state changes (checked every 0.1 s of wall time) and every ``status_period_s``. Tools that
+  start a goal (``excavator_goal --wait-recorder``, ``excavator_main_job``) wait for
+  ``"recording"`` on the goal's topics before sending it.
 - Message definitions (from ``share/<pkg>/msg`` via the ament index) and type hashes are
   embedded, so the bag decodes without our packages.
 - Stamps are receive times on the node clock (sim time with ``use_sim_time``).
@@ -36,7 +50,9 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -54,6 +70,10 @@ from excavator_control.nodes.qos import qos_to_bag_dict
 
 __all__ = [
     "DEFAULT_TOPICS",
+    "GOAL_TOPICS",
+    "STATUS_TOPIC",
+    "TopicSpec",
+    "parse_topic_spec",
     "BagThread",
     "Recorder",
     "RecorderParams",
@@ -61,20 +81,79 @@ __all__ = [
     "main",
 ]
 
-#: The topics of the graph (DESIGN.md §3), recorded by default.
+#: The topics of the graph (DESIGN.md §3) with their types and the reliability their
+#: publishers offer, recorded by default (subscribed at start-up).
 DEFAULT_TOPICS: tuple[str, ...] = (
-    "/valve/command",
-    "/valve/sensors",
-    "/joint_states",
-    "/joint_torque_command",
+    "/valve/command excavator_msgs/msg/ValveCommand reliable",
+    "/valve/sensors excavator_msgs/msg/SensorReading best_effort",
+    "/joint_states sensor_msgs/msg/JointState best_effort",
+    "/joint_torque_command excavator_msgs/msg/JointTorqueCommand reliable",
+    "/osc/tracking excavator_msgs/msg/TaskSpaceTracking reliable",
+    "/osc/status excavator_msgs/msg/ControllerStatus reliable",
+    "/sim/true_state excavator_msgs/msg/TrueState best_effort",
+    "/diagnostics diagnostic_msgs/msg/DiagnosticArray reliable",
+    "/clock rosgraph_msgs/msg/Clock best_effort",
+    "/osc/follow_trajectory/_action/feedback "
+    "excavator_msgs/action/FollowTrajectory_FeedbackMessage reliable",
+    "/osc/follow_trajectory/_action/status action_msgs/msg/GoalStatusArray reliable",
+)
+
+#: The recorder's own status topic (see the module docstring).
+STATUS_TOPIC = "/recorder/status"
+
+#: Topics a goal's report is made of: a goal is sent only once these are "recording".
+GOAL_TOPICS: tuple[str, ...] = (
     "/osc/tracking",
     "/osc/status",
-    "/sim/true_state",
-    "/diagnostics",
-    "/clock",
     "/osc/follow_trajectory/_action/feedback",
     "/osc/follow_trajectory/_action/status",
 )
+
+RELIABILITIES = ("reliable", "best_effort")
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One entry of the ``topics`` parameter: ``"TOPIC [TYPE [RELIABILITY]]"``.
+
+    Attributes:
+        name: absolute topic name.
+        type: full type name (``pkg/msg/T``); "" = found by discovery (subscribed when its
+            publishers appear).
+        reliability: ``reliable`` or ``best_effort`` (default ``reliable``): the subscription's
+            reliability before any publisher is known; must be what the publishers offer
+            (a reliable subscription does not match a best-effort publisher).
+    """
+
+    name: str
+    type: str = ""
+    reliability: str = "reliable"
+
+
+def parse_topic_spec(text: str) -> TopicSpec:
+    """``"/t pkg/msg/T best_effort"`` -> :class:`TopicSpec`.
+
+    Raises:
+        ValueError: naming the entry and what is wrong.
+    """
+    parts = text.split()
+    if not parts or len(parts) > 3:
+        raise ValueError(f"topics entry {text!r}: expected 'TOPIC [TYPE [reliable|best_effort]]'")
+    name = parts[0]
+    if not name.startswith("/"):
+        raise ValueError(f"topic names must be absolute ('/...'), got {name!r}")
+    type_name = parts[1] if len(parts) > 1 else ""
+    if type_name:
+        try:
+            type_name = normalize_type(type_name)
+        except BagError as exc:
+            raise ValueError(f"topics entry {text!r}: {exc}") from None
+    rel = parts[2] if len(parts) > 2 else "reliable"
+    if rel not in RELIABILITIES:
+        raise ValueError(
+            f"topics entry {text!r}: reliability must be one of {RELIABILITIES}, got {rel!r}"
+        )
+    return TopicSpec(name, type_name, rel)
 
 
 @dataclass(frozen=True)
@@ -82,7 +161,9 @@ class RecorderParams:
     """Recorder parameters (ROS parameters of the same names).
 
     Attributes:
-        topics: topics to record; empty = every topic found (except ``exclude_topics``).
+        topics: topics to record, each ``"TOPIC [TYPE [reliable|best_effort]]"``
+            (:class:`TopicSpec`; with a type: subscribed at start-up); empty = every topic
+            found (except ``exclude_topics``).
         exclude_topics: never recorded in auto-discovery mode.
         session: bag name; "" = local time ``YYYYmmdd-HHMMSS``.
         bag_dir: directory the bag directory is created in.
@@ -118,11 +199,21 @@ class RecorderParams:
             raise ValueError("max_bag_size_mb and max_bag_duration_s must be >= 0")
         if self.queue_depth < 1:
             raise ValueError(f"queue_depth must be >= 1, got {self.queue_depth}")
-        for t in self.topics + self.exclude_topics:
+        specs = [parse_topic_spec(t) for t in self.topics]
+        names = [sp.name for sp in specs]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"topics: listed more than once: {dup}")
+        for t in self.exclude_topics:
             if not t.startswith("/"):
                 raise ValueError(f"topic names must be absolute ('/...'), got {t!r}")
         if "/" in self.session or self.session in (".", ".."):
             raise ValueError(f"session must be a plain directory name, got {self.session!r}")
+
+    @property
+    def topic_specs(self) -> dict[str, TopicSpec]:
+        """``topics`` parsed, by topic name."""
+        return {sp.name: sp for sp in (parse_topic_spec(t) for t in self.topics)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -342,6 +433,17 @@ class BagThread:
 # --------------------------------------------------------------------------------------------
 
 
+class _Topic:
+    """What the recorder holds for one topic (executor thread only)."""
+
+    def __init__(self, name: str, type_name: str, qos: QoSProfile) -> None:
+        self.name = name
+        self.type = type_name
+        self.qos = qos
+        self.sub: Any = None
+        self.slot: int | None = None  # BagThread slot once the topic is in the bag
+
+
 class Recorder(Node):
     """Records topics (serialized) into a rosbag2 MCAP bag; see the module docstring."""
 
@@ -350,6 +452,7 @@ class Recorder(Node):
         # parameters
         self.params = declare_dataclass_params(self, RecorderParams)
         p = self.params
+        self._specs = p.topic_specs
         session = p.session or time.strftime("%Y%m%d-%H%M%S")
         # core objects
         self.bag_path = Path(p.bag_dir) / session
@@ -365,91 +468,208 @@ class Recorder(Node):
         ).open()
         self._bag = BagThread(writer, metadata_period_s=p.status_period_s)
         self._closed = False
-        self._subs: dict[str, Any] = {}
+        self._topics: dict[str, _Topic] = {}
         self._failed: set[str] = set()
         self._last_counts: dict[str, int] = {}
         self._last_status = (time.monotonic(), time.process_time())
         self._clock = self.get_clock()
-        # subscriptions come with discovery; timers
-        self.create_timer(p.discovery_period_s, self._discover)
-        self.create_timer(0.2, self._check_writer)
-        self.create_timer(p.status_period_s, self._status)
+        self._status_pub = self.create_publisher(
+            DiagnosticArray,
+            STATUS_TOPIC,
+            QoSProfile(
+                history=HistoryPolicy.KEEP_LAST,
+                depth=1,
+                reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL,
+            ),
+        )
+        self._published_state: dict[str, bool] | None = None
+        self._next_status_pub = 0.0
+        # recording starts with the session: every configured topic with a type, now
+        for spec in self._specs.values():
+            if spec.type:
+                rel = (
+                    ReliabilityPolicy.RELIABLE
+                    if spec.reliability == "reliable"
+                    else ReliabilityPolicy.BEST_EFFORT
+                )
+                qos = QoSProfile(
+                    history=HistoryPolicy.KEEP_LAST,
+                    depth=p.queue_depth,
+                    reliability=rel,
+                    durability=DurabilityPolicy.VOLATILE,
+                )
+                self._subscribe(spec.name, spec.type, qos)
+        # timers on wall time (with use_sim_time the node clock may not advance yet)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(p.discovery_period_s, self._discover, clock=steady)
+        self.create_timer(0.2, self._check_writer, clock=steady)
+        self.create_timer(p.status_period_s, self._status, clock=steady)
+        self.create_timer(0.1, self._publish_status, clock=steady)
         self.get_logger().info(
             f"recording to {self.bag_path} "
-            f"({'all topics' if not p.topics else f'{len(p.topics)} topics'})"
+            f"({'all topics' if not p.topics else f'{len(p.topics)} topics'}; "
+            f"{sum(1 for t in self._topics.values() if t.sub is not None)} subscribed at start-up)"
         )
         self._discover()
+        self._publish_status()
 
     # -- discovery
     def _wanted(self, topic: str) -> bool:
         if self.params.topics:
-            return topic in self.params.topics
-        return topic not in self.params.exclude_topics
+            return topic in self._specs
+        return topic not in self.params.exclude_topics and topic != STATUS_TOPIC
 
     def _discover(self) -> None:
         if self._closed:
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subs or topic in self._failed or not self._wanted(topic):
+            if topic in self._failed or not self._wanted(topic):
+                continue
+            known = self._topics.get(topic)
+            if known is not None and known.slot is not None and known.sub is not None:
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
                 continue  # only subscribers so far: wait for a publisher (its QoS and type)
+            if known is not None:
+                self._publishers_found(known, infos)
+                continue
             type_name = infos[0].topic_type or types[0]
             if len({i.topic_type for i in infos}) > 1 or len(types) > 1:
                 self.get_logger().warning(
                     f"{topic}: several types {sorted(set(types))}; recording {type_name}"
                 )
-            self._subscribe(topic, type_name, infos)
+            qos = subscription_qos([i.qos_profile for i in infos], self.params.queue_depth)
+            t = self._subscribe(topic, type_name, qos)
+            if t is not None:
+                self._add_to_bag(t, infos)
 
-    def _subscribe(self, topic: str, type_name: str, infos: list[Any]) -> None:
-        try:
-            msg_cls = import_message_type(type_name)
-        except (ImportError, AttributeError, ValueError) as exc:
-            self._failed.add(topic)
-            self.get_logger().error(
-                f"{topic}: cannot import type {type_name} ({exc}); not recorded"
-            )
-            return
+    def _publishers_found(self, t: _Topic, infos: list[Any]) -> None:
+        """A pre-subscribed topic's publishers appeared: put it in the bag; re-subscribe if
+        the configured QoS cannot match them."""
         offers = [i.qos_profile for i in infos]
-        offered = [qos_to_bag_dict(q) for q in offers]
-        published_hash = _type_hash_str(infos[0].topic_type_hash)
+        if t.qos.reliability == ReliabilityPolicy.RELIABLE and any(
+            o.reliability != ReliabilityPolicy.RELIABLE for o in offers
+        ):
+            self.get_logger().warning(
+                f"{t.name}: configured reliable but a publisher is best effort; "
+                "re-subscribing best effort (fix the topics entry in the recorder config)"
+            )
+            if t.sub is not None:
+                self.destroy_subscription(t.sub)
+                t.sub = None
+            t.qos = subscription_qos(offers, self.params.queue_depth)
+            self._create_sub(t)
+        if t.slot is None:
+            self._add_to_bag(t, infos)
+
+    def _subscribe(self, topic: str, type_name: str, qos: QoSProfile) -> _Topic | None:
+        t = _Topic(topic, normalize_type(type_name), qos)
+        if not self._create_sub(t):
+            return None
+        self._topics[topic] = t
+        self.get_logger().info(
+            f"subscribed {topic} [{t.type}] "
+            f"({qos.reliability.name.lower()}, {qos.durability.name.lower()})"
+        )
+        return t
+
+    def _create_sub(self, t: _Topic) -> bool:
         try:
-            info = self._defs.topic_info(topic, type_name, offered)
+            msg_cls = import_message_type(t.type)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self._failed.add(t.name)
+            self.get_logger().error(f"{t.name}: cannot import type {t.type} ({exc}); not recorded")
+            return False
+        write = self._bag.write
+        now = self._clock.now
+
+        def on_message(data: bytes) -> None:
+            if t.slot is None:  # first message of a topic subscribed before its publishers
+                self._add_to_bag(t, self.get_publishers_info_by_topic(t.name))
+            write(t.slot, now().nanoseconds, data)  # type: ignore[arg-type]  # queued
+
+        try:
+            t.sub = self.create_subscription(msg_cls, t.name, on_message, t.qos, raw=True)
+        except Exception as exc:  # noqa: BLE001 - e.g. type support library missing
+            self._failed.add(t.name)
+            self.get_logger().error(f"{t.name}: cannot subscribe ({exc}); not recorded")
+            return False
+        return True
+
+    def _add_to_bag(self, t: _Topic, infos: list[Any]) -> None:
+        """Register the topic with the bag (channel and metadata: the publishers' QoS)."""
+        if t.slot is not None:
+            return
+        offered = [qos_to_bag_dict(i.qos_profile) for i in infos]
+        if not offered:
+            # a message came before the graph cache knew its publisher: the subscription's
+            # QoS is the best knowledge there is
+            offered = [qos_to_bag_dict(t.qos)]
+        published_hash = _type_hash_str(infos[0].topic_type_hash) if infos else ""
+        try:
+            info = self._defs.topic_info(t.name, t.type, offered)
             if published_hash and info.type_description_hash != published_hash:
                 self.get_logger().warning(
-                    f"{topic}: publisher's type hash {published_hash} differs from the "
+                    f"{t.name}: publisher's type hash {published_hash} differs from the "
                     f"installed definition's {info.type_description_hash}; recording the "
                     "publisher's"
                 )
                 info.type_description_hash = published_hash
         except MessageDefinitionError as exc:
             self.get_logger().error(
-                f"{topic}: no message definition for {type_name} ({exc}); recorded without it"
+                f"{t.name}: no message definition for {t.type} ({exc}); recorded without it"
             )
-            info = TopicInfo(
-                topic, normalize_type(type_name), offered, published_hash, "", "ros2msg"
-            )
-        write = self._bag.write
-        now = self._clock.now
-        slot = [0]  # set below, before the executor can call back
+            info = TopicInfo(t.name, t.type, offered, published_hash, "", "ros2msg")
+        t.slot = self._bag.add_topic(info)
+        self.get_logger().info(f"recording {t.name} [{info.type}]")
 
-        def on_message(data: bytes) -> None:
-            write(slot[0], now().nanoseconds, data)  # queued: the writer thread does the I/O
+    # -- status
+    def recording_state(self) -> dict[str, bool]:
+        """Topic -> True once its subscription has matched at least one publisher."""
+        out = {name: False for name in self._specs}
+        for name, t in self._topics.items():
+            try:
+                out[name] = t.sub is not None and t.sub.get_publisher_count() > 0
+            except Exception:  # noqa: BLE001 - subscription being destroyed
+                out[name] = False
+        return out
 
-        qos = subscription_qos(offers, self.params.queue_depth)
-        try:
-            sub = self.create_subscription(msg_cls, topic, on_message, qos, raw=True)
-        except Exception as exc:  # noqa: BLE001 - e.g. type support library missing
-            self._failed.add(topic)
-            self.get_logger().error(f"{topic}: cannot subscribe ({exc}); not recorded")
+    def _publish_status(self) -> None:
+        if self._closed:
             return
-        slot[0] = self._bag.add_topic(info)
-        self._subs[topic] = sub
-        self.get_logger().info(
-            f"recording {topic} [{info.type}] "
-            f"({qos.reliability.name.lower()}, {qos.durability.name.lower()})"
-        )
+        state = self.recording_state()
+        mono = time.monotonic()
+        if state == self._published_state and mono < self._next_status_pub:
+            return
+        self._published_state = state
+        self._next_status_pub = mono + self.params.status_period_s
+        counts = self._bag.counts
+        arr = DiagnosticArray()
+        arr.header.stamp = self._clock.now().to_msg()
+        for name, rec in state.items():
+            t = self._topics.get(name)
+            st = DiagnosticStatus()
+            st.level = DiagnosticStatus.OK if rec else DiagnosticStatus.WARN
+            st.name = name
+            st.hardware_id = "recorder"
+            st.message = (
+                "recording"
+                if rec
+                else (
+                    "not recorded (see the recorder log)"
+                    if name in self._failed
+                    else "waiting for a publisher"
+                )
+            )
+            st.values = [
+                KeyValue(key="type", value=t.type if t is not None else self._specs[name].type),
+                KeyValue(key="messages", value=str(counts.get(name, 0))),
+                KeyValue(key="bag", value=str(self.bag_path)),
+            ]
+            arr.status.append(st)
+        self._status_pub.publish(arr)
 
     # -- timers
     def _check_writer(self) -> None:
@@ -479,9 +699,10 @@ class Recorder(Node):
         if self._closed:
             return
         self._closed = True
-        for sub in self._subs.values():
-            self.destroy_subscription(sub)
-        self._subs.clear()
+        for t in self._topics.values():
+            if t.sub is not None:
+                self.destroy_subscription(t.sub)
+                t.sub = None
         self._bag.close()  # writes what is still queued, finalises the bag
         counts = self._bag.counts
         line = (

@@ -176,10 +176,37 @@ def plot_torques(analyses: Sequence[BagAnalysis], i: int, path: Path) -> None:
 # --------------------------------------------------------------------------------------------
 
 
+def start_problem(gm: dict[str, Any]) -> str:
+    """ "" if the goal's start was recorded, else a sentence saying what is missing."""
+    st = gm.get("start") or {}
+    if not st.get("missing"):
+        return ""
+    parts = []
+    for topic in st["missing"]:
+        off = {
+            "/osc/tracking": st.get("first_tracking_offset_s"),
+            "/osc/follow_trajectory/_action/feedback": st.get("first_feedback_offset_s"),
+            "/osc/follow_trajectory/_action/status": st.get("first_status_offset_s"),
+        }.get(topic)
+        parts.append(
+            f"{topic}"
+            + (f" (first sample {off:+.3f} s after acceptance)" if off is not None else "")
+        )
+    return (
+        "PARTIAL GOAL: its start was not recorded (" + ", ".join(parts) + "; first tracking "
+        f"sample at time_from_start {st['time_from_start_first_s']:.3f} s): the metrics cover "
+        "only the recorded part"
+    )
+
+
 def _goal_rows(gm: dict[str, Any]) -> list[tuple[str, str]]:
     rows = [
         ("mode", gm["mode"]),
-        ("ended by", gm["ended_by"] + ("" if gm["complete"] else " (cut off: partial goal)")),
+        ("start recorded", "yes" if not start_problem(gm) else start_problem(gm)),
+        (
+            "ended by",
+            gm["ended_by"] + (" (cut off: partial goal)" if gm["ended_by"] == "end of bag" else ""),
+        ),
         ("duration (s)", f"{gm['duration_s']:.2f}"),
         ("samples", str(gm["samples"])),
         ("RMS tip error (mm)", _mm(gm["rms_tip_error_m"])),
@@ -423,6 +450,8 @@ def _print_summary(doc: dict[str, Any]) -> None:
     for b in doc["bags"]:
         print(f"{b['label']}: {b['path']}")
         for g in b["goals"]:
+            if start_problem(g):
+                print(f"  goal {g['index']}: {start_problem(g)}")
             print(
                 f"  goal {g['index']} [{g['mode']}, {g['duration_s']:.2f} s, "
                 f"ended by {g['ended_by']}]: RMS tip error {_mm(g['rms_tip_error_m'])} mm, "

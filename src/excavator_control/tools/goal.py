@@ -13,6 +13,11 @@ reason is printed); 2 usage error (bad arguments or waypoints); 3 no action serv
 ``--timeout`` expired (the goal is then canceled); 130 interrupted by Ctrl-C (the goal is
 canceled first).
 
+With ``--wait-recorder`` the goal is sent only once the recorder's ``/recorder/status`` says
+"recording" for the goal's topics (``/osc/tracking``, ``/osc/status`` and the action's feedback
+and status), so the bag holds the goal from its first sample; exit 3 if that does not happen
+within ``--recorder-timeout``.
+
 With ``--json`` every feedback line is a JSON object ``{"feedback": {...}}`` and the last line
 is ``{"status": "succeeded"|"aborted"|"canceled"|"rejected"|"timeout", "result": {...}}``.
 """
@@ -106,13 +111,25 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=10.0,
         help="wait this long for the action server, s (default 10)",
     )
+    ap.add_argument(
+        "--wait-recorder",
+        action="store_true",
+        help="send the goal only once the recorder reports 'recording' on /recorder/status for "
+        "the goal's topics (tracking, status, action feedback and status)",
+    )
+    ap.add_argument(
+        "--recorder-timeout",
+        type=float,
+        default=30.0,
+        help="with --wait-recorder: give up after this long, s (default 30)",
+    )
     ap.add_argument("--json", action="store_true", help="JSON lines instead of text")
     ap.add_argument("--quiet", action="store_true", help="no feedback lines")
     ns = ap.parse_args(argv)
     if bool(ns.trajectory) == bool(ns.waypoints):
         ap.error("give a trajectory name or --waypoints (exactly one)")
-    if ns.timeout < 0 or ns.server_timeout <= 0:
-        ap.error("--timeout must be >= 0 and --server-timeout > 0")
+    if ns.timeout < 0 or ns.server_timeout <= 0 or ns.recorder_timeout <= 0:
+        ap.error("--timeout must be >= 0, --server-timeout and --recorder-timeout > 0")
     try:
         ns.waypoint_list = parse_waypoints(ns.waypoints) if ns.waypoints else []
     except UsageError as exc:
@@ -189,6 +206,15 @@ def _print_result(status: str, res: Any, as_json: bool) -> None:
     )
 
 
+def recorder_waiting(status_msg: Any, topics: tuple[str, ...]) -> list[str]:
+    """Topics of ``topics`` a ``/recorder/status`` DiagnosticArray does not report as
+    "recording" (all of them if ``status_msg`` is None)."""
+    if status_msg is None:
+        return list(topics)
+    rec = {s.name for s in status_msg.status if s.message == "recording"}
+    return [t for t in topics if t not in rec]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console script ``excavator_goal``."""
     ns = parse_args(sys.argv[1:] if argv is None else argv)
@@ -239,6 +265,39 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return EXIT_TIMEOUT
+        if ns.wait_recorder:
+            from diagnostic_msgs.msg import DiagnosticArray
+            from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+            from excavator_control.nodes.recorder import GOAL_TOPICS, STATUS_TOPIC
+
+            last: list[Any] = [None]
+            sub = node.create_subscription(
+                DiagnosticArray,
+                STATUS_TOPIC,
+                lambda m: last.__setitem__(0, m),
+                QoSProfile(
+                    depth=1,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                ),
+            )
+            if not spin_until(
+                lambda: not recorder_waiting(last[0], GOAL_TOPICS), ns.recorder_timeout
+            ):
+                missing = recorder_waiting(last[0], GOAL_TOPICS)
+                print(
+                    f"excavator_goal: the recorder does not report 'recording' on {STATUS_TOPIC} "
+                    f"for {', '.join(missing)} after {ns.recorder_timeout:g} s "
+                    + (
+                        "(no recorder status at all: is the recorder running?)"
+                        if last[0] is None
+                        else ""
+                    ),
+                    file=sys.stderr,
+                )
+                return EXIT_TIMEOUT
+            node.destroy_subscription(sub)
         goal = FollowTrajectory.Goal()
         goal.trajectory_name = ns.trajectory
         goal.waypoints = [

@@ -6,7 +6,8 @@ and once with feedback only, both recorded, analysed, summarised (the README's m
 Steps: (1) cache the trajectory if the table osc_controller would look up is missing
 (compensation_cacher); (2) for each mode, launch the graph with the recorder
 (excavator_launch, session ``<stamp>_<trajectory>_<mode>``; lockstep unless ``--realtime``, so
-the result does not depend on the machine's load), send the goal (excavator_goal),
+the result does not depend on the machine's load), send the goal (excavator_goal
+``--wait-recorder``: once the recorder reports its topics as recording),
 stop the graph with SIGINT; (3) excavator_analyze on both bags; (4) print a summary with the
 bag and report paths. Exit code 0 only if both goals succeeded and the analysis ran.
 
@@ -116,7 +117,19 @@ def run_session(
         cmd, stdout=launch_log, stderr=subprocess.STDOUT, env=env, start_new_session=True
     )
     try:
-        goal = ["excavator_goal", trajectory, "--mode", mode, "--json", "--timeout", str(timeout_s)]
+        # --wait-recorder: the goal starts only once the recorder records its topics
+        goal = [
+            "excavator_goal",
+            trajectory,
+            "--mode",
+            mode,
+            "--json",
+            "--timeout",
+            str(timeout_s),
+            "--wait-recorder",
+            "--recorder-timeout",
+            "60",
+        ]
         r = subprocess.run(goal, capture_output=True, text=True, env=env, timeout=timeout_s + 60)
         (log_dir / f"{session}.goal.log").write_text(r.stdout + r.stderr)
         result = None
