@@ -419,3 +419,54 @@ def test_cycle_timing_rebases_only_faster_topics():
     sl = analysis.cycle_timing(slow, 0.005)
     assert sl["nominal_s"] == pytest.approx(0.005) and "note" not in sl
     assert sl["late"] == 50 and sl["dev_p50_s"] == pytest.approx(0.024)
+
+
+# -- goals whose start was not recorded ------------------------------------------------------
+
+
+def _copy_dropping(src: Path, dst: Path, drop_topics: set[str], until_ns: int) -> None:
+    """``src`` rewritten to ``dst`` without the messages of ``drop_topics`` before ``until_ns``
+    (as if the recorder had subscribed to them late)."""
+    from excavator_control.core.bagfile import BagReader, BagWriter
+
+    reader = BagReader(src)
+    with BagWriter(dst, custom_data=reader.metadata.get("custom_data")) as w:
+        cids = {name: w.add_topic(info) for name, info in reader.topics.items()}
+        for m in reader.messages():
+            if m.topic in drop_topics and m.timestamp_ns < until_ns:
+                continue
+            w.write(cids[m.topic], m.timestamp_ns, m.data)
+
+
+def test_goal_start_recorded_in_the_reference_bag():
+    a = analysis.analyze_bag(REF_BAG)
+    (g,) = a.metrics["goals"]
+    assert g["start_recorded"], g["start"]
+    assert g["start"]["first_tracking_offset_s"] < 0.02
+    assert not analyze.start_problem(g)
+
+
+@pytest.mark.parametrize(
+    "late",
+    [
+        {analysis.TRACKING, analysis.ACTION_FEEDBACK},
+        {analysis.ACTION_STATUS},
+    ],
+    ids=["tracking+feedback", "status"],
+)
+def test_goal_whose_start_was_not_recorded_is_flagged(tmp_path, late):
+    """The measured failure: tracking, feedback (and status) recorded from 1.06 s after the
+    goal was accepted. The analysis must say so instead of calling the rest the goal."""
+    ref = analysis.analyze_bag(REF_BAG).metrics["goals"][0]["start"]
+    accepted = ref["accepted_log_ns"]
+    bag = tmp_path / "late"
+    _copy_dropping(REF_BAG, bag, late, accepted + 1_060_000_000)
+    a = analysis.analyze_bag(bag)
+    (g,) = a.metrics["goals"]
+    assert not g["start_recorded"] and not g["complete"]
+    assert set(g["start"]["missing"]) >= late, g["start"]
+    assert "PARTIAL GOAL" in analyze.start_problem(g)
+    if analysis.TRACKING in late:
+        assert g["start"]["time_from_start_first_s"] > 1.0
+    report = analyze.report_markdown([a], {})
+    assert "PARTIAL GOAL" in report

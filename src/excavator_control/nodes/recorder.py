@@ -19,7 +19,9 @@
   1): one status per configured/subscribed topic, ``name`` = the topic, ``message`` =
   ``"recording"`` (level OK) once the subscription has matched at least one publisher, else
   ``"waiting for a publisher"`` (WARN); values ``type`` and ``messages``. Published when a
-  state changes (checked every 0.1 s of wall time) and every ``status_period_s``. Tools that
+  state changes (checked every 0.1 s of wall time) and every ``status_period_s``, and written
+  into the bag too (the analysis compares when a topic's recording began with when a goal was
+  accepted). Tools that
   start a goal (``excavator_goal --wait-recorder``, ``excavator_main_job``) wait for
   ``"recording"`` on the goal's topics before sending it.
 - Message definitions (from ``share/<pkg>/msg`` via the ament index) and type hashes are
@@ -35,7 +37,34 @@
   ``excavator_bag_repair <bag>``.
 """
 
+# ruff: noqa: E402 - the stop-signal handlers are installed before the slow imports
 from __future__ import annotations
+
+# SIGINT/SIGTERM at any moment after start must leave a valid bag: when run as a program, the
+# signals are caught before the (slow) imports below; a stop that comes before the bag exists
+# is acted on as soon as it does (main() creates the bag, then finalises it at once).
+import os as _os
+import signal as _signal
+import sys as _sys
+
+_STOP_SIGNALS: list[int] = []
+_SPINNING = [False]
+
+
+def _on_stop_signal(signum: int, _frame: object) -> None:
+    _STOP_SIGNALS.append(signum)
+    if _SPINNING[0]:
+        raise KeyboardInterrupt
+
+
+def install_stop_handlers() -> None:
+    """Record SIGINT/SIGTERM (and interrupt the spin once it runs) instead of dying."""
+    for sig in (_signal.SIGINT, _signal.SIGTERM):
+        _signal.signal(sig, _on_stop_signal)
+
+
+if __name__ == "__main__" or _os.path.basename(_sys.argv[0]) == "recorder":
+    install_stop_handlers()
 
 import dataclasses
 import importlib
@@ -57,6 +86,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 
 from excavator_control.core.bagfile import (
     BagError,
@@ -484,6 +514,7 @@ class Recorder(Node):
             ),
         )
         self._published_state: dict[str, bool] | None = None
+        self._status_slot: int | None = None
         self._next_status_pub = 0.0
         # recording starts with the session: every configured topic with a type, now
         for spec in self._specs.values():
@@ -670,6 +701,18 @@ class Recorder(Node):
             ]
             arr.status.append(st)
         self._status_pub.publish(arr)
+        # ... and into the bag, so the analysis knows when each topic's recording began
+        if self._status_slot is None:
+            try:
+                info = self._defs.topic_info(
+                    STATUS_TOPIC,
+                    "diagnostic_msgs/msg/DiagnosticArray",
+                    [qos_to_bag_dict(self._status_pub.qos_profile)],
+                )
+            except MessageDefinitionError:
+                info = TopicInfo(STATUS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray")
+            self._status_slot = self._bag.add_topic(info)
+        self._bag.write(self._status_slot, self._clock.now().nanoseconds, serialize_message(arr))
 
     # -- timers
     def _check_writer(self) -> None:
@@ -722,13 +765,30 @@ class Recorder(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag."""
-    rclpy.init(args=args if args is not None else sys.argv)
+    """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag.
+
+    rclpy's own signal handlers are off: a stop signal is recorded by
+    :func:`install_stop_handlers` (installed before the imports when run as a program) and
+    ends the spin; one that comes while the node is being created ends the recording right
+    after the bag is created, so the bag is always valid (maybe empty). Exit 0 then.
+    """
+    install_stop_handlers()
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(
+        args=args if args is not None else sys.argv,
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
     node: Recorder | None = None
     rc = 0
     try:
         node = Recorder()
-        rclpy.spin(node)
+        if not _STOP_SIGNALS:
+            _SPINNING[0] = True
+            try:
+                rclpy.spin(node)
+            finally:
+                _SPINNING[0] = False
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, BagError) as exc:

@@ -310,8 +310,8 @@ def main(args: list[str] | None = None) -> int:
             rclpy.spin_once(node, timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, BagError) as exc:
-        print(f"replay: {exc}", file=sys.stderr)
+    except (ValueError, BagError, OSError) as exc:  # BagError names the file
+        print(f"replay: error: {exc}", file=sys.stderr)
         rc = 1
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -6,7 +6,9 @@ Each ``.mcap`` without a valid footer is read up to its last complete chunk and 
 valid, indexed file (summary, chunk and message indexes); the original is kept as
 ``<file>.orig`` unless ``--no-backup``. ``metadata.yaml`` is regenerated from all the files
 (message counts, start times and durations, topics, types, offered QoS and type hashes).
-Prints what was recovered. Exit code 0 on success, 1 if the bag cannot be repaired.
+Prints what was recovered. Exit code 0 on success; 1 if a bag cannot be repaired, or if it
+had damaged files and not one message could be recovered from them (e.g. a zero-length file):
+one line on stderr naming the bag and what is wrong, no traceback.
 ROS-free: needs only this package, PyYAML and rosbags.
 """
 
@@ -43,6 +45,16 @@ def main(argv: list[str] | None = None) -> int:
             rc = 1
             continue
         print(report.summary())
+        damaged = [f for f in report.files if f.status != "ok"]
+        if damaged and report.message_count == 0:
+            lost = sum(report.previous_counts.values())
+            print(
+                f"excavator_bag_repair: {bag}: nothing could be recovered from "
+                + ", ".join(f"{f.path} ({f.reason or f.status})" for f in damaged)
+                + (f"; metadata.yaml had listed {lost} messages" if lost else ""),
+                file=sys.stderr,
+            )
+            rc = 1
     return rc
 
 

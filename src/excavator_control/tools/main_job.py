@@ -235,6 +235,30 @@ def main(argv: list[str] | None = None) -> int:
     if r.returncode != 0:
         _say(f"excavator_analyze failed: {r.stderr.strip()[-800:]}")
         return 1
+    # every goal's start must be in its bag (the recorder recorded before the goal began)
+    starts = []
+    partial = []
+    try:
+        doc = json.loads((report / "metrics.json").read_text())
+    except (OSError, ValueError) as exc:
+        _say(f"cannot read {report / 'metrics.json'}: {exc}")
+        return 1
+    for b in doc.get("bags", []):
+        for g in b.get("goals", []):
+            st = g.get("start") or {}
+            starts.append((b.get("label"), g.get("index"), st))
+            if st.get("missing"):
+                partial.append(f"{b.get('label')} goal {g.get('index')}: {st['missing']}")
+    for label, idx, st in starts:
+        offs = ", ".join(
+            f"{k.removeprefix('first_').removesuffix('_offset_s')} {v * 1000:+.1f} ms"
+            for k, v in st.items()
+            if k.endswith("_offset_s") and v is not None
+        )
+        _say(f"{label} goal {idx}: first recorded samples after acceptance: {offs or 'n/a'}")
+    if partial:
+        _say("goal start not recorded: " + "; ".join(partial))
+        return 1
     c, f = results["cached"], results["feedback-only"]
     lines = [
         "",
