@@ -555,3 +555,43 @@ def test_sigkill_then_repair_recovers_all_but_last_chunk(
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
     assert topics["/joint_states"]["message_count"] == len(js)
     assert topics["/joint_states"]["topic_metadata"]["offered_qos_profiles"]
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.3, 1.0, 3.0])
+def test_sigint_at_any_moment_after_start_leaves_a_valid_bag(
+    tmp_path: Path, procs, domain_id: int, delay_s: float
+) -> None:
+    """SIGINT ``delay_s`` after the recorder's module starts (while it imports rclpy, while the
+    node is created, or while it spins): the recorder exits 0 and leaves a complete bag (maybe
+    empty) that the mcap and rosbags readers open. (Before its first line, while the
+    interpreter itself starts, Python dies of a signal and there is no bag.)"""
+    env = ros_env(tmp_path, domain_id)
+    args = [
+        sys.executable,
+        "-m",
+        "excavator_control.nodes.recorder",
+        "--ros-args",
+        "--params-file",
+        str(ROOT / "config" / "recorder.yaml"),
+        "-p",
+        f"bag_dir:={tmp_path / 'bags'}",
+        "-p",
+        "session:=s",
+    ]
+    rec = procs(args, env, tmp_path)
+    wait_for(lambda: rec.has(r"\[recorder\] starting"), 60, "the recorder module to start", rec)
+    time.sleep(delay_s)  # the moment of the signal is what is tested, not a wait for a state
+    rec.popen.send_signal(signal.SIGINT)
+    assert rec.wait_exit(60) == 0, rec.output
+    assert "Traceback" not in rec.output, rec.output
+    bag = tmp_path / "bags" / "s"
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+
+    info = bf.load_metadata(bag)
+    (name,) = info["relative_file_paths"]
+    with open(bag / name, "rb") as f:
+        assert make_reader(f, validate_crcs=True).get_summary() is not None
+    with Reader(bag) as r:
+        assert r.message_count == info["message_count"]
+    list(bf.BagReader(bag).messages())

@@ -56,6 +56,8 @@ class McapScan:
         message_count: messages yielded.
         chunks: complete chunks read.
         metadata: MCAP metadata records, name -> key/values.
+        corrupt_chunks: chunks skipped with ``recover`` (CRC mismatch, bad records inside):
+            where and why.
     """
 
     path: str
@@ -68,6 +70,7 @@ class McapScan:
     message_count: int = 0
     chunks: int = 0
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    corrupt_chunks: list[str] = field(default_factory=list)
 
 
 def _why(exc: BaseException) -> str:
@@ -116,7 +119,8 @@ def read_mcap_messages(
     Args:
         path: the ``.mcap`` file.
         recover: stop quietly at the first incomplete or corrupt record (truncated file after a
-            crash) instead of raising; ``scan.error`` then says why.
+            crash) instead of raising, ``scan.error`` then says why; skip a chunk whose
+            contents are corrupt (``scan.corrupt_chunks``) and read on after it.
         scan: filled with schemas, channels and what was found, as reading proceeds.
         channels: yield only these channel ids (None = all).
 
@@ -151,7 +155,15 @@ def read_mcap_messages(
             try:
                 rec = next(records)
                 if isinstance(rec, Chunk):
-                    inner = breakup_chunk(rec, validate_crc=True)
+                    try:
+                        inner = breakup_chunk(rec, validate_crc=True)
+                    except Exception as exc:  # noqa: BLE001 - CRC mismatch, bad records
+                        if not recover:
+                            raise
+                        # the chunk's framing is intact: skip it, keep reading after it
+                        scan.corrupt_chunks.append(f"offset {scan.good_bytes} ({_why(exc)})")
+                        scan.good_bytes = fh.tell()
+                        continue
             except StopIteration:
                 scan.complete = True
                 return

@@ -147,7 +147,7 @@ def repair_bag(
                 fst.add(m[1])
                 if rewrite is not None:
                     rewrite.add(scan, *m)
-            if complete and not scan.complete:  # a footer, but damaged inside: rewrite it
+            if complete and (not scan.complete or scan.corrupt_chunks):  # damaged inside
                 complete = False
                 rewrite = _Rewrite(tmp)
                 for m in read_mcap_messages(f, recover=True, scan=McapScan(str(f))):
@@ -180,7 +180,12 @@ def repair_bag(
                 end_ns=fst.end_ns,
                 chunks=scan.chunks,
                 bytes_dropped=0 if complete else scan.size_bytes - scan.good_bytes,
-                reason="" if complete else scan.error,
+                reason=""
+                if complete
+                else "; ".join(
+                    [scan.error] * bool(scan.error)
+                    + [f"skipped corrupt chunk at {c}" for c in scan.corrupt_chunks]
+                ),
                 backup=backup,
             )
         )

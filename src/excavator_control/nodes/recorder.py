@@ -65,6 +65,12 @@ def install_stop_handlers() -> None:
 
 if __name__ == "__main__" or _os.path.basename(_sys.argv[0]) == "recorder":
     install_stop_handlers()
+    # (a signal before this line, while the interpreter itself starts, kills it: no bag yet)
+    print(
+        "[recorder] starting: SIGINT/SIGTERM from now on end the recording cleanly",
+        file=_sys.stderr,
+        flush=True,
+    )
 
 import dataclasses
 import importlib
