@@ -68,6 +68,7 @@ def run_live(tmp_path: Path, mode: str) -> Path:
                 "--json",
                 "--timeout",
                 "240",
+                "--wait-recorder",  # the bag holds the goal from its first sample
             ],
             cwd=tmp_path,
             env=g.env,

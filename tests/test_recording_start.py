@@ -1,0 +1,93 @@
+"""Recording starts with the session: a goal sent with ``excavator_goal --wait-recorder`` to a
+lockstep graph started by the launcher is in the bag from its first sample.
+
+The recorder subscribes its configured topics at start-up and reports "recording" on
+``/recorder/status`` (also written into the bag); the goal tool waits for that. The test
+checks the bag: /osc/tracking was recorded before the goal was accepted, the goal's first
+recorded tracking sample is its first control cycle (``time_from_start_s`` within 2.5 control
+periods, stamp right after the acceptance), and the feedback and status were recording
+before the acceptance. Times compared are the bag's receive times (sim time in lockstep).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+import ros_helpers
+from excavator_control.core import analysis
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_goal_recorded_from_its_first_sample(tmp_path: Path) -> None:
+    g = ros_helpers.RosGraph(tmp_path / "graph", cwd=tmp_path)
+    try:
+        launch = g.start(["excavator_launch", "lockstep:=true", "session:=rs"], name="launch")
+        goal = subprocess.run(
+            [
+                ros_helpers.console_script("excavator_goal"),
+                "--waypoints",  # a 3 cm move from the default plant's start pose
+                "0,2.1998,-0.2988,-90; 1.5,2.2298,-0.2988,-90; 2,2.2298,-0.2988,-90",
+                "--mode",
+                "online",
+                "--json",
+                "--quiet",
+                "--timeout",
+                "600",
+                "--server-timeout",
+                "60",
+                "--wait-recorder",
+                "--recorder-timeout",
+                "120",
+            ],
+            cwd=tmp_path,
+            env=g.env,
+            capture_output=True,
+            text=True,
+            timeout=800,
+        )
+        assert goal.returncode == 0, goal.stdout[-2000:] + goal.stderr[-2000:]
+        res = json.loads(goal.stdout.strip().splitlines()[-1])
+        assert res["status"] == "succeeded", res
+        assert launch.stop(timeout=60) == 0, launch.output()[-3000:]
+    finally:
+        g.close()
+    bag = tmp_path / "bags" / "rs"
+    a = analysis.analyze_bag(bag)
+    bt = analysis.load_topics(bag, [analysis.RECORDER_STATUS, analysis.TRACKING])
+    goals = a.metrics["goals"]
+    assert goals, "no goal in the bag"
+    g0 = goals[-1]  # (a goal retried while the controller had no joint state comes first)
+    st = g0["start"]
+    print(
+        f"\nfirst samples after the goal's acceptance: tracking "
+        f"{st['first_tracking_offset_s'] * 1e3:+.1f} ms (time_from_start "
+        f"{st['time_from_start_first_s'] * 1e3:.1f} ms), feedback "
+        f"{(st['first_feedback_offset_s'] or float('nan')) * 1e3:+.1f} ms, status "
+        f"{st['first_status_offset_s'] * 1e3:+.1f} ms"
+    )
+    assert g0["start_recorded"], st
+    period = 1.0 / a.metrics["controller_status"]["rate_hz"]
+    # the first recorded /osc/tracking sample of the goal is its first control cycle
+    assert st["time_from_start_first_s"] <= analysis.START_TOLERANCE_PERIODS * period, st
+    assert 0.0 <= st["first_tracking_offset_s"] <= 0.5, st
+    # /osc/tracking was in the bag before the goal was accepted
+    first_tracking = min(t for t, _ in bt.get(analysis.TRACKING))
+    assert first_tracking < st["accepted_log_ns"]
+    # and the recorder said "recording" for every goal topic before the acceptance
+    since: dict[str, int] = {}
+    for t, arr in bt.get(analysis.RECORDER_STATUS):
+        for s in arr.status:
+            if s.message == "recording":
+                since.setdefault(s.name, t)
+    for topic in (
+        analysis.TRACKING,
+        analysis.ACTION_FEEDBACK,
+        analysis.ACTION_STATUS,
+        "/osc/status",
+    ):
+        assert since.get(topic, st["accepted_log_ns"] + 1) <= st["accepted_log_ns"], (topic, since)
