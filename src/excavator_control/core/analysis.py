@@ -376,105 +376,6 @@ def goal_metrics(
     return out
 
 
-def _uuid(goal_id: Any) -> bytes:
-    return bytes(bytearray(int(v) for v in goal_id.uuid))
-
-
-def goal_start_check(
-    bt: BagTopics, tr: Tracking, goals: Sequence[Goal], nominal_s: float | None
-) -> list[dict[str, Any]]:
-    """For each goal: was its start recorded? (JSON-able, one dict per goal, in order).
-
-    All times compared are the bag's receive times (the recorder's clock: sim time in
-    lockstep), because the action's ``goal_info.stamp`` may come from another clock. A goal's
-    acceptance is the receive time of the first action status showing it ACCEPTED or
-    EXECUTING (the latest such goal no later than the goal's first tracking sample).
-    ``missing`` lists what was not recorded from the goal's start:
-
-    - ``/osc/tracking``: the first sample's ``time_from_start_s`` exceeds
-      ``START_TOLERANCE_PERIODS`` control periods, or recording of the topic began after the
-      acceptance;
-    - the action feedback: its recording began after the acceptance (from ``/recorder/status``
-      in the bag: when the recorder first reported the topic "recording"; in a bag without
-      it, the goal's first feedback is later than ``FEEDBACK_LATE_S`` in the goal);
-    - the action status: the goal's first recorded status is already past EXECUTING (its
-      acceptance was not recorded), or the bag has a status topic but no status of the goal.
-
-    Offsets: seconds from the acceptance to the goal's first recorded tracking sample,
-    feedback and status.
-    """
-    period = nominal_s if nominal_s else 0.01
-    tol_s = START_TOLERANCE_PERIODS * period
-    log_of_stamp = {stamp_ns(m.header.stamp): t for t, m in bt.get(TRACKING)}
-    first_status: dict[bytes, tuple[int, int]] = {}  # uuid -> (log time, status)
-    started: dict[bytes, int] = {}  # uuid -> log time of the first ACCEPTED/EXECUTING
-    for log_ns, arr in bt.get(ACTION_STATUS):
-        for gs in arr.status_list:
-            u = _uuid(gs.goal_info.goal_id)
-            first_status.setdefault(u, (log_ns, int(gs.status)))
-            if int(gs.status) in (1, 2):  # STATUS_ACCEPTED, STATUS_EXECUTING
-                started.setdefault(u, log_ns)
-    first_fb_of: dict[bytes, int] = {}
-    for log_ns, fb in bt.get(ACTION_FEEDBACK):
-        first_fb_of.setdefault(_uuid(fb.goal_id), log_ns)
-    first_fb_tfs: dict[bytes, float] = {}
-    for _log_ns, fb in bt.get(ACTION_FEEDBACK):
-        first_fb_tfs.setdefault(_uuid(fb.goal_id), float(fb.feedback.time_from_start_s))
-    recording_since: dict[str, int] = {}  # topic -> first "recording" in /recorder/status
-    for log_ns, arr in bt.get(RECORDER_STATUS):
-        for st in arr.status:
-            if st.message == "recording":
-                recording_since.setdefault(str(st.name), log_ns)
-    have_rec_status = RECORDER_STATUS in bt.topics
-    tr_first = min(log_of_stamp.values(), default=None)
-    have_status = ACTION_STATUS in bt.topics
-    have_fb = ACTION_FEEDBACK in bt.topics
-    out = []
-    for g in goals:
-        first_stamp = int(tr.stamp_ns[g.start])
-        first_log = log_of_stamp.get(first_stamp, first_stamp)
-        tfs0 = float(tr.time_from_start_s[g.start])
-        missing: list[str] = []
-        entry: dict[str, Any] = {
-            "index": g.index,
-            "time_from_start_first_s": tfs0,
-            "accepted_log_ns": None,
-            "first_tracking_offset_s": None,
-            "first_feedback_offset_s": None,
-            "first_status_offset_s": None,
-            "missing": missing,
-        }
-        if tfs0 > tol_s:
-            missing.append(TRACKING)
-        # the goal's action goal: accepted (or first seen) latest before its first sample
-        limit = first_log + int(tol_s * 1e9)
-        cands = [(started.get(u, t0), u) for u, (t0, _st) in first_status.items() if t0 <= limit]
-        if cands:
-            acc, u = max(cands)
-            entry["accepted_log_ns"] = acc
-            entry["first_tracking_offset_s"] = (first_log - acc) * 1e-9
-            entry["first_status_offset_s"] = (first_status[u][0] - acc) * 1e-9
-            if u not in started:
-                missing.append(ACTION_STATUS)
-            if tr_first is not None and tr_first > acc and TRACKING not in missing:
-                missing.append(TRACKING)
-            if u in first_fb_of:
-                entry["first_feedback_offset_s"] = (first_fb_of[u] - acc) * 1e-9
-            if have_rec_status:
-                late = {
-                    t
-                    for t in (TRACKING, ACTION_FEEDBACK, ACTION_STATUS)
-                    if t in bt.topics and recording_since.get(t, acc + 1) > acc
-                }
-                missing.extend(t for t in sorted(late) if t not in missing)
-            elif have_fb and first_fb_tfs.get(u, 0.0) > FEEDBACK_LATE_S:
-                missing.append(ACTION_FEEDBACK)
-        elif have_status:
-            missing.append(ACTION_STATUS)
-        out.append(entry)
-    return out
-
-
 # --------------------------------------------------------------------------------------------
 # Controller timing and status
 # --------------------------------------------------------------------------------------------
@@ -738,3 +639,7 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
         ],
     }
     return BagAnalysis(str(path), metrics["label"], tr, goals, metrics)
+
+
+# the goal start check lives in its own module (it uses the types above)
+from .goal_start import goal_start_check  # noqa: E402

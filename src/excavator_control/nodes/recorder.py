@@ -72,25 +72,18 @@ if __name__ == "__main__" or _os.path.basename(_sys.argv[0]) == "recorder":
         flush=True,
     )
 
-import dataclasses
-import importlib
 import signal
 import sys
-import threading
 import time
-import typing
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 
@@ -103,6 +96,13 @@ from excavator_control.core.bagfile import (
     normalize_type,
 )
 from excavator_control.nodes.qos import qos_to_bag_dict
+from excavator_control.nodes.recorder_support import (
+    BagThread,
+    declare_dataclass_params,
+    import_message_type,
+    subscription_qos,
+    type_hash_str,
+)
 
 __all__ = [
     "DEFAULT_TOPICS",
@@ -250,218 +250,6 @@ class RecorderParams:
     def topic_specs(self) -> dict[str, TopicSpec]:
         """``topics`` parsed, by topic name."""
         return {sp.name: sp for sp in (parse_topic_spec(t) for t in self.topics)}
-
-
-# --------------------------------------------------------------------------------------------
-# ROS parameters <-> frozen dataclass
-# --------------------------------------------------------------------------------------------
-
-_PARAM_TYPES = {
-    str: ParameterType.PARAMETER_STRING,
-    int: ParameterType.PARAMETER_INTEGER,
-    float: ParameterType.PARAMETER_DOUBLE,
-    bool: ParameterType.PARAMETER_BOOL,
-}
-_ARRAY_TYPES = {
-    str: ParameterType.PARAMETER_STRING_ARRAY,
-    int: ParameterType.PARAMETER_INTEGER_ARRAY,
-    float: ParameterType.PARAMETER_DOUBLE_ARRAY,
-    bool: ParameterType.PARAMETER_BOOL_ARRAY,
-}
-
-T = typing.TypeVar("T")
-
-
-def declare_dataclass_params(node: Node, cls: type[T]) -> T:
-    """Declare one ROS parameter per field of frozen dataclass ``cls``; return the instance.
-
-    Scalars (str/int/float/bool) and ``tuple[X, ...]`` arrays are supported. An array set to
-    ``[]`` in a params file arrives unset and becomes an empty tuple. A ``float`` field accepts
-    an integer value.
-
-    Raises:
-        ValueError: a value fails the dataclass's validation (message names the node).
-    """
-    hints = typing.get_type_hints(cls)
-    values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        if typing.get_origin(tp) is tuple:
-            elem = typing.get_args(tp)[0]
-            ptype = _ARRAY_TYPES[elem]
-            default = list(default)
-        else:
-            elem = tp
-            ptype = _PARAM_TYPES[tp]
-        descriptor = ParameterDescriptor(type=ptype, dynamic_typing=tp is float)
-        if isinstance(default, list) and not default:
-            # rclpy would infer BYTE_ARRAY from []: declare by type (unset unless overridden)
-            default = Parameter.Type(ptype)
-        value = node.declare_parameter(f.name, default, descriptor).value
-        if typing.get_origin(tp) is tuple:
-            value = tuple(value) if value is not None else ()
-        elif tp is float and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        values[f.name] = value
-    try:
-        return cls(**values)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{node.get_name()}: invalid parameter: {exc}") from exc
-
-
-# --------------------------------------------------------------------------------------------
-# Types and QoS
-# --------------------------------------------------------------------------------------------
-
-
-def import_message_type(type_name: str) -> Any:
-    """The Python class of a ROS message type (``pkg/msg/T``, ``pkg/action/A_FeedbackMessage``).
-
-    Raises:
-        ImportError: package or type not importable.
-    """
-    full = normalize_type(type_name)
-    pkg, ns, name = full.split("/")
-    mod = importlib.import_module(f"{pkg}.{ns}")
-    if hasattr(mod, name):
-        return getattr(mod, name)
-    if ns == "action":
-        for suffix in ("_FeedbackMessage", "_Feedback", "_Goal", "_Result"):
-            if name.endswith(suffix):
-                action = getattr(mod, name[: -len(suffix)], None)
-                if action is None:
-                    break
-                if suffix == "_FeedbackMessage":
-                    return action.Impl.FeedbackMessage
-                return getattr(action, suffix[1:])
-    raise ImportError(f"no message type {full}")
-
-
-def subscription_qos(offers: list[QoSProfile], depth: int) -> QoSProfile:
-    """QoS that matches every offer (rosbag2's rule): reliable only if all publishers are,
-    transient local only if all are; keep last ``depth``."""
-    reliable = bool(offers) and all(o.reliability == ReliabilityPolicy.RELIABLE for o in offers)
-    latched = bool(offers) and all(o.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
-
-
-def _type_hash_str(th: Any) -> str:
-    """rclpy TypeHash -> ``RIHS01_<hex>`` ("" if unset)."""
-    try:
-        version = int(th.version)
-        value = bytes(th.value)
-    except (AttributeError, TypeError, ValueError):
-        return ""
-    if version != 1 or not any(value):
-        return ""
-    return "RIHS01_" + value.hex()
-
-
-# --------------------------------------------------------------------------------------------
-# Writer thread
-# --------------------------------------------------------------------------------------------
-
-
-class BagThread:
-    """Owns a :class:`BagWriter` (not thread-safe) and does all its file I/O in one thread.
-
-    Callers (the executor thread) only append to a queue: :meth:`add_topic` and :meth:`write`
-    never block on the disk. The thread drains the queue every ``poll_s``, writes stale chunks
-    (:meth:`BagWriter.flush_if_stale`) and rewrites ``metadata.yaml`` every ``metadata_period_s``.
-    :meth:`close` writes what is queued, finalises the bag and joins the thread. A writer error
-    stops the thread; it is kept in :attr:`error` (and raised again by :meth:`check`).
-
-    Args:
-        writer: an open writer; owned by the thread from now on.
-        metadata_period_s: ``metadata.yaml`` rewrite period (crash safety), s.
-        poll_s: queue drain / stale-chunk check period, s.
-    """
-
-    def __init__(self, writer: BagWriter, metadata_period_s: float, poll_s: float = 0.02) -> None:
-        self._writer = writer
-        self._metadata_period_s = float(metadata_period_s)
-        self._poll_s = float(poll_s)
-        self._queue: deque[tuple[int, int, bytes] | tuple[int, TopicInfo]] = deque()
-        self._slots = 0
-        self._channels: dict[int, int] = {}  # slot -> channel id (writer thread only)
-        self._stop = threading.Event()
-        self.error: BaseException | None = None
-        #: per-topic message counts written so far (a snapshot, replaced after each drain)
-        self.counts: dict[str, int] = {}
-        #: the largest queue length seen (messages waiting for the disk)
-        self.max_backlog = 0
-        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
-        self._thread.start()
-
-    @property
-    def files(self) -> list[str]:
-        return self._writer.files
-
-    @property
-    def backlog(self) -> int:
-        return len(self._queue)
-
-    def add_topic(self, info: TopicInfo) -> int:
-        """Queue a new topic; the slot to pass to :meth:`write` for its messages."""
-        slot = self._slots
-        self._slots += 1
-        self._queue.append((slot, info))
-        return slot
-
-    def write(self, slot: int, timestamp_ns: int, data: bytes) -> None:
-        """Queue one message (receive time ``timestamp_ns``) of topic ``slot``."""
-        self._queue.append((slot, timestamp_ns, data))
-
-    def check(self) -> None:
-        """Raise the writer thread's error, if it had one."""
-        if self.error is not None:
-            raise BagError(f"recorder writer thread stopped: {self.error}") from self.error
-
-    def close(self) -> None:
-        """Write everything queued, finalise the bag, join the thread."""
-        self._stop.set()
-        self._thread.join()
-
-    # -- the thread
-    def _drain(self) -> None:
-        w = self._writer
-        q = self._queue
-        n = len(q)
-        if n > self.max_backlog:
-            self.max_backlog = n
-        while q:
-            item = q.popleft()
-            if len(item) == 3:
-                w.write(self._channels[item[0]], item[1], item[2])  # type: ignore[misc]
-            else:
-                self._channels[item[0]] = w.add_topic(item[1])  # type: ignore[arg-type]
-        self.counts = dict(w.counts)
-
-    def _run(self) -> None:
-        w = self._writer
-        next_meta = time.monotonic() + self._metadata_period_s
-        try:
-            while not self._stop.wait(self._poll_s):
-                self._drain()
-                w.flush_if_stale()
-                if time.monotonic() >= next_meta:
-                    next_meta = time.monotonic() + self._metadata_period_s
-                    w.write_metadata()
-            self._drain()
-        except BaseException as exc:  # noqa: BLE001 - handed to the executor thread
-            self.error = exc
-        finally:
-            try:
-                w.close()
-            except BaseException as exc:  # noqa: BLE001
-                self.error = self.error or exc
-            self.counts = dict(w.counts)
 
 
 # --------------------------------------------------------------------------------------------
@@ -644,7 +432,7 @@ class Recorder(Node):
             # a message came before the graph cache knew its publisher: the subscription's
             # QoS is the best knowledge there is
             offered = [qos_to_bag_dict(t.qos)]
-        published_hash = _type_hash_str(infos[0].topic_type_hash) if infos else ""
+        published_hash = type_hash_str(infos[0].topic_type_hash) if infos else ""
         try:
             info = self._defs.topic_info(t.name, t.type, offered)
             if published_hash and info.type_description_hash != published_hash:
