@@ -48,17 +48,14 @@ import signal as _signal
 import sys as _sys
 
 _STOP_SIGNALS: list[int] = []
-_SPINNING = [False]
 
 
 def _on_stop_signal(signum: int, _frame: object) -> None:
     _STOP_SIGNALS.append(signum)
-    if _SPINNING[0]:
-        raise KeyboardInterrupt
 
 
 def install_stop_handlers() -> None:
-    """Record SIGINT/SIGTERM (and interrupt the spin once it runs) instead of dying."""
+    """Record SIGINT/SIGTERM (acted on once the bag exists) instead of dying."""
     for sig in (_signal.SIGINT, _signal.SIGTERM):
         _signal.signal(sig, _on_stop_signal)
 
@@ -561,13 +558,13 @@ class Recorder(Node):
 def main(args: list[str] | None = None) -> int:
     """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag.
 
-    rclpy's own signal handlers are off: a stop signal is recorded by
-    :func:`install_stop_handlers` (installed before the imports when run as a program) and
-    ends the spin; one that comes while the node is being created ends the recording right
-    after the bag is created, so the bag is always valid (maybe empty). Exit 0 then.
+    Until the node exists, a stop signal is only recorded by :func:`install_stop_handlers`
+    (installed before the imports when run as a program; rclpy's handlers are off), and ends
+    the recording right after the bag is created, so the bag is always valid (maybe empty);
+    then rclpy's own handlers take over for the spin. Exit 0 either way.
     """
     install_stop_handlers()
-    from rclpy.signals import SignalHandlerOptions
+    from rclpy.signals import SignalHandlerOptions, install_signal_handlers
 
     rclpy.init(
         args=args if args is not None else sys.argv,
@@ -578,11 +575,11 @@ def main(args: list[str] | None = None) -> int:
     try:
         node = Recorder()
         if not _STOP_SIGNALS:
-            _SPINNING[0] = True
-            try:
+            # spin under rclpy's own handlers (measured: with a Python-level handler during the
+            # spin the recorder took messages ~2x late and lost best-effort ones)
+            install_signal_handlers(SignalHandlerOptions.ALL)
+            if not _STOP_SIGNALS:
                 rclpy.spin(node)
-            finally:
-                _SPINNING[0] = False
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, BagError) as exc:
