@@ -14,6 +14,11 @@ What a session is made of (the topics the recorder writes, docs/bags.md):
 - ``/diagnostics``: level changes of every status (``hardware_interface: watchdog`` ERROR is the
   latched watchdog fault, ``hardware_interface: sensors`` ERROR a sensor timeout, ...).
 - ``/sim/true_state`` (simulator only): the true tip pose, for the true tracking error.
+- ``/osc/follow_trajectory/_action/status`` and ``.../feedback``: each goal's acceptance stamp
+  (``goal_info.stamp``) and feedback. :func:`goal_start_check` flags a goal whose start was
+  not recorded: recording of ``/osc/tracking``, the feedback or the status began after the goal
+  was accepted, or its first tracking sample is late in the goal (``time_from_start_s``). Such
+  a goal's metrics cover a part of it only (``start_recorded`` False in the metrics).
 
 Times in results are seconds from the first ``/osc/tracking`` header stamp (``t_s``) unless
 named otherwise; tip errors are ``desired - actual`` as the controller measured them (from the
@@ -48,6 +53,7 @@ __all__ = [
     "cycle_timing",
     "diagnostics_events",
     "goal_metrics",
+    "goal_start_check",
     "load_topics",
     "period_stats",
     "read_joint_states",
@@ -62,6 +68,15 @@ STATUS = "/osc/status"
 DIAGNOSTICS = "/diagnostics"
 TRUE_STATE = "/sim/true_state"
 JOINT_STATES = "/joint_states"
+ACTION_STATUS = "/osc/follow_trajectory/_action/status"
+ACTION_FEEDBACK = "/osc/follow_trajectory/_action/feedback"
+RECORDER_STATUS = "/recorder/status"
+#: without the recorder's status in the bag: a goal's first feedback later than this in the
+#: goal (s; 5 periods of the 10 Hz feedback) means the feedback's start was not recorded
+FEEDBACK_LATE_S = 0.5
+#: a goal's first tracking sample may be this late in the goal (control periods) and still
+#: count as its first (the first cycle after acceptance)
+START_TOLERANCE_PERIODS = 2.5
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
@@ -563,7 +578,19 @@ class BagAnalysis:
 
 def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
     """Metrics of one recorded session (see module docstring). Raises AnalysisError."""
-    bt = load_topics(path, [TORQUE_CMD, STATUS, DIAGNOSTICS, TRUE_STATE], required=[TRACKING])
+    bt = load_topics(
+        path,
+        [
+            TORQUE_CMD,
+            STATUS,
+            DIAGNOSTICS,
+            TRUE_STATE,
+            ACTION_STATUS,
+            ACTION_FEEDBACK,
+            RECORDER_STATUS,
+        ],
+        required=[TRACKING],
+    )
     tr = read_tracking(bt)
     goals = split_goals(tr)
     truth = bt.get(TRUE_STATE)
@@ -587,6 +614,12 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
             continue
         timing[topic] = cycle_timing(stamps, nominal)
     events = diagnostics_events(bt.get(DIAGNOSTICS), tr.t0_ns)
+    goal_list = [goal_metrics(tr, g, truth) for g in goals]
+    for gm, start in zip(goal_list, goal_start_check(bt, tr, goals, nominal), strict=True):
+        gm["start"] = start
+        gm["start_recorded"] = not start["missing"]
+        if start["missing"]:
+            gm["complete"] = False
     metrics = {
         "path": str(path),
         "label": label or Path(path).name,
@@ -596,7 +629,7 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
         "tracking_samples": len(tr),
         "span_s": float(tr.t_s[-1]),
         "joint_names": tr.joint_names,
-        "goals": [goal_metrics(tr, g, truth) for g in goals],
+        "goals": goal_list,
         "controller_period": timing,
         "controller_status": status,
         "diagnostics_messages": len(bt.get(DIAGNOSTICS)),
@@ -606,3 +639,7 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
         ],
     }
     return BagAnalysis(str(path), metrics["label"], tr, goals, metrics)
+
+
+# the goal start check lives in its own module (it uses the types above)
+from .goal_start import goal_start_check  # noqa: E402

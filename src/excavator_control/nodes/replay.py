@@ -317,7 +317,7 @@ def main(args: list[str] | None = None) -> int:
             rclpy.spin_once(node, timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ValueError, BagError) as exc:
+    except (ValueError, BagError, OSError) as exc:  # BagError names the file
         print(str(exc) if str(exc).startswith("replay:") else f"replay: {exc}", file=sys.stderr)
         rc = 1
     finally:

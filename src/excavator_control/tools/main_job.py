@@ -6,7 +6,8 @@ and once with feedback only, both recorded, analysed, summarised (the README's m
 Steps: (1) cache the trajectory if the table osc_controller would look up is missing
 (compensation_cacher); (2) for each mode, launch the graph with the recorder
 (excavator_launch, session ``<stamp>_<trajectory>_<mode>``; lockstep unless ``--realtime``, so
-the result does not depend on the machine's load), send the goal (excavator_goal),
+the result does not depend on the machine's load), send the goal (excavator_goal
+``--wait-recorder``: once the recorder reports its topics as recording),
 stop the graph with SIGINT; (3) excavator_analyze on both bags; (4) print a summary with the
 bag and report paths. Exit code 0 only if both goals succeeded and the analysis ran.
 
@@ -118,7 +119,19 @@ def run_session(
         cmd, stdout=launch_log, stderr=subprocess.STDOUT, env=env, start_new_session=True
     )
     try:
-        goal = ["excavator_goal", trajectory, "--mode", mode, "--json", "--timeout", str(timeout_s)]
+        # --wait-recorder: the goal starts only once the recorder records its topics
+        goal = [
+            "excavator_goal",
+            trajectory,
+            "--mode",
+            mode,
+            "--json",
+            "--timeout",
+            str(timeout_s),
+            "--wait-recorder",
+            "--recorder-timeout",
+            "60",
+        ]
         r = subprocess.run(goal, capture_output=True, text=True, env=env, timeout=timeout_s + 60)
         (log_dir / f"{session}.goal.log").write_text(r.stdout + r.stderr)
         result = None
@@ -233,6 +246,30 @@ def _main(argv: list[str] | None = None) -> int:
     )
     if r.returncode != 0:
         _say(f"excavator_analyze failed: {r.stderr.strip()[-800:]}")
+        return 1
+    # every goal's start must be in its bag (the recorder recorded before the goal began)
+    starts = []
+    partial = []
+    try:
+        doc = json.loads((report / "metrics.json").read_text())
+    except (OSError, ValueError) as exc:
+        _say(f"cannot read {report / 'metrics.json'}: {exc}")
+        return 1
+    for b in doc.get("bags", []):
+        for g in b.get("goals", []):
+            st = g.get("start") or {}
+            starts.append((b.get("label"), g.get("index"), st))
+            if st.get("missing"):
+                partial.append(f"{b.get('label')} goal {g.get('index')}: {st['missing']}")
+    for label, idx, st in starts:
+        offs = ", ".join(
+            f"{k.removeprefix('first_').removesuffix('_offset_s')} {v * 1000:+.1f} ms"
+            for k, v in st.items()
+            if k.endswith("_offset_s") and v is not None
+        )
+        _say(f"{label} goal {idx}: first recorded samples after acceptance: {offs or 'n/a'}")
+    if partial:
+        _say("goal start not recorded: " + "; ".join(partial))
         return 1
     c, f = results["cached"], results["feedback-only"]
     lines = [
