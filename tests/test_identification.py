@@ -233,16 +233,136 @@ def test_yaml_next_to_the_machine_file_names_it_relatively(coulomb_fit, tmp_path
     assert f"machine_file: {(config_dir() / 'machine.yaml').resolve()}" in text
 
 
+# -- a bucket payload the model does not know ---------------------------------------------------
+
+PAYLOAD_KG, PAYLOAD_COM_M = 20.0, (0.25, 0.08)
+
+
+def payload_config(dst: Path, mass_kg: float, com_m: tuple[float, float]) -> Path:
+    """A copy of the package's config directory whose PLANT carries a point mass in the bucket
+    (its own machine file, ``plant_machine.yaml``); ``model.yaml`` is untouched (nominal)."""
+    import shutil
+
+    from excavator_control.core.arm import load_arm_params, with_payload
+    from excavator_control.core.config import to_mapping
+
+    shutil.copytree(config_dir(), dst)
+    arm = with_payload(load_arm_params(dst / "machine.yaml"), mass_kg, com_m)
+    (dst / "plant_machine.yaml").write_text(yaml.safe_dump({"arm": to_mapping(arm)}))
+    text = (dst / "plant.yaml").read_text()
+    assert "machine_file: machine.yaml" in text
+    (dst / "plant.yaml").write_text(
+        text.replace("machine_file: machine.yaml", "machine_file: plant_machine.yaml")
+    )
+    return dst
+
+
+@pytest.fixture(scope="module")
+def payload_run(tmp_path_factory):
+    """Feedback-only excavation on a plant with a 20 kg load in the bucket, as a bag, and what
+    the plant's friction did (as :func:`excavation_run`)."""
+    import excavator_sim.core.plant as plant_module
+
+    root = tmp_path_factory.mktemp("payload")
+    cdir = payload_config(root / "config", PAYLOAD_KG, PAYLOAD_COM_M)
+    path = root / "excavation_payload"
+    real = plant_module.friction_torque
+    log: list[np.ndarray] = []
+
+    def observed(vel, fp, **kw):
+        tau = real(vel, fp, **kw)
+        log.append(np.concatenate([vel, tau]))
+        return tau
+
+    spec = SessionSpec(
+        mode="none", hold_s=0.5, duration_s=13.5, topics=("/joint_states",), config_dir=str(cdir)
+    )
+    with pytest.MonkeyPatch.context() as mpatch:
+        mpatch.setattr(plant_module, "friction_torque", observed)
+        record_offline_session(path, spec)
+    return path, np.array(log), cdir
+
+
+@pytest.fixture(scope="module")
+def payload_fit(payload_run, tmp_path_factory):
+    bag, _, cdir = payload_run
+    out = tmp_path_factory.mktemp("payload_fit") / "fitted_model.yaml"
+    doc = identify_tool.run(
+        [str(bag)], str(cdir / "model.yaml"), str(out), IdentConfig(coulomb=True, payload=True)
+    )
+    return doc, out
+
+
+def test_payload_recovered_from_a_bag(payload_fit):
+    doc, out = payload_fit
+    pl = doc["payload"]
+    print(
+        f"payload {pl['mass_kg']:.2f} kg (true {PAYLOAD_KG:g}) at {pl['com_m']} (true "
+        f"{PAYLOAD_COM_M}), SE {pl['se_mass_kg']:.3f} / per-window {pl['se_mass_kg_window']:.3f}"
+        f" kg, {pl['iterations']} passes"
+    )
+    assert pl["fitted"], pl
+    assert pl["mass_kg"] == pytest.approx(PAYLOAD_KG, rel=0.10)
+    err = np.hypot(*(np.asarray(pl["com_m"]) - PAYLOAD_COM_M))
+    assert err < 0.10 * np.hypot(*PAYLOAD_COM_M), pl["com_m"]
+    # the written model carries it, and loads with it on the bucket link
+    mp, arm = load_model_params(out)
+    assert mp.payload_mass_kg == pytest.approx(pl["mass_kg"], rel=1e-5)
+    assert list(mp.payload_com_m) == pytest.approx(pl["com_m"], rel=1e-5)
+    _, nominal = load_model_params(config_dir() / "model.yaml")
+    assert arm.link_mass_kg[2] == pytest.approx(nominal.link_mass_kg[2] + pl["mass_kg"])
+    assert "payload:" in out.read_text()
+
+
+def test_payload_fit_keeps_the_friction(payload_fit, payload_run):
+    # viscous within 5 % of plant.yaml on every joint; Coulomb within 15 % of the nominal
+    # level of what the plant applied at the fit's bandwidth (the boom's 60 N m is dithered
+    # by the spool chatter: see test_fit_matches_the_friction_the_plant_applied)
+    doc, _ = payload_fit
+    eff = effective_friction(payload_run[1], IdentConfig(coulomb=True))
+    fc_nominal = np.array([60.0, 20.0, 6.0])
+    rows = zip(doc["joints"], eff, plant_truth(), fc_nominal, strict=True)
+    for j, (b_eff, fc_eff), b, fc in rows:
+        print(
+            f"{j['name']}: b {j['viscous_nm_s_rad']:.1f} ({100 * (j['viscous_nm_s_rad'] / b - 1):+.2f}"
+            f" % off plant.yaml, effective {b_eff:.1f}); Fc {j['coulomb_nm']:.1f} (effective "
+            f"{fc_eff:.1f}, plant.yaml {fc:g}) N m"
+        )
+        assert j["fitted"], j
+        assert j["viscous_nm_s_rad"] == pytest.approx(b, rel=0.05)
+        assert abs(j["coulomb_nm"] - fc_eff) < 0.15 * fc
+
+
+def test_payload_option_on_the_command_line(payload_run, tmp_path, capsys):
+    bag, _, cdir = payload_run
+    out = tmp_path / "m.yaml"
+    rc = identify_tool.main(
+        [str(bag), "--model", str(cdir / "model.yaml"), "--out", str(out), "--payload",
+         "--json", str(tmp_path / "f.json")]
+    )
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert "payload:" in text and "bucket frame" in text
+    doc = json.loads((tmp_path / "f.json").read_text())
+    assert doc["payload"]["fitted"]
+    assert load_model_params(out)[0].payload_mass_kg == pytest.approx(
+        doc["payload"]["mass_kg"], rel=1e-5
+    )
+
+
 # -- the core on synthetic data with a known answer ----------------------------------------------
 
 
-def synthetic(b, fc, *, springs=False, noise_nm=0.0, seed=0, dt=0.002, T=12.0):
+def synthetic(b, fc, *, springs=False, noise_nm=0.0, seed=0, dt=0.002, T=12.0, payload=None):
     """Joint states of the rigid model (no springs) moving on a smooth path, with the exact
-    torque (M + I_a) qdd + v + g + b qd + Fc sign(qd) (+ noise)."""
+    torque (M + I_a) qdd + v + g + b qd + Fc sign(qd) (+ noise); ``payload`` = ``(kg, (x, y))``
+    in the bucket for the torque (the returned model has none)."""
     import pinocchio as pin
 
+    from excavator_control.core.arm import with_payload
+
     mp, arm = load_model_params(config_dir() / "model.yaml")
-    am = ArmModel(arm)
+    am = ArmModel(with_payload(arm, *payload) if payload else arm)
     t = np.arange(0.0, T, dt)
     q0 = np.radians([16.0, -60.0, -70.0])
     amp = np.radians([8.0, 20.0, 25.0])
@@ -269,6 +389,79 @@ def test_synthetic_rigid_data_exact():
             assert j.coulomb_nm == pytest.approx(ft, rel=0.05, abs=0.3), (src, j)
             assert j.r2 > 0.99
     assert res.delays_s == [pytest.approx(0.0, abs=0.001)]
+
+
+def test_synthetic_payload_exact():
+    # A 20 kg point load in the bucket, unknown to the model: the joint fit finds it and the
+    # friction; the friction-only fit of the same data is biased by it.
+    b, fc = [5000.0, 700.0, 30.0], [50.0, 15.0, 4.0]
+    js, mp, arm = synthetic(b, fc, payload=(20.0, (0.25, 0.08)), noise_nm=1.0)
+    cfg = IdentConfig(coulomb=True, springs=False, payload=True)
+    res = identify([js], mp, arm, cfg)
+    pl = res.payload
+    assert pl is not None and pl.fitted, pl
+    assert pl.mass_kg == pytest.approx(20.0, rel=2e-3)
+    assert pl.com_m == pytest.approx((0.25, 0.08), abs=1e-3)
+    assert 0 < pl.se_mass_kg < pl.se_mass_kg_window < 1.0
+    for j, bt, ft in zip(res.joints, b, fc, strict=True):
+        assert j.viscous_nm_s_rad == pytest.approx(bt, rel=5e-3), j
+        assert j.coulomb_nm == pytest.approx(ft, rel=0.05, abs=0.3), j
+    plain = identify([js], mp, arm, IdentConfig(coulomb=True, springs=False))
+    assert plain.payload is None
+    assert max(abs(j.viscous_nm_s_rad / bt - 1) for j, bt in zip(plain.joints, b)) > 0.02
+
+
+def test_synthetic_no_payload_fits_zero_and_a_prior_is_a_starting_point():
+    b, fc = [5000.0, 700.0, 30.0], [50.0, 15.0, 4.0]
+    js, mp, arm = synthetic(b, fc, noise_nm=1.0)
+    res = identify([js], mp, arm, IdentConfig(coulomb=True, springs=False, payload=True))
+    assert res.payload.fitted or "non-physical" in res.payload.reason
+    if res.payload.fitted:
+        assert res.payload.mass_kg < 0.2
+    # a base model that already carries a (wrong) payload: the fit is the total
+    from excavator_control.core.arm import with_payload
+
+    js, mp, arm = synthetic(b, fc, payload=(20.0, (0.25, 0.08)))
+    mp5 = mp.with_(payload_mass_kg=5.0, payload_com_m=(0.1, 0.0))
+    res = identify(
+        [js], mp5, with_payload(arm, 5.0, (0.1, 0.0)),
+        IdentConfig(coulomb=True, springs=False, payload=True),
+    )
+    assert res.payload.prior_mass_kg == 5.0
+    assert res.payload.mass_kg == pytest.approx(20.0, rel=2e-3)
+    assert res.payload.com_m == pytest.approx((0.25, 0.08), abs=1e-3)
+
+
+def test_with_payload_is_the_rigid_body_of_link_plus_point_mass():
+    import pinocchio as pin
+
+    from excavator_control.core.arm import with_payload
+
+    _, arm = load_model_params(config_dir() / "model.yaml")
+    for a in (arm, arm.scaled(1.5)):
+        loaded = with_payload(a, 12.0, (0.3, -0.05))
+        assert loaded.mass_scale == a.mass_scale
+        assert loaded.link_mass_kg[2] * a.mass_scale == pytest.approx(
+            a.link_mass_kg[2] * a.mass_scale + 12.0
+        )
+        am, al = ArmModel(a), ArmModel(loaded)
+        # oracle: pinocchio's own sum of the link's inertia and a point mass's
+        bucket = am.model.njoints - 1
+        am.model.inertias[bucket] = am.model.inertias[bucket] + pin.Inertia(
+            12.0, np.array([0.3, -0.05, 0.0]), np.zeros((3, 3))
+        )
+        data = am.model.createData()
+        q, qd = np.radians([20.0, -50.0, -80.0]), np.array([0.2, -0.3, 0.5])
+        qdd = np.array([0.5, 1.0, -2.0])
+        want = pin.rnea(am.model, data, q, qd, qdd)
+        got = pin.rnea(al.model, al.data, q, qd, qdd)
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-9)
+        assert al.mass_matrix(q)[2, 2] == pytest.approx(pin.crba(am.model, data, q)[2, 2])
+    assert with_payload(arm, 0.0, (1.0, 1.0)) is arm
+    with pytest.raises(ValueError, match="payload"):
+        with_payload(arm, -100.0, (0.0, 0.0))
+    with pytest.raises(ValueError, match="payload_mass_kg"):
+        load_model_params(config_dir() / "model.yaml")[0].with_(payload_mass_kg=-1.0)
 
 
 @pytest.mark.parametrize("threshold", [0.0, 0.03, 0.1, (0.03, 0.03, 0.1), 0.2])

@@ -23,7 +23,15 @@ import numpy as np
 from .config import check_joint_vector as _vec3
 from .config import load_dataclass
 
-__all__ = ["ArmParams", "ArmTerms", "ArmModel", "urdf_from_params", "load_arm_params", "load_with_machine"]
+__all__ = [
+    "ArmParams",
+    "ArmTerms",
+    "ArmModel",
+    "urdf_from_params",
+    "load_arm_params",
+    "load_with_machine",
+    "with_payload",
+]
 
 N_JOINTS = 3
 
@@ -88,6 +96,44 @@ class ArmParams:
     def scaled(self, mass_scale: float) -> ArmParams:
         """Copy with ``mass_scale`` multiplied (masses and inertias)."""
         return replace(self, mass_scale=self.mass_scale * mass_scale)
+
+
+def with_payload(p: ArmParams, mass_kg: float, com_m: tuple[float, float]) -> ArmParams:
+    """Copy of ``p`` with a point mass ``mass_kg`` (kg) at ``com_m`` (m, (x, y) in the bucket
+    link's frame: x from the bucket pin towards the tip) added to the bucket (last) link.
+
+    The link's mass, centre of mass and inertia about it (parallel-axis theorem) become those
+    of the link plus the point mass, exactly. ``mass_kg`` is physical (not multiplied by
+    ``p.mass_scale``: the stored link values are divided by it so that the URDF's scaling gives
+    the right total); a later :meth:`ArmParams.scaled` scales the payload too. A negative
+    ``mass_kg`` removes mass (an identification's correction step) and is refused if the link
+    would be left with a mass or inertia <= 0. ``mass_kg == 0`` returns ``p`` itself.
+    """
+    m = float(mass_kg)
+    cx, cy = (float(v) for v in com_m)
+    if not all(math.isfinite(v) for v in (m, cx, cy)):
+        raise ValueError(f"payload: mass {mass_kg} kg and com {com_m} m must be finite")
+    if m == 0.0:
+        return p
+    s = p.mass_scale
+    k = N_JOINTS - 1
+    mb = p.link_mass_kg[k] * s
+    bx, by = p.link_com_m[k]
+    ib = p.link_inertia_com_kgm2[k] * s
+    mt = mb + m
+    if mt <= 0:
+        raise ValueError(f"payload: mass {m:g} kg leaves the bucket link with {mt:g} kg (<= 0)")
+    nx, ny = (mb * bx + m * cx) / mt, (mb * by + m * cy) / mt
+    it = ib + mb * ((bx - nx) ** 2 + (by - ny) ** 2) + m * ((cx - nx) ** 2 + (cy - ny) ** 2)
+    if it <= 0:
+        raise ValueError(f"payload: mass {m:g} kg leaves the bucket link's inertia {it:g} (<= 0)")
+    com = list(p.link_com_m)
+    com[k] = (nx, ny)
+    mass, inertia = list(p.link_mass_kg), list(p.link_inertia_com_kgm2)
+    mass[k], inertia[k] = mt / s, it / s
+    return replace(
+        p, link_mass_kg=tuple(mass), link_com_m=tuple(com), link_inertia_com_kgm2=tuple(inertia)
+    )
 
 
 def load_arm_params(path: str | Path) -> ArmParams:

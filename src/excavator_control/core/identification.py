@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 
 from .analysis import JointStates
-from .arm import ArmModel, ArmParams
+from .arm import ArmModel, ArmParams, with_payload
 from .model import ModelParams, compliance_gains
 
 __all__ = [
@@ -67,6 +67,7 @@ __all__ = [
     "IdentificationError",
     "IdentResult",
     "JointFit",
+    "PayloadFit",
     "Segment",
     "estimate_delay",
     "fitted_model_yaml",
@@ -99,6 +100,9 @@ class IdentConfig:
             (only if the model has them enabled).
         max_gap_s: a gap in the stamps longer than this splits the data into segments.
         min_samples: joints with fewer usable samples are not fitted (prior kept).
+        payload: also fit a point mass in the bucket (mass and centre of mass in the bucket
+            frame) jointly with the friction of all joints (see :func:`fit_payload`).
+        payload_iterations: at most this many relinearisations of the payload fit.
     """
 
     window_s: float = 0.3
@@ -109,8 +113,12 @@ class IdentConfig:
     springs: bool = True
     max_gap_s: float = 0.05
     min_samples: int = 200
+    payload: bool = False
+    payload_iterations: int = 6
 
     def __post_init__(self) -> None:
+        if self.payload_iterations < 1:
+            raise ValueError(f"payload_iterations must be >= 1, got {self.payload_iterations}")
         if self.window_s <= 0:
             raise ValueError(f"window_s must be > 0, got {self.window_s}")
         if not 2 <= self.polyorder <= 6:
@@ -232,12 +240,21 @@ class RegressionData:
     delays_s: list[float] = field(default_factory=list)
     segments: int = 0
     samples_total: int = 0
+    #: (N, J, 3) link torque of a bucket payload per unit (m, m cx, m cy) (kg, kg m, kg m), the
+    #: bucket joint's columns of pinocchio's joint torque regressor at the smoothed (q, qd,
+    #: qdd); ``None`` unless asked for (``payload_regressor=True``).
+    p: np.ndarray | None = None
 
 
 def regression_data(
-    segs: Sequence[Segment], mp: ModelParams, arm: ArmParams, cfg: IdentConfig
+    segs: Sequence[Segment],
+    mp: ModelParams,
+    arm: ArmParams,
+    cfg: IdentConfig,
+    payload_regressor: bool = False,
 ) -> RegressionData:
-    """Build the regression (see module docstring) from the segments."""
+    """Build the regression (see module docstring) from the segments; with
+    ``payload_regressor`` also the payload columns :attr:`RegressionData.p`."""
     import pinocchio as pin
 
     am = ArmModel(arm)
@@ -245,8 +262,9 @@ def regression_data(
     use_springs = cfg.springs and mp.compliance.enabled
     if use_springs:
         K, D = compliance_gains(mp.compliance, am)
-    ws, ys, ms, cs, delays = [], [], [], [], []
+    ws, ys, ms, cs, ps, delays = [], [], [], [], [], []
     dts = []
+    kb = 10 * (am.model.nv - 1)  # the bucket joint's dynamic parameters in the regressor
     total = 0
     for seg in segs:
         dt = seg.dt
@@ -286,6 +304,17 @@ def regression_data(
             w = qd
             y = tau - link - I_a * qdd
         sl = slice(trim, q.shape[0] - trim)
+        if payload_regressor:
+            ps.append(
+                np.array(
+                    [
+                        pin.computeJointTorqueRegressor(am.model, am.data, q[i], qd[i], qdd[i])[
+                            :, kb : kb + 3
+                        ]
+                        for i in range(sl.start, sl.stop)
+                    ]
+                )
+            )
         # Coulomb regressor through the same filter as the torque (see the module docstring)
         c = _savgol(np.sign(w), n, cfg.polyorder)
         w, y, c = w[sl], y[sl], c[sl]
@@ -307,6 +336,7 @@ def regression_data(
         delays,
         len(ws),
         total,
+        np.concatenate(ps) if payload_regressor else None,
     )
 
 
@@ -435,6 +465,163 @@ def fit_joint(
 
 
 @dataclass
+class PayloadFit:
+    """The bucket payload: a point mass ``mass_kg`` at ``com_m`` (x, y in the bucket link's
+    frame, m), the TOTAL (the base model's payload ``prior_*`` plus the fitted correction).
+
+    ``se_*`` are standard errors from the weighted OLS covariance (independent residuals;
+    ``*_window`` for one independent sample per smoothing window, as :class:`JointFit`), the
+    centre of mass's by the delta method (``c = (m c) / m``). ``fitted`` False (``reason``):
+    the prior is kept.
+    """
+
+    fitted: bool
+    prior_mass_kg: float
+    prior_com_m: tuple[float, float]
+    mass_kg: float = math.nan
+    com_m: tuple[float, float] = (math.nan, math.nan)
+    se_mass_kg: float = math.nan
+    se_com_m: tuple[float, float] = (math.nan, math.nan)
+    se_mass_kg_window: float = math.nan
+    se_com_m_window: tuple[float, float] = (math.nan, math.nan)
+    iterations: int = 0
+    rows: int = 0
+    reason: str = ""
+
+    @property
+    def value(self) -> tuple[float, tuple[float, float]]:
+        """``(mass_kg, com_m)`` to use: fitted, else the prior."""
+        if self.fitted:
+            return self.mass_kg, self.com_m
+        return self.prior_mass_kg, self.prior_com_m
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["value"] = {"mass_kg": self.value[0], "com_m": list(self.value[1])}
+        return d
+
+
+def _point(m: float, mc: np.ndarray) -> tuple[float, tuple[float, float]]:
+    """(m, m c) -> (m, c); c = 0 for m = 0."""
+    if m == 0.0:
+        return 0.0, (0.0, 0.0)
+    return m, (float(mc[0] / m), float(mc[1] / m))
+
+
+def fit_payload(
+    segs: Sequence[Segment], mp: ModelParams, arm: ArmParams, cfg: IdentConfig
+) -> tuple[RegressionData, PayloadFit]:
+    """Joint fit of every joint's friction and one bucket payload.
+
+    The payload's link torque is linear in ``theta = (m, m cx, m cy)`` (plus ``m |c|^2``
+    times the bucket's rotational inertia column, small, taken at the current estimate):
+    ``tau_p = P(q, qd, qdd) theta`` (:attr:`RegressionData.p`). All joints' usable rows are
+    stacked, ``y_j = b_j w_j [+ Fc_j c_j] + P_j theta``, each joint's rows weighted by 1 over
+    its residual RMS of a friction-only fit (the boom's torques are ~10x the bucket's). The
+    springs and the ``m |c|^2`` term make the model only nearly linear, so the fit is repeated
+    with the estimate on the arm (``arm`` carries the base model's payload, which is taken off
+    first; the base model's payload is the starting point) until the mass changes by less
+    than 1e-3 kg and ``m c`` by less than 1e-4 kg m. Returns the regression data of the last pass (with the payload applied: the
+    friction fits are made on it) and the :class:`PayloadFit` (the total payload)."""
+    m0 = float(mp.payload_mass_kg)
+    mc0 = m0 * np.asarray(mp.payload_com_m, dtype=float)
+    prior = PayloadFit(False, m0, tuple(float(v) for v in mp.payload_com_m))
+    J = len(arm.joint_names)
+    # the arm without the base model's payload (removing a point mass is exact), then the
+    # TOTAL payload (m, m cx, m cy) on it, starting from the prior
+    bare = with_payload(arm, -m0, mp.payload_com_m) if m0 > 0 else arm
+    theta = np.array([m0, *mc0])
+    sigma: np.ndarray | None = None
+    rd = None
+    it = 0
+    cov = None
+    rows = 0
+    for it in range(1, cfg.payload_iterations + 1):
+        try:
+            arm_k = with_payload(bare, *_point(float(theta[0]), theta[1:]))
+        except ValueError as exc:
+            prior.reason = f"the estimate left the bucket unphysical ({exc})"
+            prior.iterations = it
+            return regression_data(segs, mp, arm, cfg), prior
+        rd = regression_data(segs, mp, arm_k, cfg, payload_regressor=True)
+        assert rd.p is not None
+        masks = [rd.mask[:, j] for j in range(J)]
+        used = [j for j in range(J) if masks[j].sum() >= cfg.min_samples]
+        if not used:
+            prior.reason = "no joint has enough samples above the velocity threshold"
+            return rd, prior
+        npj = 2 if cfg.coulomb else 1
+        if sigma is None:
+            sigma = np.ones(J)
+            for j in used:
+                m = masks[j]
+                X = rd.w[m, j][:, None]
+                if cfg.coulomb:
+                    X = np.column_stack([X, rd.c[m, j]])
+                r = rd.y[m, j] - X @ np.linalg.lstsq(X, rd.y[m, j], rcond=None)[0]
+                sigma[j] = max(float(np.sqrt(np.mean(r**2))), 1e-9)
+        blocks, rhs = [], []
+        ncol = npj * len(used) + 3
+        for k, j in enumerate(used):
+            m = masks[j]
+            n = int(m.sum())
+            X = np.zeros((n, ncol))
+            X[:, npj * k] = rd.w[m, j]
+            if cfg.coulomb:
+                X[:, npj * k + 1] = rd.c[m, j]
+            X[:, -3:] = rd.p[m, j, :]
+            blocks.append(X / sigma[j])
+            rhs.append(rd.y[m, j] / sigma[j])
+        X = np.vstack(blocks)
+        y = np.concatenate(rhs)
+        rows = int(y.size)
+        XtX = X.T @ X
+        if np.linalg.cond(XtX) > 1e14:
+            prior.reason = (
+                "payload not separable from the friction (the bucket's orientation and the "
+                "arm's pose must vary)"
+            )
+            return rd, prior
+        cov_u = np.linalg.inv(XtX)
+        th = cov_u @ (X.T @ y)
+        r = y - X @ th
+        cov = cov_u * float(r @ r) / max(rows - ncol, 1)
+        step = th[-3:]
+        theta = theta + step
+        if abs(step[0]) < 1e-3 and np.all(np.abs(step[1:]) < 1e-4):
+            break
+    m_tot = float(theta[0])
+    mc_tot = theta[1:]
+    if not m_tot > 0:
+        prior.reason = f"non-physical payload mass {m_tot:.4g} kg (<= 0)"
+        prior.iterations = it
+        return regression_data(segs, mp, arm, cfg), prior
+    c = mc_tot / m_tot
+    assert cov is not None
+    C = cov[-3:, -3:]
+    # delta method: c = mc / m, gradient d c_i / d (m, mcx, mcy)
+    G = np.array([[-c[0] / m_tot, 1.0 / m_tot, 0.0], [-c[1] / m_tot, 0.0, 1.0 / m_tot]])
+    se_c = np.sqrt(np.diag(G @ C @ G.T))
+    se_m = float(np.sqrt(C[0, 0]))
+    inflate = math.sqrt(max(cfg.window_s / rd.dt, 1.0))
+    fit = PayloadFit(
+        True,
+        m0,
+        prior.prior_com_m,
+        mass_kg=m_tot,
+        com_m=(float(c[0]), float(c[1])),
+        se_mass_kg=se_m,
+        se_com_m=(float(se_c[0]), float(se_c[1])),
+        se_mass_kg_window=se_m * inflate,
+        se_com_m_window=(float(se_c[0] * inflate), float(se_c[1] * inflate)),
+        iterations=it,
+        rows=rows,
+    )
+    # the friction fits are made on the data with the final estimate applied
+    return regression_data(segs, mp, with_payload(bare, m_tot, fit.com_m), cfg), fit
+
+
+@dataclass
 class IdentResult:
     """All joints' fits plus what the data were."""
 
@@ -446,12 +633,14 @@ class IdentResult:
     samples_total: int
     dt_s: float
     delays_s: list[float]
+    payload: PayloadFit | None = None
 
     def viscous(self) -> list[float]:
         return [j.value for j in self.joints]
 
     def as_dict(self) -> dict[str, Any]:
         return {
+            "payload": self.payload.as_dict() if self.payload is not None else None,
             "joints": [j.as_dict() for j in self.joints],
             "config": dict(self.config.__dict__),
             "springs_used": self.springs_used,
@@ -471,7 +660,10 @@ def identify(
     sources: Sequence[str] | None = None,
 ) -> IdentResult:
     """Fit viscous (and with ``cfg.coulomb`` Coulomb) friction per joint from recorded joint
-    states (one :class:`JointStates` per bag; their joint order must be the arm's)."""
+    states (one :class:`JointStates` per bag; their joint order must be the arm's); with
+    ``cfg.payload`` also a bucket payload (:func:`fit_payload`; ``arm`` is the model's, with
+    its payload, if any, already applied as :func:`~excavator_control.core.model.load_model_params`
+    returns it)."""
     sources = list(sources) if sources is not None else [f"data{i}" for i in range(len(data))]
     cfg.thresholds(len(arm.joint_names))  # one threshold or one per joint, else ValueError
     segs: list[Segment] = []
@@ -483,7 +675,11 @@ def identify(
         segs += segments(js, cfg.max_gap_s, src)
     if not segs:
         raise IdentificationError("no usable /joint_states data (fewer than 3 samples per segment)")
-    rd = regression_data(segs, mp, arm, cfg)
+    payload = None
+    if cfg.payload:
+        rd, payload = fit_payload(segs, mp, arm, cfg)
+    else:
+        rd = regression_data(segs, mp, arm, cfg)
     prior = mp.b
     fits = []
     for j, name in enumerate(arm.joint_names):
@@ -523,6 +719,7 @@ def identify(
         rd.samples_total,
         rd.dt,
         rd.delays_s,
+        payload,
     )
 
 
@@ -560,8 +757,9 @@ def fitted_model_yaml(
 ) -> str:
     """Text of a model YAML (``config/model.yaml`` format, loadable by ``load_model_params``):
     the input model with ``viscous_nm_s_rad`` replaced by the fitted values (prior kept for
-    joints that could not be fitted) and ``friction_scale`` 1.0, under a header comment that
-    says where it came from and gives the fit figures."""
+    joints that could not be fitted), ``friction_scale`` 1.0 and the payload
+    (``payload_mass_kg``, ``payload_com_m``: the fitted one, else the input model's), under a
+    header comment that says where it came from and gives the fit figures."""
     model_path, out_path = Path(model_path), Path(out_path)
     c = mp.compliance
     same_dir = model_path.resolve().parent == out_path.resolve().parent
@@ -600,10 +798,23 @@ def fitted_model_yaml(
             lines.append(
                 f"# {j.name}: NOT fitted ({j.reason}); prior {j.prior_viscous_nm_s_rad:.5g} kept"
             )
+    pl = res.payload
+    if pl is not None and pl.fitted:
+        lines.append(
+            f"# payload: {pl.mass_kg:.4g} kg (SE {pl.se_mass_kg:.2g}, per-window "
+            f"{pl.se_mass_kg_window:.2g}) at ({pl.com_m[0]:.4g}, {pl.com_m[1]:.4g}) m in the "
+            f"bucket frame (SE {pl.se_com_m[0]:.2g}, {pl.se_com_m[1]:.2g}); prior "
+            f"{pl.prior_mass_kg:.4g} kg; {pl.iterations} pass(es), {pl.rows} rows"
+        )
+    elif pl is not None:
+        lines.append(f"# payload: NOT fitted ({pl.reason}); prior {pl.prior_mass_kg:.4g} kg kept")
+    p_mass, p_com = pl.value if pl is not None else (mp.payload_mass_kg, mp.payload_com_m)
     lines += [
         "model:",
         f"  machine_file: {_machine_file_for(out_path, model_path, mp)}",
         f"  mass_scale: {_num(mp.mass_scale)}",
+        f"  payload_mass_kg: {_num(p_mass)}",
+        f"  payload_com_m: {_flow(p_com)}",
         f"  actuator_inertia_kgm2: {_flow(mp.actuator_inertia_kgm2)}",
         f"  viscous_nm_s_rad: {_flow(res.viscous())}",
         "  friction_scale: 1.0",

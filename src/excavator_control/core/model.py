@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .arm import ArmModel, ArmParams, load_with_machine
+from .arm import ArmModel, ArmParams, load_with_machine, with_payload
 from .config import to_mapping
 from .config import check_joint_vector as _v3
 
@@ -72,6 +72,11 @@ class ModelParams:
         compliance: the springs as the model knows them; the cacher's forward simulation uses
             them when ``enabled`` and the cache asks for a compliant model (Fig. 11's 12 Hz cache
             uses the stiff model). Online compensation never uses them.
+        payload_mass_kg: a load in the bucket, as a point mass, kg (0 = none); fitted by
+            ``excavator_identify --payload``. :func:`load_model_params` adds it to the bucket link
+            (:func:`excavator_control.core.arm.with_payload`), so it is part of the rigid body
+            everywhere the model is used (and of the tables' model hash).
+        payload_com_m: where that point mass sits, (x, y) in the bucket link's frame, m.
     """
 
     machine_file: str
@@ -80,8 +85,17 @@ class ModelParams:
     compliance: ComplianceParams
     friction_scale: float = 1.0
     mass_scale: float = 1.0
+    payload_mass_kg: float = 0.0
+    payload_com_m: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.payload_mass_kg) and self.payload_mass_kg >= 0):
+            raise ValueError(f"payload_mass_kg must be >= 0 (kg), got {self.payload_mass_kg}")
+        if len(self.payload_com_m) != 2 or not all(math.isfinite(v) for v in self.payload_com_m):
+            raise ValueError(
+                f"payload_com_m must be 2 finite numbers (x, y in the bucket frame, m), "
+                f"got {list(self.payload_com_m)}"
+            )
         _v3("actuator_inertia_kgm2", self.actuator_inertia_kgm2, nonneg=True)
         _v3("viscous_nm_s_rad", self.viscous_nm_s_rad, nonneg=True)
         if self.friction_scale < 0:
@@ -114,8 +128,10 @@ class ModelParams:
 
 
 def load_model_params(path: str | Path) -> tuple[ModelParams, ArmParams]:
-    """Load ``model.yaml`` (top-level key ``model``) and the machine file it names."""
-    return load_with_machine(ModelParams, path, "model")
+    """Load ``model.yaml`` (top-level key ``model``) and the machine file it names; the
+    returned arm carries the model's payload (``payload_mass_kg`` at ``payload_com_m``)."""
+    mp, arm = load_with_machine(ModelParams, path, "model")
+    return mp, with_payload(arm, mp.payload_mass_kg, mp.payload_com_m)
 
 
 @dataclass

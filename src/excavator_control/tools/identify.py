@@ -1,6 +1,7 @@
 """excavator_identify: fit the model's joint friction to recorded sessions.
 
-``excavator_identify BAG [BAG...] [--model model.yaml] [--out fitted_model.yaml] [--viscous-only]``
+``excavator_identify BAG [BAG...] [--model model.yaml] [--out fitted_model.yaml] [--viscous-only]
+[--payload]``
 
 Least squares per joint of the viscous friction and a Coulomb level (``--viscous-only``: viscous
 alone, which absorbs the Coulomb level into b and over-estimates it) from
@@ -10,7 +11,10 @@ Prints per joint the estimate, its standard error, 95 % confidence interval, R^2
 and the number of samples used, and writes a model YAML in the format of
 ``config/model.yaml`` (``friction_scale`` 1.0, header comment with the fit) that
 ``load_model_params`` and ``compensation_cacher`` (``-p model_file:=<abs path>``) accept.
-``--json`` writes the figures machine-readably; ``--plant`` compares with a simulator's true
+``--payload`` also fits a load in the bucket (a point mass: mass and centre of mass in the bucket
+frame) jointly with the friction of all joints, and writes it as ``payload_mass_kg`` /
+``payload_com_m`` (the model adds it to the bucket link). ``--json`` writes the figures
+machine-readably; ``--plant`` compares with a simulator's true
 friction (``config/plant.yaml``: validation only, a real machine has no such file).
 Exit 1 with a message naming the file on bad input. ROS-free.
 """
@@ -170,6 +174,20 @@ def _fmt_report(doc: dict[str, Any]) -> str:
             err = f"{doc['plant']['error_pct'][i]:+7.1f}%" if j["fitted"] else "     n/a"
             row += f" {doc['plant']['viscous_nm_s_rad'][i]:9.5g} {err}"
         lines.append(row)
+    pl = doc.get("payload")
+    if pl is not None:
+        if pl["fitted"]:
+            lines.append(
+                f"payload: {pl['mass_kg']:.4g} kg (SE {pl['se_mass_kg']:.2g}, per-window "
+                f"{pl['se_mass_kg_window']:.2g}) at x {pl['com_m'][0]:.4g} m, y "
+                f"{pl['com_m'][1]:.4g} m in the bucket frame (SE {pl['se_com_m'][0]:.2g}, "
+                f"{pl['se_com_m'][1]:.2g}); prior {pl['prior_mass_kg']:.4g} kg; "
+                f"{pl['iterations']} pass(es)"
+            )
+        else:
+            lines.append(
+                f"payload: NOT FITTED: {pl['reason']}; prior {pl['prior_mass_kg']:.4g} kg kept"
+            )
     if doc.get("out"):
         lines.append(f"wrote {doc['out']}")
     return "\n".join(lines)
@@ -240,6 +258,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=None,
         help="compare with the simulator's true friction in this plant YAML",
     )
+    ap.add_argument(
+        "--payload",
+        action="store_true",
+        help="also fit a payload in the bucket (point mass: kg and centre of mass in the bucket "
+        "frame, m) jointly with all joints' friction; written as payload_mass_kg/payload_com_m",
+    )
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     a = ap.parse_args(argv)
     try:
@@ -249,6 +273,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             coulomb=not a.viscous_only,
             velocity_source=a.velocity_source,
             springs=not a.no_springs,
+            payload=a.payload,
         )
         doc = run(a.bags, a.model, a.out or None, cfg, a.plant)
     except (AnalysisError, IdentificationError, ConfigError, ValueError, OSError) as exc:

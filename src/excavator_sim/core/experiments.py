@@ -57,6 +57,7 @@ __all__ = [
     "find_gain_limit",
     "summarize",
     "FRICTION_SCALES",
+    "EXPERIMENTS",
     "E1_HOLD_S",
     "E5_RISE_RATIO",
     "E5_SETTLE_RATIO",
@@ -286,9 +287,23 @@ def step_settled(r: CaseResult) -> bool:
     return bool(not r.metrics["diverged"] and ok)
 
 
-def run_all(setup: Setup, progress=None, gain_limit: bool = True, margin: bool = True) -> dict:
-    """Run E1-E5; return ``{"cases": {name: CaseResult}, "summary": {...}}``. ``margin`` adds
-    the online loop's small-signal growth rates (:func:`online_margin`) to the E1 summary."""
+EXPERIMENTS = ("E1", "E2", "E3", "E4", "E5")
+
+
+def run_all(
+    setup: Setup,
+    progress=None,
+    gain_limit: bool = True,
+    margin: bool = True,
+    only: tuple[str, ...] | None = None,
+) -> dict:
+    """Run E1-E5 (``only``: just these, e.g. ``("E1", "E4")``); return ``{"cases": {name:
+    CaseResult}, "summary": {...}}``. ``margin`` adds the online loop's small-signal growth
+    rates (:func:`online_margin`) to the E1 summary."""
+    only = tuple(EXPERIMENTS) if only is None else tuple(only)
+    bad = [e for e in only if e not in EXPERIMENTS]
+    if bad or not only:
+        raise ValueError(f"only: unknown experiment(s) {bad}; choose from {', '.join(EXPERIMENTS)}")
     say = progress or (lambda msg: None)
     cases: dict[str, CaseResult] = {}
     exc, stp = setup.excavation, setup.step
@@ -300,49 +315,52 @@ def run_all(setup: Setup, progress=None, gain_limit: bool = True, margin: bool =
 
     # E1 on the viscous-friction plant (Fig. 3 is a simulation with viscous friction)
     viscous = with_plant(setup, friction=replace(setup.plant.friction, model="viscous"))
-    for fs in FRICTION_SCALES:
+    for fs in FRICTION_SCALES if "E1" in only else ():
         name = f"E1_online_{fs:.1f}"
         say(name)
         cases[name] = run_case(viscous, name, exc, "online", friction_scale=fs, settle_s=E1_HOLD_S)
         cases[name].metrics["plant_friction"] = "viscous"
     caches = {}
-    for fs in FRICTION_SCALES:
+    cache_scales = FRICTION_SCALES if {"E2", "E3"} & set(only) else (1.0,) if "E4" in only else ()
+    for fs in cache_scales:
         say(f"cache excavation, friction {fs:.1f}")
         caches[fs] = make_cache(setup, exc, friction_scale=fs)
-    for fs in FRICTION_SCALES:
+    for fs in FRICTION_SCALES if "E2" in only else ():
         r = run(f"E2_cached_open_loop_{fs:.1f}", exc, "cached", table=caches[fs], feedback=False)
         # open loop: the question is boundedness (drift is expected), not staying near the path
         r.metrics["stable"] = not r.metrics["diverged"]
-    for fs in FRICTION_SCALES:
+    for fs in FRICTION_SCALES if "E3" in only else ():
         run(f"E3_cached_feedback_{fs:.1f}", exc, "cached", table=caches[fs])
-    run("E4_feedback_only", exc, "none")
-    run("E4_cached", exc, "cached", table=caches[1.0])
-    for fn in (8.0, 12.0):
-        run(
-            f"E4_feedback_only_{fn:.0f}Hz",
-            exc,
-            "none",
-            gains=TaskGains.uniform(fn, setup.live_gains.damping_ratio[0]),
-        )
-    say("cache step, 3 Hz compliant / 12 Hz stiff")
-    c3 = make_cache(setup, stp, fn_hz=3.0, compliant=True)
-    c12 = make_cache(setup, stp, fn_hz=12.0, compliant=False)
-    for name, mode, tab in (
-        ("E5_none", "none", None),
-        ("E5_cache_3Hz", "cached", c3),
-        ("E5_cache_12Hz_stiff", "cached", c12),
-        # not in the paper's Fig. 11: the same step with online compensation, matched model
-        # (issue 3: settles within 3 cm)
-        ("E5_online", "online", None),
-    ):
-        r = run(name, stp, mode, table=tab, settle_s=0.0)
-        r.metrics.update(step_metrics(r.arrays, stp))
-        r.metrics["stable"] = step_settled(r)
+    if "E4" in only:
+        run("E4_feedback_only", exc, "none")
+        run("E4_cached", exc, "cached", table=caches[1.0])
+        for fn in (8.0, 12.0):
+            run(
+                f"E4_feedback_only_{fn:.0f}Hz",
+                exc,
+                "none",
+                gains=TaskGains.uniform(fn, setup.live_gains.damping_ratio[0]),
+            )
+    if "E5" in only:
+        say("cache step, 3 Hz compliant / 12 Hz stiff")
+        c3 = make_cache(setup, stp, fn_hz=3.0, compliant=True)
+        c12 = make_cache(setup, stp, fn_hz=12.0, compliant=False)
+        for name, mode, tab in (
+            ("E5_none", "none", None),
+            ("E5_cache_3Hz", "cached", c3),
+            ("E5_cache_12Hz_stiff", "cached", c12),
+            # not in the paper's Fig. 11: the same step with online compensation, matched model
+            # (issue 3: settles within 3 cm)
+            ("E5_online", "online", None),
+        ):
+            r = run(name, stp, mode, table=tab, settle_s=0.0)
+            r.metrics.update(step_metrics(r.arrays, stp))
+            r.metrics["stable"] = step_settled(r)
     summary = summarize(cases)
-    if margin:
+    if margin and "E1" in only:
         say("online margin (small-signal growth rates)")
         summary["E1"]["online_margin"] = online_margin(setup)
-    if gain_limit:
+    if gain_limit and "E4" in only:
         say("gain limit search (feedback only)")
         summary["E4"]["gain_limit_hz"] = find_gain_limit(setup, exc)
     return {"cases": cases, "summary": summary}

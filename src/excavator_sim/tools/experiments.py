@@ -1,7 +1,18 @@
 """excavator_experiments: reproduce the paper's experiments E1-E5 offline (no ROS needed).
 
     excavator_experiments [--out out/experiments] [--config-dir DIR] [--no-gain-limit]
-                          [--mass-scale 1.5] [--only E1,E4]
+                          [--mass-scale 1.5] [--only E1,E4] [--trajectory NAME]
+
+``--config-dir`` (default: the package's config directory) supplies everything the offline
+chain runs with: ``plant.yaml`` (the simulated machine), ``model.yaml`` (the controller's
+model), ``hardware_interface.yaml`` (calibration, inner torque loop, velocity filter, limits:
+the ``HardwareParams`` keys of its ``/**: ros__parameters``), ``osc_controller.yaml`` (the live
+PD's ``natural_frequency_hz`` / ``damping_ratio`` and ``rate_hz``) and ``trajectories/``; the
+files used are printed. A directory without ``hardware_interface.yaml`` or
+``osc_controller.yaml`` runs with the built-in defaults and says so. ``--only E1,E4`` runs just
+those experiments; ``--trajectory NAME`` replaces the excavation path of E1-E4 by
+``trajectories/NAME.yaml`` of the config directory (or a YAML path); E5 always runs the step
+``step_x``.
 
 Writes into ``--out``: ``results.json`` and ``results.md`` (RMS and max tip error, stable
 verdict per case, rise/settling times and steady-state error of the steps, the E1-E5 verdicts)
@@ -22,14 +33,84 @@ from pathlib import Path
 
 import numpy as np
 
+from excavator_control.core.config import ConfigError, from_mapping, load_yaml
+from excavator_control.core.hardware import HardwareParams
+from excavator_control.core.osc import TaskGains
 from excavator_control.core.paths import config_dir
+from excavator_control.core.trajectory import load_trajectory
 from excavator_sim.core.experiments import (
     E5_RISE_RATIO,
     E5_SETTLE_RATIO,
+    EXPERIMENTS,
     FRICTION_SCALES,
     load_setup,
     run_all,
 )
+
+#: osc_controller.yaml keys the offline chain uses (the rest are the node's).
+OSC_KEYS = ("natural_frequency_hz", "damping_ratio", "rate_hz")
+
+
+def ros_parameters(path: Path) -> dict:
+    """The ``/**: ros__parameters`` mapping of a ROS 2 params file (ROS-free)."""
+    data = load_yaml(path)
+    if list(data) != ["/**"] or not isinstance(data["/**"], dict) or "ros__parameters" not in (
+        data["/**"]
+    ):
+        raise ConfigError(
+            "expected a ROS 2 params file with the single top-level key '/**' holding "
+            "'ros__parameters'",
+            file=str(path),
+        )
+    params = data["/**"]["ros__parameters"]
+    if not isinstance(params, dict):
+        raise ConfigError("'/**.ros__parameters' must be a mapping", file=str(path))
+    return params
+
+
+def load_hardware_params(path: Path) -> HardwareParams:
+    """:class:`HardwareParams` from ``hardware_interface.yaml`` (its HardwareParams keys; the
+    node's own keys, e.g. ``lockstep``, are ignored)."""
+    import dataclasses
+
+    params = ros_parameters(path)
+    names = {f.name for f in dataclasses.fields(HardwareParams)}
+    return from_mapping(
+        HardwareParams,
+        {k: v for k, v in params.items() if k in names},
+        file=str(path),
+        key="/**.ros__parameters",
+    )
+
+
+def load_osc_settings(path: Path) -> tuple[TaskGains, float]:
+    """The live PD gains and the control rate (Hz) from ``osc_controller.yaml``."""
+    params = ros_parameters(path)
+    missing = [k for k in OSC_KEYS if k not in params]
+    if missing:
+        raise ConfigError(f"key '/**.ros__parameters.{missing[0]}' missing", file=str(path))
+    try:
+        gains = TaskGains(
+            tuple(float(v) for v in params["natural_frequency_hz"]),
+            tuple(float(v) for v in params["damping_ratio"]),
+        )
+        rate = float(params["rate_hz"])
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"natural_frequency_hz / damping_ratio / rate_hz: {exc}", file=str(path)) from exc
+    if not (math.isfinite(rate) and rate > 0):
+        raise ConfigError(f"'/**.ros__parameters.rate_hz' must be > 0, got {rate}", file=str(path))
+    return gains, rate
+
+
+def _only(text: str) -> tuple[str, ...]:
+    """``--only``: ``E1,E4`` (case-insensitive)."""
+    names = tuple(dict.fromkeys(v.strip().upper() for v in text.split(",") if v.strip()))
+    bad = [n for n in names if n not in EXPERIMENTS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"expected a comma-separated subset of {','.join(EXPERIMENTS)}, got {text!r}"
+        )
+    return names
 
 
 def _plt():
@@ -262,11 +343,57 @@ def _jsonable(res: dict, meta: dict) -> dict:
     }
 
 
+def configured_setup(cdir: Path, trajectory: str | None = None, say=print):
+    """The experiments' :class:`~excavator_sim.core.experiments.Setup` from config directory
+    ``cdir`` (see the module docstring); ``say`` gets one line per file used."""
+    hw_file, osc_file = cdir / "hardware_interface.yaml", cdir / "osc_controller.yaml"
+    if hw_file.is_file():
+        hw = load_hardware_params(hw_file)
+        say(f"hardware interface: {hw_file}")
+    else:
+        hw = HardwareParams()
+        say(f"hardware interface: built-in defaults (no {hw_file})")
+    setup = load_setup(cdir, hardware=hw)
+    say(f"plant: {cdir / 'plant.yaml'}; model: {cdir / 'model.yaml'}")
+    if osc_file.is_file():
+        gains, rate = load_osc_settings(osc_file)
+        setup = replace(setup, live_gains=gains, control_rate_hz=rate)
+        say(
+            f"controller: {osc_file} (natural_frequency_hz "
+            f"{list(gains.natural_frequency_hz)}, damping_ratio {list(gains.damping_ratio)}, "
+            f"rate_hz {rate:g})"
+        )
+    else:
+        say(
+            f"controller: built-in defaults (no {osc_file}): "
+            f"{list(setup.live_gains.natural_frequency_hz)} Hz, rate {setup.control_rate_hz:g} Hz"
+        )
+    if trajectory:
+        tp = Path(trajectory)
+        if tp.suffix not in (".yaml", ".yml"):
+            tp = cdir / "trajectories" / f"{trajectory}.yaml"
+        if not tp.is_file():
+            names = sorted(p.stem for p in (cdir / "trajectories").glob("*.yaml"))
+            raise ConfigError(
+                f"--trajectory {trajectory!r}: no such trajectory (in {cdir / 'trajectories'}: "
+                f"{', '.join(names) or 'none'})",
+                file=str(tp),
+            )
+        setup = replace(setup, excavation=load_trajectory(tp))
+        say(f"trajectory of E1-E4: {tp}")
+    else:
+        say(f"trajectory of E1-E4: {cdir / 'trajectories' / 'excavation.yaml'}")
+    return setup
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="excavator_experiments", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="out/experiments", help="output directory (created)")
     ap.add_argument(
-        "--config-dir", default=None, help="directory with plant.yaml, model.yaml, trajectories/"
+        "--config-dir",
+        default=None,
+        help="directory with plant.yaml, model.yaml, hardware_interface.yaml, "
+        "osc_controller.yaml, trajectories/ (default: the package's config directory)",
     )
     ap.add_argument(
         "--no-gain-limit", action="store_true", help="skip the gain-limit bisection (faster)"
@@ -274,26 +401,48 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--mass-scale", type=float, default=1.0, help="scale the plant's masses (T6 sensitivity)"
     )
+    ap.add_argument(
+        "--only",
+        type=_only,
+        default=None,
+        help="comma-separated experiments to run, e.g. E1,E4 (default: all)",
+    )
+    ap.add_argument(
+        "--trajectory",
+        default=None,
+        help="path of E1-E4: a name in the config directory's trajectories/ or a YAML path "
+        "(default excavation)",
+    )
     ap.add_argument("--no-figures", action="store_true")
     a = ap.parse_args(argv)
     cdir = Path(a.config_dir) if a.config_dir else config_dir()
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
     try:
-        setup = load_setup(cdir)
-    except ValueError as exc:
+        if not cdir.is_dir():
+            raise ConfigError("--config-dir: not a directory", file=str(cdir))
+        setup = configured_setup(cdir, a.trajectory)
+        if a.mass_scale != 1.0:
+            setup = replace(setup, plant_arm=setup.plant_arm.scaled(a.mass_scale))
+    except (ValueError, OSError) as exc:
         print(f"excavator_experiments: {exc}", file=sys.stderr)
         return 1
-    if a.mass_scale != 1.0:
-        setup = replace(setup, plant_arm=setup.plant_arm.scaled(a.mass_scale))
+    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     res = run_all(
         setup,
         progress=lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", flush=True),
         gain_limit=not a.no_gain_limit,
+        only=a.only,
     )
     wall = time.perf_counter() - t0
-    meta = {"config_dir": str(cdir), "mass_scale": a.mass_scale, "wall_s": wall}
+    meta = {
+        "config_dir": str(cdir),
+        "mass_scale": a.mass_scale,
+        "wall_s": wall,
+        "only": list(a.only or EXPERIMENTS),
+        "trajectory": setup.excavation.name,
+        "gains_hz": list(setup.live_gains.natural_frequency_hz),
+    }
     (out / "results.json").write_text(
         json.dumps(_jsonable(res, meta), indent=2, default=float) + "\n"
     )
