@@ -353,16 +353,19 @@ def test_payload_option_on_the_command_line(payload_run, tmp_path, capsys):
 # -- the core on synthetic data with a known answer ----------------------------------------------
 
 
-def synthetic(b, fc, *, springs=False, noise_nm=0.0, seed=0, dt=0.002, T=12.0, payload=None):
+def synthetic(
+    b, fc, *, springs=False, noise_nm=0.0, seed=0, dt=0.002, T=12.0, payload=None, scale=1.0
+):
     """Joint states of the rigid model (no springs) moving on a smooth path, with the exact
     torque (M + I_a) qdd + v + g + b qd + Fc sign(qd) (+ noise); ``payload`` = ``(kg, (x, y))``
-    in the bucket for the torque (the returned model has none)."""
+    in the bucket and ``scale`` x every mass for the torque (the returned model has neither)."""
     import pinocchio as pin
 
     from excavator_control.core.arm import with_payload
 
     mp, arm = load_model_params(config_dir() / "model.yaml")
-    am = ArmModel(with_payload(arm, *payload) if payload else arm)
+    true_arm = arm.scaled(scale)
+    am = ArmModel(with_payload(true_arm, *payload) if payload else true_arm)
     t = np.arange(0.0, T, dt)
     q0 = np.radians([16.0, -60.0, -70.0])
     amp = np.radians([8.0, 20.0, 25.0])
@@ -409,6 +412,25 @@ def test_synthetic_payload_exact():
     plain = identify([js], mp, arm, IdentConfig(coulomb=True, springs=False))
     assert plain.payload is None
     assert max(abs(j.viscous_nm_s_rad / bt - 1) for j, bt in zip(plain.joints, b)) > 0.02
+
+
+def test_synthetic_mass_scale_exact():
+    # every mass x1.5 (a heavier machine): --mass-scale finds 1.5; with a payload as well,
+    # both are found together
+    b, fc = [5000.0, 700.0, 30.0], [50.0, 15.0, 4.0]
+    js, mp, arm = synthetic(b, fc, scale=1.5, noise_nm=1.0)
+    res = identify([js], mp, arm, IdentConfig(coulomb=True, springs=False, mass_scale=True))
+    assert res.payload.fitted and not res.payload.payload_fitted
+    assert res.payload.mass_scale == pytest.approx(1.5, rel=1e-3)
+    assert res.payload.mass_kg == 0.0
+    for j, bt in zip(res.joints, b, strict=True):
+        assert j.viscous_nm_s_rad == pytest.approx(bt, rel=5e-3), j
+    js, mp, arm = synthetic(b, fc, scale=1.2, payload=(20.0, (0.25, 0.08)), noise_nm=1.0)
+    cfg = IdentConfig(coulomb=True, springs=False, mass_scale=True, payload=True)
+    res = identify([js], mp, arm, cfg)
+    assert res.payload.mass_scale == pytest.approx(1.2, rel=2e-3)
+    assert res.payload.mass_kg == pytest.approx(20.0, rel=0.01)
+    assert res.payload.com_m == pytest.approx((0.25, 0.08), abs=3e-3)
 
 
 def test_synthetic_no_payload_fits_zero_and_a_prior_is_a_starting_point():

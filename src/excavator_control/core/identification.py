@@ -102,6 +102,8 @@ class IdentConfig:
         min_samples: joints with fewer usable samples are not fitted (prior kept).
         payload: also fit a point mass in the bucket (mass and centre of mass in the bucket
             frame) jointly with the friction of all joints (see :func:`fit_payload`).
+        mass_scale: also fit the model's ``mass_scale`` (every link's mass and inertia times
+            one factor: a heavier or lighter machine), jointly like the payload.
         payload_iterations: at most this many relinearisations of the payload fit.
     """
 
@@ -114,6 +116,7 @@ class IdentConfig:
     max_gap_s: float = 0.05
     min_samples: int = 200
     payload: bool = False
+    mass_scale: bool = False
     payload_iterations: int = 6
 
     def __post_init__(self) -> None:
@@ -240,9 +243,10 @@ class RegressionData:
     delays_s: list[float] = field(default_factory=list)
     segments: int = 0
     samples_total: int = 0
-    #: (N, J, 3) link torque of a bucket payload per unit (m, m cx, m cy) (kg, kg m, kg m), the
-    #: bucket joint's columns of pinocchio's joint torque regressor at the smoothed (q, qd,
-    #: qdd); ``None`` unless asked for (``payload_regressor=True``).
+    #: (N, J, 10 J) pinocchio's joint torque regressor at the smoothed (q, qd, qdd): link
+    #: torque per unit of each link's dynamic parameters (m, m c, I at the joint origin); the
+    #: bucket's first three columns are a payload's per unit (m, m cx, m cy) (kg, kg m, kg m).
+    #: ``None`` unless asked for (``payload_regressor=True``).
     p: np.ndarray | None = None
 
 
@@ -264,7 +268,6 @@ def regression_data(
         K, D = compliance_gains(mp.compliance, am)
     ws, ys, ms, cs, ps, delays = [], [], [], [], [], []
     dts = []
-    kb = 10 * (am.model.nv - 1)  # the bucket joint's dynamic parameters in the regressor
     total = 0
     for seg in segs:
         dt = seg.dt
@@ -308,9 +311,7 @@ def regression_data(
             ps.append(
                 np.array(
                     [
-                        pin.computeJointTorqueRegressor(am.model, am.data, q[i], qd[i], qdd[i])[
-                            :, kb : kb + 3
-                        ]
+                        pin.computeJointTorqueRegressor(am.model, am.data, q[i], qd[i], qdd[i])
                         for i in range(sl.start, sl.stop)
                     ]
                 )
@@ -487,6 +488,18 @@ class PayloadFit:
     iterations: int = 0
     rows: int = 0
     reason: str = ""
+    #: the model's mass_scale: prior, and fitted (``None``: not fitted, prior kept) with its SE
+    prior_mass_scale: float = 1.0
+    mass_scale: float | None = None
+    se_mass_scale: float | None = None
+    payload_fitted: bool = True
+
+    @property
+    def scale_value(self) -> float:
+        """The model's ``mass_scale`` to use: fitted, else the prior."""
+        return self.mass_scale if self.fitted and self.mass_scale is not None else (
+            self.prior_mass_scale
+        )
 
     @property
     def value(self) -> tuple[float, tuple[float, float]]:
@@ -497,7 +510,11 @@ class PayloadFit:
 
     def as_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
-        d["value"] = {"mass_kg": self.value[0], "com_m": list(self.value[1])}
+        d["value"] = {
+            "mass_kg": self.value[0],
+            "com_m": list(self.value[1]),
+            "mass_scale": self.scale_value,
+        }
         return d
 
 
@@ -511,40 +528,73 @@ def _point(m: float, mc: np.ndarray) -> tuple[float, tuple[float, float]]:
 def fit_payload(
     segs: Sequence[Segment], mp: ModelParams, arm: ArmParams, cfg: IdentConfig
 ) -> tuple[RegressionData, PayloadFit]:
-    """Joint fit of every joint's friction and one bucket payload.
+    """Joint fit of every joint's friction and one bucket payload (``cfg.payload``) and/or the
+    model's mass scale (``cfg.mass_scale``).
 
     The payload's link torque is linear in ``theta = (m, m cx, m cy)`` (plus ``m |c|^2``
     times the bucket's rotational inertia column, small, taken at the current estimate):
-    ``tau_p = P(q, qd, qdd) theta`` (:attr:`RegressionData.p`). All joints' usable rows are
-    stacked, ``y_j = b_j w_j [+ Fc_j c_j] + P_j theta``, each joint's rows weighted by 1 over
-    its residual RMS of a friction-only fit (the boom's torques are ~10x the bucket's). The
-    springs and the ``m |c|^2`` term make the model only nearly linear, so the fit is repeated
-    with the estimate on the arm (``arm`` carries the base model's payload, which is taken off
-    first; the base model's payload is the starting point) until the mass changes by less
-    than 1e-3 kg and ``m c`` by less than 1e-4 kg m. Returns the regression data of the last pass (with the payload applied: the
-    friction fits are made on it) and the :class:`PayloadFit` (the total payload)."""
+    ``tau_p = P(q, qd, qdd) theta``, ``P`` the bucket's columns of pinocchio's joint torque
+    regressor (:attr:`RegressionData.p`); a mass scale ``s`` multiplies every link's dynamic
+    parameters, so its column is the regressor times the links' parameters at scale 1 (the
+    springs, ``K`` and ``D`` from the model's mass matrix, scale with it: the stretch does
+    not change). All joints' usable rows are stacked, ``y_j = b_j w_j [+ Fc_j c_j] + P_j
+    theta [+ L_j ds]``, each joint's rows weighted by 1 over its residual RMS (the boom's
+    torques are ~10x the bucket's): of a friction-only fit on the first pass, of the previous
+    pass's joint fit after that. The springs and the ``m |c|^2`` term make the model only
+    nearly linear, so the fit is repeated with the estimate on the arm (``arm`` carries the
+    base model's payload and mass scale: the payload is taken off first, and the base model's
+    values are the starting point) until the mass changes by less than 1e-3 kg, ``m c`` by
+    less than 1e-4 kg m and the scale by less than 1e-4. Returns the regression data of the
+    last pass (with the estimate applied: the friction fits are made on it) and the
+    :class:`PayloadFit` (the TOTAL payload and scale)."""
+    from dataclasses import replace as _replace
+
     m0 = float(mp.payload_mass_kg)
     mc0 = m0 * np.asarray(mp.payload_com_m, dtype=float)
-    prior = PayloadFit(False, m0, tuple(float(v) for v in mp.payload_com_m))
+    s0 = float(arm.mass_scale)
+    prior = PayloadFit(
+        False,
+        m0,
+        tuple(float(v) for v in mp.payload_com_m),
+        prior_mass_scale=float(mp.mass_scale),
+        payload_fitted=cfg.payload,
+    )
     J = len(arm.joint_names)
     # the arm without the base model's payload (removing a point mass is exact), then the
-    # TOTAL payload (m, m cx, m cy) on it, starting from the prior
+    # TOTAL payload (m, m cx, m cy) and scale on it, starting from the prior
     bare = with_payload(arm, -m0, mp.payload_com_m) if m0 > 0 else arm
+    pi1 = None
+    if cfg.mass_scale:
+        unit = ArmModel(_replace(bare, mass_scale=1.0)).model
+        pi1 = np.concatenate([unit.inertias[i].toDynamicParameters() for i in range(1, J + 1)])
     theta = np.array([m0, *mc0])
+    scale = s0
     sigma: np.ndarray | None = None
     rd = None
     it = 0
     cov = None
     rows = 0
+    nsh = (3 if cfg.payload else 0) + (1 if cfg.mass_scale else 0)
+    if nsh == 0:
+        raise ValueError("fit_payload: neither payload nor mass_scale asked for")
     for it in range(1, cfg.payload_iterations + 1):
         try:
-            arm_k = with_payload(bare, *_point(float(theta[0]), theta[1:]))
+            arm_k = with_payload(
+                _replace(bare, mass_scale=scale), *_point(float(theta[0]), theta[1:])
+            )
         except ValueError as exc:
             prior.reason = f"the estimate left the bucket unphysical ({exc})"
             prior.iterations = it
             return regression_data(segs, mp, arm, cfg), prior
         rd = regression_data(segs, mp, arm_k, cfg, payload_regressor=True)
         assert rd.p is not None
+        kb = rd.p.shape[2] - 10  # the bucket joint's dynamic parameters
+        shared = []
+        if cfg.payload:
+            shared.append(rd.p[:, :, kb : kb + 3])
+        if cfg.mass_scale:
+            shared.append((rd.p @ pi1)[:, :, None])
+        S = np.concatenate(shared, axis=2)  # (N, J, nsh)
         masks = [rd.mask[:, j] for j in range(J)]
         used = [j for j in range(J) if masks[j].sum() >= cfg.min_samples]
         if not used:
@@ -561,7 +611,7 @@ def fit_payload(
                 r = rd.y[m, j] - X @ np.linalg.lstsq(X, rd.y[m, j], rcond=None)[0]
                 sigma[j] = max(float(np.sqrt(np.mean(r**2))), 1e-9)
         blocks, rhs = [], []
-        ncol = npj * len(used) + 3
+        ncol = npj * len(used) + nsh
         for k, j in enumerate(used):
             m = masks[j]
             n = int(m.sum())
@@ -569,7 +619,7 @@ def fit_payload(
             X[:, npj * k] = rd.w[m, j]
             if cfg.coulomb:
                 X[:, npj * k + 1] = rd.c[m, j]
-            X[:, -3:] = rd.p[m, j, :]
+            X[:, -nsh:] = S[m, j, :]
             blocks.append(X / sigma[j])
             rhs.append(rd.y[m, j] / sigma[j])
         X = np.vstack(blocks)
@@ -578,47 +628,73 @@ def fit_payload(
         XtX = X.T @ X
         if np.linalg.cond(XtX) > 1e14:
             prior.reason = (
-                "payload not separable from the friction (the bucket's orientation and the "
-                "arm's pose must vary)"
+                "payload / mass scale not separable from the friction (the bucket's orientation "
+                "and the arm's pose must vary)"
             )
             return rd, prior
         cov_u = np.linalg.inv(XtX)
         th = cov_u @ (X.T @ y)
         r = y - X @ th
         cov = cov_u * float(r @ r) / max(rows - ncol, 1)
-        step = th[-3:]
-        theta = theta + step
-        if abs(step[0]) < 1e-3 and np.all(np.abs(step[1:]) < 1e-4):
+        # reweight: each joint's residual RMS of this joint fit (the friction-only residuals
+        # of the first pass also hold the unmodelled load)
+        at = 0
+        for j, blk in zip(used, blocks, strict=True):
+            rj = r[at : at + blk.shape[0]] * sigma[j]
+            at += blk.shape[0]
+            sigma[j] = max(float(np.sqrt(np.mean(rj**2))), 1e-9)
+        step = th[npj * len(used) :]
+        done = True
+        if cfg.payload:
+            theta = theta + step[:3]
+            done = abs(step[0]) < 1e-3 and bool(np.all(np.abs(step[1:3]) < 1e-4))
+        if cfg.mass_scale:
+            scale = scale + float(step[-1])
+            done = done and abs(float(step[-1])) < 1e-4
+            if not scale > 0:
+                prior.reason = f"non-physical mass scale {scale:.4g} (<= 0)"
+                prior.iterations = it
+                return regression_data(segs, mp, arm, cfg), prior
+        if done:
             break
+    assert cov is not None and rd is not None
     m_tot = float(theta[0])
     mc_tot = theta[1:]
-    if not m_tot > 0:
-        prior.reason = f"non-physical payload mass {m_tot:.4g} kg (<= 0)"
-        prior.iterations = it
-        return regression_data(segs, mp, arm, cfg), prior
-    c = mc_tot / m_tot
-    assert cov is not None
-    C = cov[-3:, -3:]
-    # delta method: c = mc / m, gradient d c_i / d (m, mcx, mcy)
-    G = np.array([[-c[0] / m_tot, 1.0 / m_tot, 0.0], [-c[1] / m_tot, 0.0, 1.0 / m_tot]])
-    se_c = np.sqrt(np.diag(G @ C @ G.T))
-    se_m = float(np.sqrt(C[0, 0]))
     inflate = math.sqrt(max(cfg.window_s / rd.dt, 1.0))
     fit = PayloadFit(
         True,
         m0,
         prior.prior_com_m,
-        mass_kg=m_tot,
-        com_m=(float(c[0]), float(c[1])),
-        se_mass_kg=se_m,
-        se_com_m=(float(se_c[0]), float(se_c[1])),
-        se_mass_kg_window=se_m * inflate,
-        se_com_m_window=(float(se_c[0] * inflate), float(se_c[1] * inflate)),
+        mass_kg=m0,
+        com_m=prior.prior_com_m,
         iterations=it,
         rows=rows,
+        prior_mass_scale=prior.prior_mass_scale,
+        payload_fitted=cfg.payload,
     )
+    if cfg.payload:
+        if not m_tot > 0:
+            prior.reason = f"non-physical payload mass {m_tot:.4g} kg (<= 0)"
+            prior.iterations = it
+            return regression_data(segs, mp, arm, cfg), prior
+        c = mc_tot / m_tot
+        C = cov[-nsh:, -nsh:][:3, :3]
+        # delta method: c = mc / m, gradient d c_i / d (m, mcx, mcy)
+        G = np.array([[-c[0] / m_tot, 1.0 / m_tot, 0.0], [-c[1] / m_tot, 0.0, 1.0 / m_tot]])
+        se_c = np.sqrt(np.diag(G @ C @ G.T))
+        se_m = float(np.sqrt(C[0, 0]))
+        fit.mass_kg, fit.com_m = m_tot, (float(c[0]), float(c[1]))
+        fit.se_mass_kg, fit.se_com_m = se_m, (float(se_c[0]), float(se_c[1]))
+        fit.se_mass_kg_window = se_m * inflate
+        fit.se_com_m_window = (float(se_c[0] * inflate), float(se_c[1] * inflate))
+    if cfg.mass_scale:
+        # the model's mass_scale multiplies the machine file's; arm.mass_scale = mp.mass_scale
+        # x the machine's own (1 in practice)
+        fit.mass_scale = float(mp.mass_scale) * scale / s0
+        fit.se_mass_scale = float(np.sqrt(cov[-1, -1])) * float(mp.mass_scale) / s0
     # the friction fits are made on the data with the final estimate applied
-    return regression_data(segs, mp, with_payload(bare, m_tot, fit.com_m), cfg), fit
+    final = with_payload(_replace(bare, mass_scale=scale), fit.mass_kg, fit.com_m)
+    return regression_data(segs, mp, final, cfg), fit
 
 
 @dataclass
@@ -676,7 +752,7 @@ def identify(
     if not segs:
         raise IdentificationError("no usable /joint_states data (fewer than 3 samples per segment)")
     payload = None
-    if cfg.payload:
+    if cfg.payload or cfg.mass_scale:
         rd, payload = fit_payload(segs, mp, arm, cfg)
     else:
         rd = regression_data(segs, mp, arm, cfg)
@@ -799,20 +875,26 @@ def fitted_model_yaml(
                 f"# {j.name}: NOT fitted ({j.reason}); prior {j.prior_viscous_nm_s_rad:.5g} kept"
             )
     pl = res.payload
-    if pl is not None and pl.fitted:
+    if pl is not None and pl.fitted and pl.mass_scale is not None:
+        lines.append(
+            f"# mass_scale: {pl.mass_scale:.5g} (SE {pl.se_mass_scale:.2g}); prior "
+            f"{pl.prior_mass_scale:.5g}"
+        )
+    if pl is not None and pl.fitted and pl.payload_fitted:
         lines.append(
             f"# payload: {pl.mass_kg:.4g} kg (SE {pl.se_mass_kg:.2g}, per-window "
             f"{pl.se_mass_kg_window:.2g}) at ({pl.com_m[0]:.4g}, {pl.com_m[1]:.4g}) m in the "
             f"bucket frame (SE {pl.se_com_m[0]:.2g}, {pl.se_com_m[1]:.2g}); prior "
             f"{pl.prior_mass_kg:.4g} kg; {pl.iterations} pass(es), {pl.rows} rows"
         )
-    elif pl is not None:
+    elif pl is not None and not pl.fitted:
         lines.append(f"# payload: NOT fitted ({pl.reason}); prior {pl.prior_mass_kg:.4g} kg kept")
     p_mass, p_com = pl.value if pl is not None else (mp.payload_mass_kg, mp.payload_com_m)
+    m_scale = pl.scale_value if pl is not None else mp.mass_scale
     lines += [
         "model:",
         f"  machine_file: {_machine_file_for(out_path, model_path, mp)}",
-        f"  mass_scale: {_num(mp.mass_scale)}",
+        f"  mass_scale: {_num(m_scale)}",
         f"  payload_mass_kg: {_num(p_mass)}",
         f"  payload_com_m: {_flow(p_com)}",
         f"  actuator_inertia_kgm2: {_flow(mp.actuator_inertia_kgm2)}",

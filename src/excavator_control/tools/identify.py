@@ -1,7 +1,7 @@
 """excavator_identify: fit the model's joint friction to recorded sessions.
 
 ``excavator_identify BAG [BAG...] [--model model.yaml] [--out fitted_model.yaml] [--viscous-only]
-[--payload]``
+[--payload] [--mass-scale]``
 
 Least squares per joint of the viscous friction and a Coulomb level (``--viscous-only``: viscous
 alone, which absorbs the Coulomb level into b and over-estimates it) from
@@ -13,7 +13,8 @@ and the number of samples used, and writes a model YAML in the format of
 ``load_model_params`` and ``compensation_cacher`` (``-p model_file:=<abs path>``) accept.
 ``--payload`` also fits a load in the bucket (a point mass: mass and centre of mass in the bucket
 frame) jointly with the friction of all joints, and writes it as ``payload_mass_kg`` /
-``payload_com_m`` (the model adds it to the bucket link). ``--json`` writes the figures
+``payload_com_m`` (the model adds it to the bucket link); ``--mass-scale`` fits the model's
+``mass_scale`` (all links' masses and inertias times one factor) the same way. ``--json`` writes the figures
 machine-readably; ``--plant`` compares with a simulator's true
 friction (``config/plant.yaml``: validation only, a real machine has no such file).
 Exit 1 with a message naming the file on bad input. ROS-free.
@@ -175,8 +176,13 @@ def _fmt_report(doc: dict[str, Any]) -> str:
             row += f" {doc['plant']['viscous_nm_s_rad'][i]:9.5g} {err}"
         lines.append(row)
     pl = doc.get("payload")
-    if pl is not None:
-        if pl["fitted"]:
+    if pl is not None and not pl["fitted"]:
+        lines.append(
+            f"payload / mass scale: NOT FITTED: {pl['reason']}; prior {pl['prior_mass_kg']:.4g} kg, "
+            f"mass scale {pl['prior_mass_scale']:.4g} kept"
+        )
+    elif pl is not None:
+        if pl["payload_fitted"]:
             lines.append(
                 f"payload: {pl['mass_kg']:.4g} kg (SE {pl['se_mass_kg']:.2g}, per-window "
                 f"{pl['se_mass_kg_window']:.2g}) at x {pl['com_m'][0]:.4g} m, y "
@@ -184,9 +190,10 @@ def _fmt_report(doc: dict[str, Any]) -> str:
                 f"{pl['se_com_m'][1]:.2g}); prior {pl['prior_mass_kg']:.4g} kg; "
                 f"{pl['iterations']} pass(es)"
             )
-        else:
+        if pl["mass_scale"] is not None:
             lines.append(
-                f"payload: NOT FITTED: {pl['reason']}; prior {pl['prior_mass_kg']:.4g} kg kept"
+                f"mass scale: {pl['mass_scale']:.5g} (SE {pl['se_mass_scale']:.2g}); prior "
+                f"{pl['prior_mass_scale']:.5g}; {pl['iterations']} pass(es)"
             )
     if doc.get("out"):
         lines.append(f"wrote {doc['out']}")
@@ -264,6 +271,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="also fit a payload in the bucket (point mass: kg and centre of mass in the bucket "
         "frame, m) jointly with all joints' friction; written as payload_mass_kg/payload_com_m",
     )
+    ap.add_argument(
+        "--mass-scale",
+        action="store_true",
+        help="also fit the model's mass_scale (every link's mass and inertia x one factor) "
+        "jointly with all joints' friction; written as mass_scale",
+    )
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     a = ap.parse_args(argv)
     try:
@@ -274,6 +287,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             velocity_source=a.velocity_source,
             springs=not a.no_springs,
             payload=a.payload,
+            mass_scale=a.mass_scale,
         )
         doc = run(a.bags, a.model, a.out or None, cfg, a.plant)
     except (AnalysisError, IdentificationError, ConfigError, ValueError, OSError) as exc:
