@@ -71,9 +71,7 @@ def test_only_rejects_unknown_experiments(capsys):
 
 
 def test_config_dir_hardware_and_controller_files_are_used(cfg_copy, tmp_path, capsys):
-    _edit_ros_params(
-        cfg_copy / "hardware_interface.yaml", velocity_filter_hz=40.0, lockstep=True
-    )
+    _edit_ros_params(cfg_copy / "hardware_interface.yaml", velocity_filter_hz=40.0, lockstep=True)
     _edit_ros_params(
         cfg_copy / "osc_controller.yaml",
         natural_frequency_hz=[2.0, 2.5, 3.5],
@@ -91,8 +89,18 @@ def test_config_dir_hardware_and_controller_files_are_used(cfg_copy, tmp_path, c
     # and the run uses them: the cases report the file's gains
     out = tmp_path / "out"
     rc = tool.main(
-        ["--config-dir", str(cfg_copy), "--out", str(out), "--only", "E4", "--trajectory",
-         "hold_test", "--no-gain-limit", "--no-figures"]
+        [
+            "--config-dir",
+            str(cfg_copy),
+            "--out",
+            str(out),
+            "--only",
+            "E4",
+            "--trajectory",
+            "hold_test",
+            "--no-gain-limit",
+            "--no-figures",
+        ]
     )
     assert rc == 0
     res = json.loads((out / "results.json").read_text())

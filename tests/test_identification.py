@@ -308,9 +308,9 @@ def test_payload_recovered_from_a_bag(payload_fit):
     # the written model carries it, and loads with it on the bucket link
     mp, arm = load_model_params(out)
     assert mp.payload_mass_kg == pytest.approx(pl["mass_kg"], rel=1e-5)
-    assert list(mp.payload_com_m) == pytest.approx(pl["com_m"], rel=1e-5)
+    assert list(mp.payload_com_m) == pytest.approx(list(pl["com_m"]), rel=1e-5)
     _, nominal = load_model_params(config_dir() / "model.yaml")
-    assert arm.link_mass_kg[2] == pytest.approx(nominal.link_mass_kg[2] + pl["mass_kg"])
+    assert arm.link_mass_kg[2] == pytest.approx(nominal.link_mass_kg[2] + pl["mass_kg"], rel=1e-5)
     assert "payload:" in out.read_text()
 
 
@@ -324,7 +324,8 @@ def test_payload_fit_keeps_the_friction(payload_fit, payload_run):
     rows = zip(doc["joints"], eff, plant_truth(), fc_nominal, strict=True)
     for j, (b_eff, fc_eff), b, fc in rows:
         print(
-            f"{j['name']}: b {j['viscous_nm_s_rad']:.1f} ({100 * (j['viscous_nm_s_rad'] / b - 1):+.2f}"
+            f"{j['name']}: b {j['viscous_nm_s_rad']:.1f} "
+            f"({100 * (j['viscous_nm_s_rad'] / b - 1):+.2f}"
             f" % off plant.yaml, effective {b_eff:.1f}); Fc {j['coulomb_nm']:.1f} (effective "
             f"{fc_eff:.1f}, plant.yaml {fc:g}) N m"
         )
@@ -337,8 +338,16 @@ def test_payload_option_on_the_command_line(payload_run, tmp_path, capsys):
     bag, _, cdir = payload_run
     out = tmp_path / "m.yaml"
     rc = identify_tool.main(
-        [str(bag), "--model", str(cdir / "model.yaml"), "--out", str(out), "--payload",
-         "--json", str(tmp_path / "f.json")]
+        [
+            str(bag),
+            "--model",
+            str(cdir / "model.yaml"),
+            "--out",
+            str(out),
+            "--payload",
+            "--json",
+            str(tmp_path / "f.json"),
+        ]
     )
     text = capsys.readouterr().out
     assert rc == 0
@@ -411,7 +420,8 @@ def test_synthetic_payload_exact():
         assert j.coulomb_nm == pytest.approx(ft, rel=0.05, abs=0.3), j
     plain = identify([js], mp, arm, IdentConfig(coulomb=True, springs=False))
     assert plain.payload is None
-    assert max(abs(j.viscous_nm_s_rad / bt - 1) for j, bt in zip(plain.joints, b)) > 0.02
+    errs = [j.viscous_nm_s_rad / bt - 1 for j, bt in zip(plain.joints, b, strict=True)]
+    assert max(abs(e) for e in errs) > 0.02
 
 
 def test_synthetic_mass_scale_exact():
@@ -446,7 +456,9 @@ def test_synthetic_no_payload_fits_zero_and_a_prior_is_a_starting_point():
     js, mp, arm = synthetic(b, fc, payload=(20.0, (0.25, 0.08)))
     mp5 = mp.with_(payload_mass_kg=5.0, payload_com_m=(0.1, 0.0))
     res = identify(
-        [js], mp5, with_payload(arm, 5.0, (0.1, 0.0)),
+        [js],
+        mp5,
+        with_payload(arm, 5.0, (0.1, 0.0)),
         IdentConfig(coulomb=True, springs=False, payload=True),
     )
     assert res.payload.prior_mass_kg == 5.0

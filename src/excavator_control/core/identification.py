@@ -497,8 +497,10 @@ class PayloadFit:
     @property
     def scale_value(self) -> float:
         """The model's ``mass_scale`` to use: fitted, else the prior."""
-        return self.mass_scale if self.fitted and self.mass_scale is not None else (
-            self.prior_mass_scale
+        return (
+            self.mass_scale
+            if self.fitted and self.mass_scale is not None
+            else (self.prior_mass_scale)
         )
 
     @property

@@ -14,7 +14,8 @@ and the number of samples used, and writes a model YAML in the format of
 ``--payload`` also fits a load in the bucket (a point mass: mass and centre of mass in the bucket
 frame) jointly with the friction of all joints, and writes it as ``payload_mass_kg`` /
 ``payload_com_m`` (the model adds it to the bucket link); ``--mass-scale`` fits the model's
-``mass_scale`` (all links' masses and inertias times one factor) the same way. ``--json`` writes the figures
+``mass_scale`` (all links' masses and inertias times one factor) the same way. ``--json``
+writes the figures
 machine-readably; ``--plant`` compares with a simulator's true
 friction (``config/plant.yaml``: validation only, a real machine has no such file).
 Exit 1 with a message naming the file on bad input. ROS-free.
@@ -178,7 +179,8 @@ def _fmt_report(doc: dict[str, Any]) -> str:
     pl = doc.get("payload")
     if pl is not None and not pl["fitted"]:
         lines.append(
-            f"payload / mass scale: NOT FITTED: {pl['reason']}; prior {pl['prior_mass_kg']:.4g} kg, "
+            f"payload / mass scale: NOT FITTED: {pl['reason']}; prior "
+            f"{pl['prior_mass_kg']:.4g} kg, "
             f"mass scale {pl['prior_mass_scale']:.4g} kept"
         )
     elif pl is not None:

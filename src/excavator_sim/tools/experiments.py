@@ -96,7 +96,9 @@ def load_osc_settings(path: Path) -> tuple[TaskGains, float]:
         )
         rate = float(params["rate_hz"])
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"natural_frequency_hz / damping_ratio / rate_hz: {exc}", file=str(path)) from exc
+        raise ConfigError(
+            f"natural_frequency_hz / damping_ratio / rate_hz: {exc}", file=str(path)
+        ) from exc
     if not (math.isfinite(rate) and rate > 0):
         raise ConfigError(f"'/**.ros__parameters.rate_hz' must be > 0, got {rate}", file=str(path))
     return gains, rate
