@@ -81,6 +81,9 @@ def test_config_dir_hardware_and_controller_files_are_used(cfg_copy, tmp_path, c
     lines: list[str] = []
     setup = tool.configured_setup(cfg_copy, "hold_test", say=lines.append)
     assert setup.hardware.velocity_filter_hz == 40.0
+    # the file's 0.5 s arming is not applied offline, and that is said
+    assert setup.hardware.watchdog_arm_s == 0.0
+    assert any("watchdog_arm_s 0.5 s" in s and "not applied" in s for s in lines), lines
     assert setup.live_gains.natural_frequency_hz == (2.0, 2.5, 3.5)
     assert setup.live_gains.damping_ratio == (0.9, 0.9, 0.9)
     assert setup.control_rate_hz == 250.0

@@ -9,7 +9,9 @@ model), ``hardware_interface.yaml`` (calibration, inner torque loop, velocity fi
 the ``HardwareParams`` keys of its ``/**: ros__parameters``), ``osc_controller.yaml`` (the live
 PD's ``natural_frequency_hz`` / ``damping_ratio`` and ``rate_hz``) and ``trajectories/``; the
 files used are printed. A directory without ``hardware_interface.yaml`` or
-``osc_controller.yaml`` runs with the built-in defaults and says so. ``--only E1,E4`` runs just
+``osc_controller.yaml`` runs with the built-in defaults and says so. The file's
+``watchdog_arm_s`` is not applied (said when it is > 0): the offline cases command from t = 0,
+live the arming passes while the controller holds before a goal. ``--only E1,E4`` runs just
 those experiments; ``--trajectory NAME`` replaces the excavation path of E1-E4 by
 ``trajectories/NAME.yaml`` of the config directory (or a YAML path); E5 always runs the step
 ``step_x``.
@@ -352,6 +354,14 @@ def configured_setup(cdir: Path, trajectory: str | None = None, say=print):
     if hw_file.is_file():
         hw = load_hardware_params(hw_file)
         say(f"hardware interface: {hw_file}")
+        if hw.watchdog_arm_s > 0:
+            # live, the arming time passes while the controller holds, before any goal; the
+            # offline cases start their path at t = 0, where it would leave the spools neutral
+            say(
+                f"  watchdog_arm_s {hw.watchdog_arm_s:g} s of that file not applied offline "
+                "(0: the offline cases command from t = 0; live, the arming passes before a goal)"
+            )
+            hw = replace(hw, watchdog_arm_s=0.0)
     else:
         hw = HardwareParams()
         say(f"hardware interface: built-in defaults (no {hw_file})")
