@@ -7,6 +7,10 @@ model:
   actuator_inertia_kgm2: [46.2, 4.0, 0.27]
   viscous_nm_s_rad: [7847.0, 680.0, 45.9]
   friction_scale: 1.0
+  # A load in the bucket: point mass, kg, at (x, y) in the bucket link's frame, m (x from the
+  # bucket pin towards the tip); added to the bucket link. Fitted by excavator_identify --payload.
+  payload_mass_kg: 0.0
+  payload_com_m: [0.0, 0.0]
   compliance:                               # springs in the cacher's forward simulation only
     enabled: true
     natural_frequency_hz: [2.5, 5.0, 5.0]
