@@ -44,6 +44,28 @@
     # friction compensation barely growing (+0.07 / +0.04 1/s, docs/model.md): E1 needs more.
     velocity_filter_hz: 80.0
     velocity_filter_damping: 0.8
+    # Velocity estimator: false = the tracking filter above (the encoders alone; its velocity is
+    # both the published joint velocity and the flow feedforward); true = (core/hardware.py
+    # FlowObserver: a per-joint Kalman filter on the encoder angle, measurement noise the
+    # quantisation Delta^2/12 plus the pressure noise over k_h, driven by the flow balance of
+    # valve and oil column, omega_a = k_q x_s - (dtau_h/dt)/k_h, with x_s modelled from the
+    # commands sent; its drift state absorbs flow-gain error, leakage, spring deflection).
+    flow_observer: false
+    # flow_observer only: the oil columns' k_h (= plant.yaml hydraulics), N m/rad.
+    oil_stiffness_nm_rad: [1.2e+6, 6.4e+5, 1.4e+5]
+    # flow_observer only: the valves as declared (first order), Hz, and the delay from this
+    # node's output to the valve, s. The observer's spool model; a slower or second-order valve
+    # shows up as flow-model error the drift state absorbs below the observer bandwidth.
+    valve_bandwidth_hz: [45.0, 45.0, 45.0]
+    valve_latency_s: 0.0
+    # flow_observer only: crossover of the published velocity's observer, Hz (above the
+    # compliance modes: the controller sees the LINK's motion below it), and of the flow
+    # feedforward's observer (below the modes: the feedforward is the ACTUATOR's velocity, the
+    # link's swing on its spring is not fed forward as flow). Process noise q = w^4 R dt.
+    observer_bandwidth_hz: [10.0, 10.0, 10.0]
+    feedforward_observer_bandwidth_hz: [2.0, 2.0, 2.0]
+    # flow_observer only: chamber pressure transducer noise (std), Pa (= plant.yaml sensors).
+    pressure_noise_std_pa: 2.0e+4
 
     # --- output limits ----------------------------------------------------------------------------
     # |u| <= spool_limit (normalised spool; 1 = fully open).

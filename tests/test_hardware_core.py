@@ -9,7 +9,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from excavator_control.core.hardware import CommandRejected, HardwareCore, HardwareParams
+from excavator_control.core.hardware import (
+    CommandRejected,
+    FlowObserver,
+    HardwareCore,
+    HardwareParams,
+)
 
 DT = 2e-3
 NAMES = ["boom", "arm", "bucket"]
@@ -17,6 +22,11 @@ NAMES = ["boom", "arm", "bucket"]
 
 def _params(**kw) -> HardwareParams:
     return replace(HardwareParams(), **kw)
+
+
+def _tf(**kw) -> HardwareParams:
+    """Params with the encoder-only tracking filter as the velocity estimator."""
+    return _params(flow_observer=False, **kw)
 
 
 def _pressures_for(hw: HardwareCore, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,7 +86,7 @@ def test_decode_with_offsets_and_signs():
 def test_velocity_filter_converges_to_a_ramp_slope(filter_hz):
     """A tracking filter has no steady-state velocity error on a ramp, whatever its bandwidth
     relative to the 500 Hz sample rate (above ~19 Hz it takes several sub-steps per sample)."""
-    hw = HardwareCore(_params(encoder_counts_per_rad=(1e9, 1e9, 1e9), velocity_filter_hz=filter_hz))
+    hw = HardwareCore(_tf(encoder_counts_per_rad=(1e9, 1e9, 1e9), velocity_filter_hz=filter_hz))
     slope = np.array([0.2, -0.35, 1.1])
     q0 = np.array([0.1, -1.0, -0.5])
     for k in range(1000):  # 2 s at 500 Hz
@@ -89,7 +99,7 @@ def test_velocity_filter_bandwidth():
     """Sine well below the filter bandwidth: tracked; well above: attenuated."""
 
     def gain(f_sig: float) -> float:
-        hw = HardwareCore(_params(encoder_counts_per_rad=(1e9, 1e9, 1e9), velocity_filter_hz=30.0))
+        hw = HardwareCore(_tf(encoder_counts_per_rad=(1e9, 1e9, 1e9), velocity_filter_hz=30.0))
         w = 2 * np.pi * f_sig
         v = []
         for k in range(2000):
@@ -101,14 +111,121 @@ def test_velocity_filter_bandwidth():
     assert gain(150.0) < 0.1
 
 
-def test_velocity_filter_at_rest_and_first_sample():
-    hw = HardwareCore(HardwareParams())
+@pytest.mark.parametrize("flow", [False, True])
+def test_velocity_filter_at_rest_and_first_sample(flow):
+    hw = HardwareCore(_params(flow_observer=flow))
     q = np.array([0.2, -1.0, -0.4])
     est = _sense(hw, 0.0, q)
     np.testing.assert_array_equal(est.velocity, np.zeros(3))
     for k in range(1, 100):
         est = _sense(hw, k * DT, q)
     np.testing.assert_allclose(est.velocity, 0.0, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- flow observer
+def _joint_sim(p: HardwareParams, u_of_t, q0, n: int, kq_true=None, tau0=None, extra_v=None):
+    """A joint-equivalent valve + oil column + actuator moving with the flow (no load change):
+    first-order spool at the declared bandwidth, velocity k_q x_s (+ ``extra_v(t)``, motion the
+    flow does not explain), constant pressure torque. Yields (t, q_true, v_true, counts, tau)."""
+    kq = np.asarray(p.flow_gain_rad_s if kq_true is None else kq_true)
+    Tv = 1.0 / (2 * np.pi * np.asarray(p.valve_bandwidth_hz))
+    xs = np.zeros(3)
+    q = np.asarray(q0, dtype=float).copy()
+    tau = np.array([2000.0, 500.0, 100.0]) if tau0 is None else tau0
+    h = DT / 20
+    for k in range(n):
+        t = k * DT
+        u = u_of_t(t)
+        v = kq * xs + (0.0 if extra_v is None else extra_v(t))
+        counts = np.round(np.asarray(p.encoder_sign) * q * np.asarray(p.encoder_counts_per_rad))
+        yield t, q.copy(), v, counts.astype(np.int64) + np.asarray(p.encoder_offset_counts), tau, u
+        for _ in range(20):
+            xs = xs + (1 - np.exp(-h / Tv)) * (u - xs)
+            q = q + h * (kq * xs + (0.0 if extra_v is None else extra_v(t + _ * h)))
+
+
+def _run_observer(p, u_of_t, n, **kw):
+    obs = FlowObserver(p)
+    err, vt = [], []
+    for t, q, v, counts, tau, u in _joint_sim(p, u_of_t, _inside(HardwareCore(p)), n, **kw):
+        pa, pb = _pressures_for(HardwareCore(p), tau)
+        qm, taum = HardwareCore(p).decode(counts, pa, pb)
+        est = obs.update(t, qm, taum)
+        obs.note_command(t, u)
+        err.append(est - v)
+        vt.append(v)
+    return np.array(err), np.array(vt)
+
+
+@pytest.mark.parametrize("bw_hz, ratio", [(10.0, 0.35), (2.0, 0.1)])
+def test_flow_observer_tracks_a_slow_motion_far_better_than_the_tracking_filter(bw_hz, ratio):
+    """At 0.02 rad/s (a count every 87 ms at 0.1 deg) the encoders alone give a staircase; the
+    observer's velocity follows the flow and its error is a fraction of the 80 Hz filter's
+    (the staircase is not white noise: each count still nudges the drift state, the more the
+    higher the observer's bandwidth)."""
+    p = _params(observer_bandwidth_hz=(bw_hz,) * 3)
+    kq = np.asarray(p.flow_gain_rad_s)
+    u_const = 0.02 / kq
+    err, _ = _run_observer(p, lambda t: u_const, 1500)
+    obs_rms = np.sqrt(np.mean(err[500:] ** 2, axis=0))
+    hw = HardwareCore(_tf())
+    errs = []
+    for t, q, v, counts, tau, u in _joint_sim(p, lambda t: u_const, _inside(hw), 1500):
+        pa, pb = _pressures_for(hw, tau)
+        errs.append(hw.update_sensors(t, counts, pa, pb).velocity - v)
+    tf_rms = np.sqrt(np.mean(np.array(errs)[500:] ** 2, axis=0))
+    assert np.all(obs_rms < ratio * tf_rms), (obs_rms, tf_rms)
+
+
+def test_flow_observer_follows_the_encoders_when_the_flow_model_is_wrong():
+    """A valve 20 % stronger than declared: the drift state takes up the difference, no
+    steady-state velocity error on a ramp (within the quantisation's noise)."""
+    p = _params()
+    kq = np.asarray(p.flow_gain_rad_s)
+    u_const = 0.1 / kq
+    err, vt = _run_observer(p, lambda t: u_const, 2500, kq_true=1.2 * kq)
+    assert np.all(np.abs(err[1500:].mean(axis=0)) < 0.01 * np.abs(vt[-1])), err[1500:].mean(axis=0)
+
+
+def test_flow_observer_bandwidth_for_motion_the_flow_does_not_explain():
+    """Motion the valve model does not know (u = 0: e.g. the link swinging on its spring) is
+    seen through the encoders only: followed well below ``observer_bandwidth_hz``, attenuated
+    well above it."""
+
+    def gain(f_sig: float) -> float:
+        p = _params(encoder_counts_per_rad=(1e7, 1e7, 1e7), observer_bandwidth_hz=(5.0, 5.0, 5.0))
+        w = 2 * np.pi * f_sig
+        amp = 0.01 * w
+        err, vt = _run_observer(
+            p, lambda t: np.zeros(3), 3000, extra_v=lambda t: np.full(3, amp * np.cos(w * t))
+        )
+        est = err + vt
+        return float(np.abs(est[1500:, 0]).max() / amp)
+
+    assert gain(0.3) == pytest.approx(1.0, abs=0.03)
+    assert gain(60.0) < 0.1
+
+
+def test_flow_observer_process_noise_sets_its_bandwidth():
+    p = _params(observer_bandwidth_hz=(2.0, 10.0, 30.0))
+    obs = FlowObserver(p)
+    R = (1 / np.asarray(p.encoder_counts_per_rad)) ** 2 / 12
+    assert np.all(obs.R >= R) and np.all(obs.R < 1.1 * R)  # quantisation dominates
+    wn = (obs.q / (obs.R * 2e-3)) ** 0.25 / (2 * np.pi)
+    np.testing.assert_allclose(wn, [2.0, 10.0, 30.0], rtol=1e-12)
+
+
+def test_flow_feedforward_is_the_observers_velocity():
+    """u = (v_ff + k_t (tau_d - tau_h)) / k_q with the feedforward observer's velocity."""
+    hw = HardwareCore(_params(spool_rate_limit_per_s=1e9, watchdog_arm_s=0.0, flow_observer=True))
+    q = _inside(hw)
+    tau = np.array([800.0, 100.0, 20.0])
+    for k in range(50):
+        _sense(hw, k * DT, q, tau)
+        hw.set_command(k * DT, NAMES, tau + 100.0)
+        u = hw.compute_spool(k * DT)
+    kt, kq = np.asarray(hw.p.torque_loop_gain_rad_s_per_nm), np.asarray(hw.p.flow_gain_rad_s)
+    np.testing.assert_allclose(u, (hw.feedforward_velocity + kt * 100.0) / kq, rtol=1e-9)
 
 
 def test_sensor_input_validation():
@@ -146,7 +263,7 @@ def test_torque_loop_sign_at_rest():
 def test_torque_loop_feeds_forward_the_measured_velocity():
     """u = (qd + k_t (tau_d - tau_h)) / k_q: with the torque matched, the valve supplies the flow
     the joint is already moving with."""
-    hw = HardwareCore(_params(spool_rate_limit_per_s=1e9, encoder_counts_per_rad=(1e6, 1e6, 1e6)))
+    hw = HardwareCore(_tf(spool_rate_limit_per_s=1e9, encoder_counts_per_rad=(1e6, 1e6, 1e6)))
     slope = np.array([0.1, -0.2, 0.3])
     q0 = _inside(hw)
     tau = np.array([800.0, 100.0, 20.0])

@@ -24,7 +24,13 @@ import numpy as np
 
 from .config import check_joint_vector as _v3
 
-__all__ = ["HardwareParams", "HardwareCore", "CommandRejected", "JointEstimate"]
+__all__ = [
+    "HardwareParams",
+    "HardwareCore",
+    "CommandRejected",
+    "JointEstimate",
+    "FlowObserver",
+]
 
 Vec3 = tuple[float, float, float]
 
@@ -44,8 +50,26 @@ class HardwareParams:
         cap_area_m2 / rod_area_m2 / moment_arm_m: cylinder geometry for pressures -> torque.
         flow_gain_rad_s: valve model k_q, joint speed per unit spool, rad/s.
         torque_loop_gain_rad_s_per_nm: k_t of the inner torque loop, (rad/s)/(N m).
-        velocity_filter_hz: bandwidth of the velocity estimator, Hz.
+        flow_observer: False: the encoders alone through a 2nd-order tracking filter (its
+            velocity is published and is the flow feedforward); True: two
+            :class:`FlowObserver` (one published, one the flow feedforward).
+        velocity_filter_hz: bandwidth of the tracking filter, Hz.
         velocity_filter_damping: its damping ratio.
+        oil_stiffness_nm_rad: k_h of each oil column, N m/rad (``dtau_h/dt = k_h (k_q x_s -
+            omega_a)``); flow observer only.
+        valve_bandwidth_hz: declared first-order bandwidth of each servo valve, Hz (the
+            observer's model of the spool, ``x_s`` from the commanded ``u``).
+        valve_latency_s: declared delay between this core's output and the valve, s.
+        observer_bandwidth_hz: crossover of the flow observer whose velocity is published
+            (``estimate.velocity``, the controller's joint velocity), Hz: below it the velocity
+            follows the (link) encoders, above it the flow balance of the valve and the oil
+            column (the actuator). Above the compliance modes, so the controller sees the link.
+        feedforward_observer_bandwidth_hz: crossover of a second flow observer whose velocity
+            is the inner loop's flow feedforward, Hz. Below the compliance modes: the
+            feedforward is the ACTUATOR's velocity there (the link's swing on its spring is
+            not fed forward as flow, which would pump the mode; docs/model.md).
+        pressure_noise_std_pa: declared noise of each chamber pressure transducer, Pa (the
+            observer's measurement noise besides the encoder quantisation).
         spool_limit: |u| <= spool_limit (<= 1).
         spool_rate_limit_per_s: max |du/dt| of the spool command, 1/s.
         joint_lower_deg / joint_upper_deg: hard joint limits, deg.
@@ -67,8 +91,15 @@ class HardwareParams:
     moment_arm_m: Vec3 = (0.21, 0.19, 0.09)
     flow_gain_rad_s: Vec3 = (1.4, 1.85, 4.7)
     torque_loop_gain_rad_s_per_nm: Vec3 = (5.236e-4, 9.817e-4, 4.488e-3)
+    flow_observer: bool = False
     velocity_filter_hz: float = 80.0
     velocity_filter_damping: float = 0.8
+    oil_stiffness_nm_rad: Vec3 = (1.2e6, 6.4e5, 1.4e5)
+    valve_bandwidth_hz: Vec3 = (45.0, 45.0, 45.0)
+    valve_latency_s: float = 0.0
+    observer_bandwidth_hz: Vec3 = (10.0, 10.0, 10.0)
+    feedforward_observer_bandwidth_hz: Vec3 = (2.0, 2.0, 2.0)
+    pressure_noise_std_pa: float = 2.0e4
     spool_limit: float = 1.0
     spool_rate_limit_per_s: float = 200.0
     joint_lower_deg: Vec3 = (-27.1, -148.1, -164.2)
@@ -91,6 +122,10 @@ class HardwareParams:
             "flow_gain_rad_s",
             "torque_loop_gain_rad_s_per_nm",
             "effort_limit_nm",
+            "oil_stiffness_nm_rad",
+            "valve_bandwidth_hz",
+            "observer_bandwidth_hz",
+            "feedforward_observer_bandwidth_hz",
         ):
             _v3(n, getattr(self, n), positive=True)
         _v3("encoder_offset_counts", self.encoder_offset_counts)
@@ -102,6 +137,8 @@ class HardwareParams:
                     f"joint limits: lower {list(self.joint_lower_deg)} must be < upper {list(self.joint_upper_deg)}"
                 )
         checks = {
+            "valve_latency_s": 0 <= self.valve_latency_s <= 0.1,
+            "pressure_noise_std_pa": self.pressure_noise_std_pa >= 0,
             "velocity_filter_hz": self.velocity_filter_hz > 0,
             "velocity_filter_damping": self.velocity_filter_damping > 0,
             "spool_limit": 0 < self.spool_limit <= 1.0,
@@ -127,6 +164,113 @@ class JointEstimate:
     effort: np.ndarray
 
 
+class FlowObserver:
+    """Per-joint velocity observer that fuses the encoders with the flow balance of the valve.
+
+    The oil column gives ``omega_a = k_q x_s - (dtau_h/dt) / k_h``: the actuator velocity from
+    the spool position (modelled from the commands this core sent: first order at
+    ``valve_bandwidth_hz`` after ``valve_latency_s``) and the measured pressure torque. Its
+    integral, the *flow position* ``p(t) = k_q int x_s dt - tau_h / k_h``, moves with the piston
+    but drifts (flow-gain error, leakage, the relief valve, spring deflection between piston and
+    link). A two-state Kalman filter per joint estimates that drift: state ``gamma = q - p``
+    (rad) and its rate ``beta`` (rad/s, a random walk), measured through the encoder angle
+    ``q_enc - p = gamma + n`` with ``n`` the quantisation (variance ``Delta^2 / 12``,
+    ``Delta = 1 / counts_per_rad``) plus the pressure noise over ``k_h``. The velocity is
+    ``dp/dt + beta``: the encoders' below ``observer_bandwidth_hz``, the flow balance's above.
+
+    The random walk's intensity is chosen so the steady-state filter has the declared
+    bandwidth: for a constant-velocity Kalman filter with measurement variance ``R`` per
+    sample of period ``dt`` and process noise (rate of ``beta``) of spectral density ``q``, the
+    closed-loop poles have ``omega_n = (q / (R dt))^(1/4)`` and damping 0.71; so
+    ``q = omega_o^4 R dt``. Arrays (3,); no ROS.
+    """
+
+    def __init__(
+        self, p: HardwareParams, bandwidth_hz: Vec3 | None = None, nominal_dt_s: float = 2.0e-3
+    ) -> None:
+        self._kq = np.asarray(p.flow_gain_rad_s, dtype=float)
+        self._kh = np.asarray(p.oil_stiffness_nm_rad, dtype=float)
+        self._Tv = 1.0 / (2.0 * math.pi * np.asarray(p.valve_bandwidth_hz, dtype=float))
+        self._lat = float(p.valve_latency_s)
+        A, B, r = (np.asarray(x, dtype=float) for x in (p.cap_area_m2, p.rod_area_m2, p.moment_arm_m))
+        sig_tau = p.pressure_noise_std_pa * r * np.hypot(A, B)
+        delta = 1.0 / np.asarray(p.encoder_counts_per_rad, dtype=float)
+        #: measurement variance per sample, rad^2
+        self.R = delta**2 / 12.0 + (sig_tau / self._kh) ** 2
+        bw = p.observer_bandwidth_hz if bandwidth_hz is None else bandwidth_hz
+        w_o = 2.0 * math.pi * np.asarray(bw, dtype=float)
+        #: spectral density of beta's random walk, (rad/s)^2 / s
+        self.q = w_o**4 * self.R * nominal_dt_s
+        self._cmds: list[tuple[float, np.ndarray]] = []
+        self.initialised = False
+
+    def reset(self, t: float, q: np.ndarray, tau_h: np.ndarray) -> None:
+        """Start at rest at the measured angle ``q`` (rad) and torque ``tau_h`` (N m)."""
+        self.t = t
+        self.xs = np.zeros(3)
+        self.p = -tau_h / self._kh
+        self.tau = tau_h.copy()
+        self.gamma = q - self.p
+        self.beta = np.zeros(3)
+        self.P11 = self.R.copy()
+        self.P12 = np.zeros(3)
+        self.P22 = np.full(3, 0.01)  # (0.1 rad/s)^2: at rest, give or take
+        self.velocity = np.zeros(3)
+        self.flow_velocity = np.zeros(3)
+        self.initialised = True
+
+    def note_command(self, t: float, u: np.ndarray) -> None:
+        """The spool command (normalised, (3,)) this core sent at ``t`` (s)."""
+        self._cmds.append((t, np.asarray(u, dtype=float).copy()))
+        if len(self._cmds) > 64:
+            del self._cmds[:-64]
+
+    def _command_at(self, t: float) -> np.ndarray:
+        """The command in effect at the valve at ``t``: the last one sent before ``t - latency``."""
+        for tc, u in reversed(self._cmds):
+            if tc <= t - self._lat + 1e-9:
+                return u
+        return np.zeros(3)
+
+    def update(self, t: float, q: np.ndarray, tau_h: np.ndarray) -> np.ndarray:
+        """One sample (angle rad, torque N m) at ``t`` (s, after the previous one); returns the
+        velocity estimate (rad/s, (3,))."""
+        if not self.initialised:
+            self.reset(t, q, tau_h)
+            return self.velocity.copy()
+        dt = t - self.t
+        if dt > 0.02:  # a gap: the flow model has lost track, restart at rest-like state
+            self.reset(t, q, tau_h)
+            return self.velocity.copy()
+        u = self._command_at(self.t)
+        # valve model over the interval: exact first order, mean spool for the flow
+        a = np.exp(-dt / self._Tv)
+        mean_xs = u + (self.xs - u) * (self._Tv / dt) * (1.0 - a)
+        self.xs = u + (self.xs - u) * a
+        dp = self._kq * mean_xs * dt - (tau_h - self.tau) / self._kh
+        self.p = self.p + dp
+        self.tau = tau_h.copy()
+        # Kalman predict (constant velocity of gamma, white rate of beta)
+        g = self.gamma + dt * self.beta
+        qn = self.q
+        P11 = self.P11 + 2 * dt * self.P12 + dt * dt * self.P22 + qn * dt**3 / 3.0
+        P12 = self.P12 + dt * self.P22 + qn * dt * dt / 2.0
+        P22 = self.P22 + qn * dt
+        # update with the encoder
+        nu = (q - self.p) - g
+        S = P11 + self.R
+        K1, K2 = P11 / S, P12 / S
+        self.gamma = g + K1 * nu
+        self.beta = self.beta + K2 * nu
+        self.P11 = (1 - K1) * P11
+        self.P12 = (1 - K1) * P12
+        self.P22 = P22 - K2 * P12
+        self.t = t
+        self.flow_velocity = dp / dt
+        self.velocity = self.flow_velocity + self.beta
+        return self.velocity.copy()
+
+
 class HardwareCore:
     """State machine of the hardware interface (see module docstring)."""
 
@@ -148,6 +292,11 @@ class HardwareCore:
         self._emax = np.asarray(p.effort_limit_nm)
         self._w = 2.0 * math.pi * p.velocity_filter_hz
         self._z = p.velocity_filter_damping
+        flow = p.flow_observer
+        self._observer = FlowObserver(p) if flow else None
+        self._ff_observer = FlowObserver(p, p.feedforward_observer_bandwidth_hz) if flow else None
+        #: the inner loop's flow feedforward velocity, rad/s (3,)
+        self.feedforward_velocity = np.zeros(3)
         # filter state
         self._xf: np.ndarray | None = None
         self._vf = np.zeros(3)
@@ -196,7 +345,14 @@ class HardwareCore:
         if not (np.all(np.isfinite(p_a)) and np.all(np.isfinite(p_b))):
             raise ValueError("sensor reading: non-finite pressure")
         q, tau = self.decode(counts, p_a, p_b)
-        if self._xf is None or self._t_sensor is None:
+        if self._t_sensor is not None and t - self._t_sensor <= 0:
+            raise ValueError(
+                f"sensor reading: time went backwards or repeated (dt = {t - self._t_sensor:.6f} s)"
+            )
+        if self._observer is not None:
+            self._vf = self._observer.update(t, q, tau)
+            self.feedforward_velocity = self._ff_observer.update(t, q, tau)
+        elif self._xf is None or self._t_sensor is None:
             self._xf = q.copy()
             self._vf = np.zeros(3)
         else:
@@ -300,10 +456,9 @@ class HardwareCore:
             or self.sensors_stale(t)
             or t - self._t_cmd > self.p.watchdog_timeout_s
         ):
-            self._u = np.zeros(3)
-            self._t_u = t
-            return self._u.copy()
-        u = (est.velocity + self._kt * (self._tau_d - est.effort)) / self._kq
+            return self._output(t, np.zeros(3))
+        v_ff = est.velocity if self._ff_observer is None else self.feedforward_velocity
+        u = (v_ff + self._kt * (self._tau_d - est.effort)) / self._kq
         # rate limit, then saturation
         if self._t_u is not None:
             du = max(t - self._t_u, 0.0) * self.p.spool_rate_limit_per_s
@@ -315,11 +470,21 @@ class HardwareCore:
         if np.any(push_out):
             self.counters["soft_limited"] += 1
             u = np.where(push_out, 0.0, u)
+        return self._output(t, u)
+
+    def _output(self, t: float, u: np.ndarray) -> np.ndarray:
         self._u = u
         self._t_u = t
+        if self._observer is not None:
+            self._observer.note_command(t, u)
+            self._ff_observer.note_command(t, u)
         return u.copy()
 
     def neutral(self) -> np.ndarray:
         """The safe output (spool neutral), and forget the previous output."""
         self._u = np.zeros(3)
+        if self._observer is not None:
+            t = self._t_u if self._t_u is not None else 0.0
+            self._observer.note_command(t, self._u)
+            self._ff_observer.note_command(t, self._u)
         return self._u.copy()

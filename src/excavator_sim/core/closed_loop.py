@@ -68,11 +68,16 @@ def run_closed_loop(
     control_rate_hz: float = 200.0,
     divergence_m: float = 0.5,
     state: PlantState | None = None,
+    valve=None,
 ) -> RunLog:
     """Run the loop for ``duration_s``; start ``trajectory`` in ``mode`` at ``t_goal``.
 
     Stops early (``diverged``) when the true tip leaves a ``divergence_m`` neighbourhood of
     the reference, or a joint hits a hard limit region, or a value turns non-finite.
+
+    ``valve``: an :class:`excavator_sim.core.valves.ValveStage` between the hardware interface
+    and a plant whose own spool is transparent (valve variants, latency); None = the plant's
+    own valve, no delay.
     """
     sensors = SensorModel(plant)
     s = state if state is not None else plant.initial_state(q0)
@@ -122,6 +127,6 @@ def run_closed_loop(
                 break
         u = hw.compute_spool(t)
         log.spool.append(u)
-        s = plant.step(s, u, dt)
+        s = plant.step(s, u, dt) if valve is None else valve.advance(plant, s, t, u, dt)
     log.final_state = s  # type: ignore[attr-defined]
     return log

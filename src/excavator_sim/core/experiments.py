@@ -92,6 +92,8 @@ class Setup:
     excavation: object = None
     step: object = None
     stability_bound_m: float = 0.10
+    #: a valve variant in front of the plant (excavator_sim.core.valves); None = plant.yaml's
+    valve: object = None
 
     def kinematics(self) -> PlanarArmKinematics:
         a = self.plant_arm
@@ -162,7 +164,14 @@ def run_case(
     """Run one case on the plant; the model's friction scaled by ``friction_scale``."""
     from excavator_control.core.hardware import HardwareCore
 
-    plant = Plant(setup.plant, setup.plant_arm)
+    stage = None
+    if setup.valve is not None:
+        from .valves import ValveStage, transparent_valve
+
+        plant = Plant(transparent_valve(setup.plant), setup.plant_arm)
+        stage = ValveStage(setup.valve, setup.plant.step_s)
+    else:
+        plant = Plant(setup.plant, setup.plant_arm)
     hw = HardwareCore(setup.hardware)
     model = setup.model.with_(friction_scale=setup.model.friction_scale * friction_scale)
     ctrl = ControllerCore(
@@ -187,6 +196,7 @@ def run_case(
         sensor_rate_hz=setup.sensor_rate_hz,
         control_rate_hz=setup.control_rate_hz,
         divergence_m=max(0.5, 3 * setup.stability_bound_m),
+        valve=stage,
     )
     a = log.arrays()
     m = _tip_metrics(a, setup.stability_bound_m, log)
