@@ -34,7 +34,6 @@ from dataclasses import replace
 import numpy as np
 
 from excavator_control.core.paths import config_dir
-from excavator_control.core.trajectory import load_trajectory
 from excavator_sim.core.experiments import (
     E1_HOLD_S,
     load_setup,
@@ -43,6 +42,7 @@ from excavator_sim.core.experiments import (
     small_signal_growth,
 )
 from excavator_sim.core.valves import ValveVariant
+from excavator_sim.core.variants import machine_variant, paper_class_candidate
 
 EXCAVATION_POSE = (2.20, -0.30, -90.0)
 
@@ -57,52 +57,6 @@ VALVES = {
     "lat4": ValveVariant("first_order", 45.0, latency_s=0.004),
     "2nd40z5lat4": ValveVariant("second_order", 40.0, 0.5, latency_s=0.004),
 }
-
-
-def machine_variant(setup, name: str):
-    """The setup of a machine variant (plant and model changed alike where it says so)."""
-    p, m = setup.plant, setup.model
-    if name == "default":
-        return setup
-    if name == "deep":
-        path = config_dir() / "trajectories" / "excavation_deep.yaml"
-        return replace(setup, excavation=load_trajectory(path))
-    if name == "mass1.5":
-        return replace(
-            setup, plant=replace(p, mass_scale=1.5 * p.mass_scale),
-            model=m.with_(mass_scale=1.5 * m.mass_scale),
-        )
-    if name == "friction0.7":
-        f = p.friction
-        pf = replace(
-            f,
-            viscous_nm_s_rad=tuple(0.7 * v for v in f.viscous_nm_s_rad),
-            coulomb_nm=tuple(0.7 * v for v in f.coulomb_nm),
-            static_nm=tuple(0.7 * v for v in f.static_nm),
-        )
-        return replace(
-            setup, plant=replace(p, friction=pf),
-            model=m.with_(viscous_nm_s_rad=tuple(0.7 * v for v in m.viscous_nm_s_rad)),
-        )
-    if name.startswith("fn"):
-        k = float(name[2:])
-        return replace(
-            setup,
-            plant=replace(p, compliance=_scale_fn(p.compliance, k)),
-            model=m.with_(compliance=_scale_fn(m.compliance, k)),
-        )
-    raise SystemExit(f"unknown machine variant {name!r}")
-
-
-def _scale_fn(c, k: float):
-    """Compliance with natural frequencies x k (stiffness x k^2), damping ratios kept."""
-    if hasattr(c, "natural_frequency_hz") and c.natural_frequency_hz is not None:
-        return replace(c, natural_frequency_hz=tuple(k * f for f in c.natural_frequency_hz))
-    return replace(
-        c,
-        stiffness_nm_rad=tuple(k * k * v for v in c.stiffness_nm_rad),
-        damping_nm_s_rad=tuple(k * v for v in c.damping_nm_s_rad),
-    )
 
 
 def hf_rms(t: np.ndarray, x: np.ndarray, f_cut: float = 20.0) -> float:
@@ -164,6 +118,8 @@ def main(argv=None) -> int:
     ap.add_argument("--hw", action="append", default=[], help="HardwareParams override k=v")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--growth-only", action="store_true", help="only g1.0 / g1.1")
+    ap.add_argument("--candidate", action="store_true",
+                    help="variants.paper_class_candidate: flow observers on, viscous friction x1.6")
     ap.add_argument("--plant-viscous-scale", type=float, default=1.0,
                     help="scale plant and model viscous friction (machine design)")
     args = ap.parse_args(argv)
@@ -182,6 +138,9 @@ def main(argv=None) -> int:
             val = type(cur)(v)
         hw = replace(hw, **{k: val})
     base = replace(base, hardware=hw)
+    if args.candidate:
+        base = paper_class_candidate(base)
+        hw = base.hardware
     if args.plant_viscous_scale != 1.0:
         k = args.plant_viscous_scale
         f = base.plant.friction
