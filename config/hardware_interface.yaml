@@ -29,14 +29,25 @@
     # u = (qd + k_t (tau_d - tau_h)) / k_q. With the oil column dtau_h/dt = k_h (k_q u - qd),
     # the loop (valve ignored) has bandwidth k_h k_t: 1.2e6 x 5.236e-4 = 628 rad/s (100 Hz) on
     # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml); with the 45 Hz valve the
-    # measured torque step response has a ~2 ms rise (t63). Fast because the flow feedforward
-    # (qd) is the LINK velocity, which at the boom's 2.5 Hz compliance mode differs from the
-    # piston's: a stiff pressure loop keeps it from pumping that mode (docs/model.md, "Online
-    # margin"); 40 Hz left the matched online loop slowly unstable. The price is a loop that
-    # is sensitive to latency between this node and the valves: offline, one sensor period
-    # (2 ms) of extra delay raises the boom's spool chatter (RMS sample-to-sample change) from
-    # 0.14 to 0.34 (40 Hz loop: 0.05). Run it next to the valve driver (or lockstep); on a real
-    # machine check the pressure loop's own margin first and halve k_t if it rings.
+    # measured torque step response has a ~2 ms rise (t63). qd is the flow feedforward: the
+    # tracking filter's link velocity (flow_observer: false) or the 2 Hz observer's actuator
+    # velocity (true). Why so fast: with the link velocity fed forward, a softer loop lets it
+    # pump the boom's 2.5 Hz compliance mode (40 Hz left the matched online loop unstable);
+    # with the observers, a softer loop turns any flow the feedforward misses into damping
+    # 1/k_t that covers a 10 % friction error (25 Hz: the 1.1x online loop decays, -0.56 1/s,
+    # docs/model.md), i.e. the paper's E1 contrast needs it.
+    # WHAT THE DEFAULT NEEDS from the valves: loop gain k_h k_t G_v(s) e^(-s L) / s crosses
+    # over at 100 Hz; with a first-order 45 Hz valve the phase margin is ~24 deg, and each ms
+    # of latency L between this node's output and the valve costs 36 deg at 100 Hz. So: a
+    # first-order valve of >= 45 Hz (or a second-order one well above 100 Hz) and < ~0.5 ms of
+    # latency (lockstep, or this node next to the valve driver). A second-order 40-60 Hz valve
+    # or 2-8 ms of latency makes it ring or oscillate at full spool (measured offline with the
+    # tracking filter: 2 ms raises the boom's spool chatter from 0.14 to 0.34).
+    # RETUNING beyond that: pick the loop bandwidth f_t = k_h k_t / (2 pi) so that
+    # 90 - phase_valve(f_t) - 360 f_t L >= 45 deg (e.g. 40 Hz zeta 0.5 second-order valve +
+    # 4 ms: f_t ~ 12 Hz) and set k_t = 2 pi f_t / k_h per joint (a phase-margin estimate, not
+    # yet verified offline on the hold and the cached mode); the online mode's sensitivity to
+    # friction error then drops (see above).
     torque_loop_gain_rad_s_per_nm: [5.236e-4, 9.817e-4, 4.488e-3]
     # Velocity estimate from the encoders: 2nd-order tracking filter, Hz and damping ratio.
     # 80 Hz: ~3 ms group delay; 0.1 deg counts at 500 Hz make the estimate (and the spool)
