@@ -24,9 +24,11 @@ def machine_variant(setup, name: str):
         path = config_dir() / "trajectories" / "excavation_deep.yaml"
         return replace(setup, excavation=load_trajectory(path))
     if name == "mass1.5":
+        # mass_scale is applied to the ArmParams at load time: scale those (plant and model;
+        # the cache is made from the model, so it is re-cached). The springs follow the masses
+        # (K from M_jj and f_n) unless the compliance is given as stiffness and damping.
         return replace(
-            setup, plant=replace(p, mass_scale=1.5 * p.mass_scale),
-            model=m.with_(mass_scale=1.5 * m.mass_scale),
+            setup, plant_arm=setup.plant_arm.scaled(1.5), model_arm=setup.model_arm.scaled(1.5)
         )
     if name == "friction0.7":
         f = p.friction
