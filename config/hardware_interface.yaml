@@ -31,14 +31,25 @@
     # u = (qd + k_t (tau_d - tau_h)) / k_q. With the oil column dtau_h/dt = k_h (k_q u - qd),
     # the loop (valve ignored) has bandwidth k_h k_t: 1.2e6 x 5.236e-4 = 628 rad/s (100 Hz) on
     # every joint (k_h = 1.2e6 / 6.4e5 / 1.4e5 N m/rad, plant.yaml); with the 45 Hz valve the
-    # measured torque step response has a ~2 ms rise (t63). Fast because the flow feedforward
-    # (qd) is the LINK velocity, which at the boom's 2.5 Hz compliance mode differs from the
-    # piston's: a stiff pressure loop keeps it from pumping that mode (docs/model.md, "Online
-    # margin"); 40 Hz left the matched online loop slowly unstable. The price is a loop that
-    # is sensitive to latency between this node and the valves: offline, one sensor period
-    # (2 ms) of extra delay raises the boom's spool chatter (RMS sample-to-sample change) from
-    # 0.14 to 0.34 (40 Hz loop: 0.05). Run it next to the valve driver (or lockstep); on a real
-    # machine check the pressure loop's own margin first and halve k_t if it rings.
+    # measured torque step response has a ~2 ms rise (t63). qd is the flow feedforward: the
+    # tracking filter's link velocity (flow_observer: false) or the 2 Hz observer's actuator
+    # velocity (true). Why so fast: with the link velocity fed forward, a softer loop lets it
+    # pump the boom's 2.5 Hz compliance mode (40 Hz left the matched online loop unstable);
+    # with the observers, a softer loop turns any flow the feedforward misses into damping
+    # 1/k_t that covers a 10 % friction error (25 Hz: the 1.1x online loop decays, -0.56 1/s,
+    # docs/model.md), i.e. the paper's E1 contrast needs it.
+    # WHAT THE DEFAULT NEEDS from the valves: loop gain k_h k_t G_v(s) e^(-s L) / s crosses
+    # over at 100 Hz; with a first-order 45 Hz valve the phase margin is ~24 deg, and each ms
+    # of latency L between this node's output and the valve costs 36 deg at 100 Hz. So: a
+    # first-order valve of >= 45 Hz (or a second-order one well above 100 Hz) and < ~0.5 ms of
+    # latency (lockstep, or this node next to the valve driver). A second-order 40-60 Hz valve
+    # or 2-8 ms of latency makes it ring or oscillate at full spool (measured offline with the
+    # tracking filter: 2 ms raises the boom's spool chatter from 0.14 to 0.34).
+    # RETUNING beyond that: pick the loop bandwidth f_t = k_h k_t / (2 pi) so that
+    # 90 - phase_valve(f_t) - 360 f_t L >= 45 deg (e.g. 40 Hz zeta 0.5 second-order valve +
+    # 4 ms: f_t ~ 12 Hz) and set k_t = 2 pi f_t / k_h per joint (a phase-margin estimate, not
+    # yet verified offline on the hold and the cached mode); the online mode's sensitivity to
+    # friction error then drops (see above).
     torque_loop_gain_rad_s_per_nm: [5.236e-4, 9.817e-4, 4.488e-3]
     # Velocity estimate from the encoders: 2nd-order tracking filter, Hz and damping ratio.
     # 80 Hz: ~3 ms group delay; 0.1 deg counts at 500 Hz make the estimate (and the spool)
@@ -46,6 +57,28 @@
     # friction compensation barely growing (+0.07 / +0.04 1/s, docs/model.md): E1 needs more.
     velocity_filter_hz: 80.0
     velocity_filter_damping: 0.8
+    # Velocity estimator: false = the tracking filter above (the encoders alone; its velocity is
+    # both the published joint velocity and the flow feedforward); true = (core/hardware.py
+    # FlowObserver: a per-joint Kalman filter on the encoder angle, measurement noise the
+    # quantisation Delta^2/12 plus the pressure noise over k_h, driven by the flow balance of
+    # valve and oil column, omega_a = k_q x_s - (dtau_h/dt)/k_h, with x_s modelled from the
+    # commands sent; its drift state absorbs flow-gain error, leakage, spring deflection).
+    flow_observer: false
+    # flow_observer only: the oil columns' k_h (= plant.yaml hydraulics), N m/rad.
+    oil_stiffness_nm_rad: [1.2e+6, 6.4e+5, 1.4e+5]
+    # flow_observer only: the valves as declared (first order), Hz, and the delay from this
+    # node's output to the valve, s. The observer's spool model; a slower or second-order valve
+    # shows up as flow-model error the drift state absorbs below the observer bandwidth.
+    valve_bandwidth_hz: [45.0, 45.0, 45.0]
+    valve_latency_s: 0.0
+    # flow_observer only: crossover of the published velocity's observer, Hz (above the
+    # compliance modes: the controller sees the LINK's motion below it), and of the flow
+    # feedforward's observer (below the modes: the feedforward is the ACTUATOR's velocity, the
+    # link's swing on its spring is not fed forward as flow). Process noise q = w^4 R dt.
+    observer_bandwidth_hz: [10.0, 10.0, 10.0]
+    feedforward_observer_bandwidth_hz: [2.0, 2.0, 2.0]
+    # flow_observer only: chamber pressure transducer noise (std), Pa (= plant.yaml sensors).
+    pressure_noise_std_pa: 2.0e+4
 
     # --- output limits ----------------------------------------------------------------------------
     # |u| <= spool_limit (normalised spool; 1 = fully open).
