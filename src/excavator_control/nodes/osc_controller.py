@@ -243,6 +243,13 @@ class OscController(Node):
         for _ in range(3):
             out = self.core.law.compute("hold", q, z, self.kin.fk(q), z, z)
         self.core.law.saturations = 0
+        # a throwaway core through whole steps: loads every compiled kernel the cycle uses
+        p = self.params
+        spare = ControllerCore(self.arm, self.model, p.gains,
+                               np.asarray(self.arm.joint_effort_limit_nm, dtype=float),
+                               gravity_compensation=p.gravity_compensation, settle_s=p.settle_s)
+        for k in range(3):
+            spare.step(k / p.rate_hz, q, z)
         m = TaskSpaceTracking(desired_pose=out.pose, actual_pose=out.pose, error=out.error)
         m.effort_total = out.effort.tolist()
 

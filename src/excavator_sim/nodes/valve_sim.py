@@ -154,6 +154,8 @@ class SimDriver:
         self._index = {n: i for i, n in enumerate(self.names)}
         self.timeout_s = float(command_timeout_s)
         self.state: PlantState = plant.initial_state()
+        # the first step loads the compiled kernels (~1 s): do it now, not on the clock
+        plant.step(self.state, np.zeros(len(self.names)), 2e-3)
         self.u = np.zeros(len(self.names))  # last valid command, saturated, plant order
         self.t_cmd: float | None = None  # receive time of the last valid command, s
         self.reading = self.sensors.read(self.state)
