@@ -63,8 +63,13 @@ def excavation_run(tmp_path_factory) -> tuple[Path, np.ndarray]:
         log.append(np.concatenate([vel, tau]))
         return tau
 
+    from excavator_control.core import fastdyn
+
     with pytest.MonkeyPatch.context() as mpatch:
         mpatch.setattr(plant_module, "friction_torque", observed)
+        # the oracle observes the reference plant loop (Plant._step_reference): the compiled
+        # sub-steps do not call friction_torque (same results to rounding, test_fast_paths.py)
+        mpatch.setattr(fastdyn, "AVAILABLE", False)
         record_offline_session(path, EXCAVATION)
     assert log, "the plant no longer calls friction_torque: the friction oracle needs updating"
     return path, np.array(log)
