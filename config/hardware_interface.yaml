@@ -142,19 +142,20 @@
     # The driver's sensor rate, Hz (0 = no rate check); while the spools move, readings at
     # less than min_sensor_rate_fraction of it over rate_window_s latch "loop degraded".
     expected_sensor_rate_hz: 500.0
-    min_sensor_rate_fraction: 0.4
-    rate_window_s: 0.25
+    min_sensor_rate_fraction: 0.25
+    rate_window_s: 0.5
     # ... and so does a median latency reading -> valve command above this over the window,
     # s (0 = no check): the inner loop's stability depends on it (docs/model.md).
     max_answer_latency_s: 0.02
-    # Oscillation: at least oscillation_min_reversals reversals of a spool about its mean with
-    # an RMS swing above oscillation_min_amplitude within oscillation_window_s latch "inner
-    # loop oscillating" (a motion has a steady spool, an unstable loop swings it). 0.65: a
-    # swing of about +-0.9 (saturating); the shipped inner loop's quantisation chatter reaches
-    # 0.51 RMS on the boom during an excavation goal even in lockstep (docs/model.md).
+    # Oscillation: at least oscillation_min_reversals reversals of a joint's estimated
+    # velocity about its mean with an RMS swing above oscillation_speed_fraction of its speed
+    # limit within oscillation_window_s latch "loop oscillating" (a motion has a steady
+    # velocity, an unstable loop swings the joint; the fraction keeps the start-up ring of the
+    # light bucket, ~0.4 rad/s, below it). The spool is not judged: the inner loop's quantisation chatter
+    # swings it +-1 at ~46 Hz while the piston moves hundredths of a mm (docs/model.md).
     oscillation_window_s: 0.25
     oscillation_min_reversals: 8
-    oscillation_min_amplitude: 0.65
+    oscillation_speed_fraction: 0.25
 
     # --- real-time deployment (nodes/realtime.py, docs/deployment.md) ---------------------------
     # rclpy executor: events (EventsExecutor: about half the CPU per message, lower latency)

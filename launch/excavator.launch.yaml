@@ -139,6 +139,7 @@ launch:
                   param:
                     - from: $(var config_dir)/valve_sim.yaml
                     - from: $(var config_dir)/hardware_interface.yaml
+                    - from: $(var config_dir)/hardware_interface_realtime.yaml
                     - name: use_sim_time
                       value: $(var lockstep)
                       type: bool
@@ -200,6 +201,30 @@ launch:
       if: $(not-equals $(var driver)$(var one_process) simtrue)
       children:
         - node:
+            unless: $(var lockstep)
+            pkg: excavator_osc
+            exec: hardware_interface
+            name: hardware_interface
+            output: screen
+            on_exit: shutdown
+            param:
+              - from: $(var config_dir)/hardware_interface.yaml
+              # real time: the softer inner loop (see that file)
+              - from: $(var config_dir)/hardware_interface_realtime.yaml
+              - name: lockstep
+                value: $(var lockstep)
+                type: bool
+              - name: use_sim_time
+                value: $(var lockstep)
+                type: bool
+              - name: thread_priority
+                value: $(var thread_priority)
+                type: int
+              - name: lock_memory
+                value: $(var lock_memory)
+                type: bool
+        - node:
+            if: $(var lockstep)
             pkg: excavator_osc
             exec: hardware_interface
             name: hardware_interface

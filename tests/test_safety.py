@@ -88,21 +88,22 @@ def test_answer_latency_latches() -> None:
     assert "median latency reading -> valve command 30.0 ms" in out
 
 
-@pytest.mark.parametrize("freq_hz, amp, trips", [(40.0, 1.0, True), (40.0, 0.1, False),
-                                                 (1.0, 0.9, False)])
+@pytest.mark.parametrize("freq_hz, amp, trips", [(20.0, 1.0, True), (40.0, 0.3, False),
+                                                 (1.0, 1.0, False)])
 def test_oscillation_check(freq_hz: float, amp: float, trips: bool) -> None:
-    """A fast large swing of a spool trips; small chatter and a slow motion do not."""
+    """A joint swinging fast and wide trips; small chatter and a slow motion do not."""
     m = monitor()
     fault = ""
+    u = np.full(3, 0.5)
     for k in range(1000):
         t = k * 0.002
-        u = np.array([0.1, amp * math.sin(2 * math.pi * freq_hz * t), 0.0])
-        fault = m.after_cycle(t, V0, u, 0.001)
+        v = np.array([0.1, amp * math.sin(2 * math.pi * freq_hz * t), 0.0])
+        fault = m.after_cycle(t, v, u, 0.001)
         if fault:
             break
     assert bool(fault) == trips, fault
     if trips:
-        assert fault.startswith("inner loop oscillating: 'arm'")
+        assert fault.startswith("loop oscillating: 'arm'")
 
 
 def test_params_are_validated() -> None:

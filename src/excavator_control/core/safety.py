@@ -15,10 +15,13 @@ ROS-free; ``hardware_interface`` calls it per message and latches the first faul
   joint speed above ``overspeed_factor`` x the machine's limit; the sensor stream's rate over
   ``rate_window_s`` below ``min_sensor_rate_fraction`` of ``expected_sensor_rate_hz``; the
   median latency from a reading's stamp to its valve command over the window above
-  ``max_answer_latency_s``; and an oscillating inner loop: over ``oscillation_window_s`` at
-  least ``oscillation_min_reversals`` reversals of a joint's spool command about its mean with
-  an AC amplitude (RMS about the mean) above ``oscillation_min_amplitude`` (a motion has a
-  steady spool; an unstable loop swings it). Each returns a fault text naming the check, the
+  ``max_answer_latency_s``; and an oscillating loop: over ``oscillation_window_s`` at least
+  ``oscillation_min_reversals`` reversals of a joint's estimated velocity about its mean with
+  an AC amplitude (RMS about the mean) above ``oscillation_speed_fraction`` of its speed limit
+  (a motion has
+  a steady velocity; an unstable loop swings the joint back and forth). The spool itself is not
+  judged: the fast inner loop's quantisation chatter swings it by +-1 at ~46 Hz while the
+  piston moves by hundredths of a millimetre (docs/model.md). Each returns a fault text naming the check, the
   joint and the figures; the node latches it.
 
 The loop-health checks are what makes a degraded real-time loop (a starved machine, a slow
@@ -62,10 +65,10 @@ class SafetyParams:
         max_answer_latency_s: fault when the median latency reading stamp -> valve command
             over the window exceeds this, s; 0 disables it.
         oscillation_window_s: window of the oscillation check, s.
-        oscillation_min_reversals: reversals of a spool about its mean within the window that
-            count as oscillation (together with the amplitude).
-        oscillation_min_amplitude: RMS of the spool about its mean within the window
-            (normalised spool) above which reversals count as oscillation.
+        oscillation_min_reversals: reversals of a joint's velocity about its mean within the
+            window that count as oscillation (together with the amplitude).
+        oscillation_speed_fraction: RMS of a joint's velocity about its mean within the window,
+            as a fraction of its speed limit, above which reversals count as oscillation.
     """
 
     joint_velocity_limit_rad_s: Vec3 = (1.4, 1.85, 4.7)
@@ -75,12 +78,12 @@ class SafetyParams:
     pressure_max_pa: float = 2.1e7
     stamp_tolerance_s: float = 0.1
     expected_sensor_rate_hz: float = 500.0
-    min_sensor_rate_fraction: float = 0.4
-    rate_window_s: float = 0.25
+    min_sensor_rate_fraction: float = 0.25
+    rate_window_s: float = 0.5
     max_answer_latency_s: float = 0.02
     oscillation_window_s: float = 0.25
     oscillation_min_reversals: int = 8
-    oscillation_min_amplitude: float = 0.65
+    oscillation_speed_fraction: float = 0.25
 
     def __post_init__(self) -> None:
         _v3("joint_velocity_limit_rad_s", self.joint_velocity_limit_rad_s, positive=True)
@@ -96,7 +99,7 @@ class SafetyParams:
             "max_answer_latency_s": 0.0 <= self.max_answer_latency_s <= 10.0,
             "oscillation_window_s": 0.01 <= self.oscillation_window_s <= 10.0,
             "oscillation_min_reversals": 2 <= self.oscillation_min_reversals <= 10_000,
-            "oscillation_min_amplitude": 0.0 < self.oscillation_min_amplitude <= 1.0,
+            "oscillation_speed_fraction": 0.0 < self.oscillation_speed_fraction <= 10.0,
         }
         for k, ok in checks.items():
             if not ok:
@@ -120,6 +123,8 @@ class LoopMonitor:
         self._lo = np.asarray(lower_rad, dtype=float) - margin
         self._hi = np.asarray(upper_rad, dtype=float) + margin
         self._vmax = np.asarray(p.joint_velocity_limit_rad_s, dtype=float) * p.overspeed_factor
+        self._vosc = np.asarray(p.joint_velocity_limit_rad_s, dtype=float) * (
+            p.oscillation_speed_fraction)
         self._tol = p.stamp_tolerance_s
         self._t: deque[float] = deque()  # reading times in the rate window, s
         self._lat: deque[float] = deque()  # answer latencies in the rate window, s
@@ -215,7 +220,7 @@ class LoopMonitor:
                         f"loop degraded: median latency reading -> valve command {med * 1e3:.1f}"
                         f" ms over the last {w:g} s > {p.max_answer_latency_s * 1e3:g} ms"
                     )
-        self._u.append(np.asarray(u, dtype=float))
+        self._u.append(np.array(velocity, dtype=float))
         self._tu.append(t)
         while self._tu and self._tu[0] < t - p.oscillation_window_s:
             self._tu.popleft()
@@ -229,12 +234,12 @@ class LoopMonitor:
             amp = np.sqrt(np.mean(ac**2, axis=0))
             s = np.sign(ac)
             rev = np.sum((s[1:] * s[:-1]) < 0, axis=0)
-            osc = (amp > p.oscillation_min_amplitude) & (rev >= p.oscillation_min_reversals)
+            osc = (amp > self._vosc) & (rev >= p.oscillation_min_reversals)
             if osc.any():
                 i = int(np.flatnonzero(osc)[0])
                 return self._fault(
-                    f"inner loop oscillating: '{self.names[i]}' spool swings {amp[i]:.2f} RMS "
-                    f"with {int(rev[i])} reversals in {p.oscillation_window_s:g} s"
+                    f"loop oscillating: '{self.names[i]}' swings {amp[i]:.2f} rad/s RMS with "
+                    f"{int(rev[i])} velocity reversals in {p.oscillation_window_s:g} s"
                 )
         return ""
 

@@ -365,6 +365,12 @@ def run_nodes(
             executor.add_node(node)
         if rt is not None:
             apply_realtime(rt, nodes[0].get_logger())
+        # everything built so far lives until shutdown: keep it out of the garbage
+        # collector's generations, so a full collection does not stall a cycle for ms
+        import gc
+
+        gc.collect()
+        gc.freeze()
         while not stop.event.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         if stop.signal_name:
