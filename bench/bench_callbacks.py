@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""CPU cost (thread CPU time: robust to a loaded machine) of the nodes' hot-path callbacks in-process (no DDS wait): a benchmark, not a test.
+"""CPU cost (thread CPU time: robust to a loaded machine) of the nodes' hot-path callbacks,
+in-process (no DDS wait): a benchmark, not a test.
 
 Builds hardware_interface and osc_controller in a private context (no other node running),
 feeds their callbacks prepared messages directly and times them (median and p99 over
@@ -28,7 +29,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n", type=int, default=5000)
     args = ap.parse_args(argv)
     import rclpy
-    from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
     from excavator_control.nodes.hardware_interface import HardwareInterface
@@ -82,9 +82,10 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(0.0005)
     a = np.array(times[50:]) * 1e6
     c = np.array(cyc[20:]) * 1e6
-    print(f"osc_controller joint state, no cycle: p50 {np.median(a) if len(a) else float('nan'):.1f}"
-          f" us; with a control cycle: p50 {np.median(c) if len(c) else float('nan'):.1f} us, "
-          f"p99 {np.percentile(c, 99) if len(c) else float('nan'):.1f} us (n = {len(c)})")
+    nan = float("nan")
+    print(f"osc_controller joint state, no cycle: p50 {np.median(a) if len(a) else nan:.1f}"
+          f" us; with a control cycle: p50 {np.median(c) if len(c) else nan:.1f} us, "
+          f"p99 {np.percentile(c, 99) if len(c) else nan:.1f} us (n = {len(c)})")
     ctl.destroy_node()
     rclpy.shutdown(context=ctx)
     return 0

@@ -1,7 +1,8 @@
 """Parameters of ``osc_controller`` (``config/osc_controller.yaml``), ROS-free.
 
-The node declares one ROS parameter per field (:func:`excavator_control.nodes.params.declare_dataclass`);
-the offline tools build the same dataclass from the same YAML file.
+The node declares one ROS parameter per field
+(:func:`excavator_control.nodes.params.declare_dataclass`); the offline tools build the same
+dataclass from the same YAML file.
 """
 
 from __future__ import annotations

@@ -30,7 +30,9 @@ from .osc import MODES
 from .table import TableLibrary, load_table
 from .trajectory import from_waypoints, load_trajectory, validate_trajectory
 
-__all__ = ["CycleClock", "GoalPlanner", "GoalRejected", "GoalRequest", "StateGate"]
+__all__ = [
+    "CycleClock", "GoalPlanner", "GoalRejected", "GoalRequest", "StateGate", "approach_waypoints",
+]
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: Validated feedforward tables kept in memory (per planner).
@@ -253,3 +255,27 @@ class CycleClock:
             nxt = t + self.period_s
         self.next_due_s = nxt
         return True
+
+
+def approach_waypoints(x_now: np.ndarray, x_target: np.ndarray, speed_m_s: float = 0.05,
+                       rate_deg_s: float = 10.0, min_duration_s: float = 2.0,
+                       hold_s: float = 1.0) -> list[tuple[float, float, float, float]]:
+    """An inline trajectory from the tip pose ``x_now`` to ``x_target`` (both ``(x m, y m,
+    theta rad)``), slow: ``(t s, x m, y m, theta rad)`` waypoints, minimum-jerk between them
+    (the controller's inline trajectories), at most ``speed_m_s`` mean tip speed and
+    ``rate_deg_s`` mean bucket rate, then held ``hold_s``. The recovery move after a fault:
+    back to where a goal can start, with the feedback controller (mode ``none``)."""
+    x_now = np.asarray(x_now, dtype=float)
+    x_target = np.asarray(x_target, dtype=float)
+    if not (np.all(np.isfinite(x_now)) and np.all(np.isfinite(x_target))):
+        raise GoalRejected(f"approach: non-finite pose {x_now.tolist()} -> {x_target.tolist()}")
+    if not (speed_m_s > 0 and rate_deg_s > 0 and min_duration_s > 0 and hold_s >= 0):
+        raise GoalRejected("approach: speed, rate and durations must be > 0")
+    d = float(math.hypot(*(x_target[:2] - x_now[:2])))
+    dth = abs(math.degrees(float(wrap_angle(x_target[2] - x_now[2]))))
+    # a minimum-jerk move peaks at 1.875x its mean speed
+    t = max(min_duration_s, d / speed_m_s, dth / rate_deg_s)
+    th_end = x_now[2] + float(wrap_angle(x_target[2] - x_now[2]))
+    return [(0.0, float(x_now[0]), float(x_now[1]), float(x_now[2])),
+            (t, float(x_target[0]), float(x_target[1]), th_end),
+            (t + hold_s, float(x_target[0]), float(x_target[1]), th_end)]

@@ -21,8 +21,8 @@ ROS-free; ``hardware_interface`` calls it per message and latches the first faul
   (a motion has
   a steady velocity; an unstable loop swings the joint back and forth). The spool itself is not
   judged: the fast inner loop's quantisation chatter swings it by +-1 at ~46 Hz while the
-  piston moves by hundredths of a millimetre (docs/model.md). Each returns a fault text naming the check, the
-  joint and the figures; the node latches it.
+  piston moves by hundredths of a millimetre (docs/model.md). Each returns a fault text
+  naming the check, the joint and the figures; the node latches it.
 
 The loop-health checks are what makes a degraded real-time loop (a starved machine, a slow
 link) fail safe instead of going unstable: the loop's stability depends on its rate and

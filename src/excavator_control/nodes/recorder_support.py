@@ -7,7 +7,6 @@ Split from :mod:`excavator_control.nodes.recorder` (which re-exports these names
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import threading
 import time
@@ -15,9 +14,8 @@ import typing
 from collections import deque
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from excavator_control.core.bagfile import BagError, BagWriter, TopicInfo, normalize_type

@@ -30,6 +30,7 @@ import math
 import os
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 __all__ = ["main", "parse_args", "parse_waypoints"]
@@ -123,11 +124,25 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=30.0,
         help="with --wait-recorder: give up after this long, s (default 30)",
     )
+    ap.add_argument(
+        "--approach",
+        action="store_true",
+        help="first move the tip, slowly and with the feedback controller (mode none), from "
+        "where it is to the trajectory's first pose (the way back after a fault and reset, "
+        "when the arm has moved away from where the goal can start), then send the goal",
+    )
+    ap.add_argument("--approach-speed", type=float, default=0.05,
+                    help="mean tip speed of the approach move, m/s (default 0.05)")
+    ap.add_argument("--trajectory-dir", default="",
+                    help="where named trajectories are (for --approach; default: the package's "
+                    "config/trajectories, the controller's default)")
     ap.add_argument("--json", action="store_true", help="JSON lines instead of text")
     ap.add_argument("--quiet", action="store_true", help="no feedback lines")
     ns = ap.parse_args(argv)
     if bool(ns.trajectory) == bool(ns.waypoints):
         ap.error("give a trajectory name or --waypoints (exactly one)")
+    if not 0 < ns.approach_speed <= 0.5:
+        ap.error("--approach-speed must be in (0, 0.5] m/s")
     if ns.timeout < 0 or ns.server_timeout <= 0 or ns.recorder_timeout <= 0:
         ap.error("--timeout must be >= 0, --server-timeout and --recorder-timeout > 0")
     try:
@@ -215,6 +230,61 @@ def recorder_waiting(status_msg: Any, topics: tuple[str, ...]) -> list[str]:
     return [t for t in topics if t not in rec]
 
 
+def _approach(ns: argparse.Namespace, node: Any, spin_until: Any, follow: Any) -> int | None:
+    """``--approach``: move from the measured tip pose to the goal's first pose with a slow
+    feedback-only goal. None when done (or not needed), else the exit code."""
+    import numpy as np
+    from action_msgs.msg import GoalStatus
+
+    from excavator_control.core.errors import ExcavatorError
+    from excavator_control.core.goals import GoalRejected, approach_waypoints
+    from excavator_control.core.paths import trajectory_dir
+    from excavator_control.core.trajectory import load_trajectory
+    from excavator_control.nodes.qos import STATUS
+    from excavator_msgs.action import FollowTrajectory
+    from excavator_msgs.msg import TaskSpaceTracking, TaskSpaceWaypoint
+
+    try:
+        if ns.trajectory:
+            tdir = Path(ns.trajectory_dir).expanduser() if ns.trajectory_dir else trajectory_dir()
+            target = np.asarray(load_trajectory(tdir / f"{ns.trajectory}.yaml").sample(0.0)[0])
+        else:
+            target = np.asarray(ns.waypoint_list[0][1:], dtype=float)
+    except (ExcavatorError, OSError) as exc:
+        print(f"excavator_goal: --approach: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    last: list[Any] = [None]
+    sub = node.create_subscription(TaskSpaceTracking, "/osc/tracking",
+                                   lambda m: last.__setitem__(0, m), STATUS)
+    ok = spin_until(lambda: last[0] is not None, ns.server_timeout)
+    node.destroy_subscription(sub)
+    if not ok:
+        print("excavator_goal: --approach: no /osc/tracking from the controller (is it "
+              "commanding?)", file=sys.stderr)
+        return EXIT_TIMEOUT
+    x_now = np.asarray(last[0].actual_pose, dtype=float)
+    if float(np.hypot(*(target[:2] - x_now[:2]))) < 0.01 and abs(target[2] - x_now[2]) < 0.02:
+        return None  # already there
+    try:
+        wps = approach_waypoints(x_now, target, speed_m_s=ns.approach_speed)
+    except GoalRejected as exc:
+        print(f"excavator_goal: --approach: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if not ns.quiet:
+        print(f"approach: {wps[1][0]:.1f} s from ({x_now[0]:.3f}, {x_now[1]:.3f} m) to "
+              f"({target[0]:.3f}, {target[1]:.3f} m), mode none", flush=True)
+    goal = FollowTrajectory.Goal(compensation_mode="none", waypoints=[
+        TaskSpaceWaypoint(time_from_start_s=t, x_m=x, y_m=y, theta_rad=th) for t, x, y, th in wps])
+    code, wrapped = follow(goal, True)
+    if code is not None:
+        return code
+    if wrapped.status != GoalStatus.STATUS_SUCCEEDED:
+        print(f"excavator_goal: --approach: the approach move ended: {wrapped.result.message}",
+              file=sys.stderr)
+        return EXIT_FAILED
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console script ``excavator_goal``."""
     ns = parse_args(sys.argv[1:] if argv is None else argv)
@@ -298,6 +368,43 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 return EXIT_TIMEOUT
             node.destroy_subscription(sub)
+        def follow(goal: Any, quiet: bool) -> tuple[int | None, Any]:
+            """Send ``goal``, wait for its result: (exit code if it ended early, wrapped result)."""
+            nonlocal goal_handle
+            # A controller that has just started may not have its first joint state yet: that
+            # rejection is transient, so retry it until --server-timeout (any other is final).
+            ready_deadline = time.monotonic() + ns.server_timeout
+            while True:
+                t0 = time.monotonic()
+                send = client.send_goal_async(
+                    goal,
+                    feedback_callback=None
+                    if quiet
+                    else (lambda m: _print_feedback(m.feedback, ns.json)),
+                )
+                if not spin_until(send.done, ns.server_timeout):
+                    print("excavator_goal: no answer to the goal request", file=sys.stderr)
+                    return EXIT_TIMEOUT, None
+                goal_handle = send.result()
+                if not goal_handle.accepted:
+                    _print_result("rejected", None, ns.json)
+                    print("excavator_goal: goal rejected by the controller (see its log / "
+                          "/osc/status)", file=sys.stderr)
+                    return EXIT_FAILED, None
+                res_fut = goal_handle.get_result_async()
+                left = (None if ns.timeout == 0
+                        else max(0.0, ns.timeout - (time.monotonic() - t0)))
+                if not spin_until(res_fut.done, left):
+                    print(f"excavator_goal: no result within --timeout {ns.timeout:g} s: "
+                          "canceling", file=sys.stderr)
+                    return cancel_and_report("timeout", EXIT_TIMEOUT), None
+                msg = res_fut.result().result.message
+                if NOT_READY in msg and time.monotonic() < ready_deadline:
+                    goal_handle = None
+                    spin_until(lambda: False, 0.2)
+                    continue
+                return None, res_fut.result()
+
         goal = FollowTrajectory.Goal()
         goal.trajectory_name = ns.trajectory
         goal.waypoints = [
@@ -306,43 +413,14 @@ def main(argv: list[str] | None = None) -> int:
         ]
         goal.compensation_mode = ns.mode
         goal.table_path = os.path.abspath(ns.table) if ns.table else ""
-        # A controller that has just started may not have its first joint state yet: that
-        # rejection is transient, so retry it until --server-timeout (any other is final).
-        ready_deadline = time.monotonic() + ns.server_timeout
-        while True:
-            t0 = time.monotonic()
-            send = client.send_goal_async(
-                goal,
-                feedback_callback=None
-                if ns.quiet
-                else (lambda m: _print_feedback(m.feedback, ns.json)),
-            )
-            if not spin_until(send.done, ns.server_timeout):
-                print("excavator_goal: no answer to the goal request", file=sys.stderr)
-                return EXIT_TIMEOUT
-            goal_handle = send.result()
-            if not goal_handle.accepted:
-                _print_result("rejected", None, ns.json)
-                print(
-                    "excavator_goal: goal rejected by the controller (see its log / /osc/status)",
-                    file=sys.stderr,
-                )
-                return EXIT_FAILED
-            res_fut = goal_handle.get_result_async()
-            left = None if ns.timeout == 0 else max(0.0, ns.timeout - (time.monotonic() - t0))
-            if not spin_until(res_fut.done, left):
-                print(
-                    f"excavator_goal: no result within --timeout {ns.timeout:g} s: canceling",
-                    file=sys.stderr,
-                )
-                return cancel_and_report("timeout", EXIT_TIMEOUT)
-            msg = res_fut.result().result.message
-            if NOT_READY in msg and time.monotonic() < ready_deadline:
-                goal_handle = None
-                spin_until(lambda: False, 0.2)
-                continue
-            break
-        wrapped = res_fut.result()
+        if ns.approach:
+            code = _approach(ns, node, spin_until, follow)
+            if code is not None:
+                return code
+            goal_handle = None
+        code, wrapped = follow(goal, ns.quiet)
+        if code is not None:
+            return code
         res = wrapped.result
         status = {
             GoalStatus.STATUS_SUCCEEDED: "succeeded",
