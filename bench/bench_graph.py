@@ -231,13 +231,16 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path,
 
         if combined:
             procs = {"driver_side": start("driver_side", params_files=[
-                CONFIG / "valve_sim.yaml", CONFIG / "hardware_interface.yaml"], params=rt)}
+                CONFIG / "valve_sim.yaml", CONFIG / "hardware_interface.yaml",
+                CONFIG / "hardware_interface_realtime.yaml"], params=rt)}
         else:
             procs = {
                 "valve_sim": start("valve_sim", params_files=[CONFIG / "valve_sim.yaml"],
                                    params=rt),
                 "hardware_interface": start(
-                    "hardware_interface", params_files=[CONFIG / "hardware_interface.yaml"],
+                    "hardware_interface", params_files=[
+                        CONFIG / "hardware_interface.yaml",
+                        CONFIG / "hardware_interface_realtime.yaml"],
                     params=rt),
             }
         procs["osc_controller"] = start(

@@ -140,7 +140,9 @@ def start_nodes(
             procs[name] = g.start(
                 _script("hardware_interface", nice),
                 name="hardware_interface",
-                params_files=[CONFIG / "hardware_interface.yaml"],
+                # real time: the softer inner loop for the real-time delay, as the launch file
+                params_files=[CONFIG / "hardware_interface.yaml"] + (
+                    [] if lockstep else [CONFIG / "hardware_interface_realtime.yaml"]),
                 params=hi_p,
                 env=hi_env,
                 remaps=hi_remaps,

@@ -33,6 +33,7 @@ from ros_helpers import RosGraph, RosProbe, machine_overloaded, stamp_ns
 ros_graph = ros_helpers.ros_graph  # the per-test graph fixture
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config" / "hardware_interface.yaml"
+RT_CONFIG = ROOT / "config" / "hardware_interface_realtime.yaml"
 SIM_CONFIG = ROOT / "config" / "valve_sim.yaml"
 NAMES = ["boom", "arm", "bucket"]
 A = np.array([2.827e-3, 2.376e-3, 1.963e-3])
@@ -161,7 +162,8 @@ def _graph(g: RosGraph, hi_params: dict | None = None, sim_params: dict | None =
     # these tests drive the HI with a few commands at a time: no arming delay unless asked
     # (the arming itself is tested in test_hardware_core.py)
     hi_params = {"watchdog_arm_s": 0.0, **(hi_params or {})}
-    hi = g.start("hardware_interface", params_files=[CONFIG], params=hi_params)
+    # real time: the softer inner loop for the real-time delay, as the launch file
+    hi = g.start("hardware_interface", params_files=[CONFIG, RT_CONFIG], params=hi_params)
     return sim, hi
 
 

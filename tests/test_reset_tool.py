@@ -42,7 +42,8 @@ def test_no_service_exits_3_naming_it(ros_graph: RosGraph) -> None:
 @pytest.mark.slow
 def test_reset_answers_and_reports_an_active_sensor_timeout(ros_graph: RosGraph) -> None:
     sim = ros_graph.start("valve_sim", params_files=[SIM_CONFIG])
-    hi = ros_graph.start("hardware_interface", params_files=[CONFIG])
+    hi = ros_graph.start("hardware_interface", params_files=[
+        CONFIG, ROOT / "config" / "hardware_interface_realtime.yaml"])
     # nothing latched yet: the service answers success, "nothing to clear"
     p = _reset(ros_graph)
     assert p.returncode == 0, p.stdout + p.stderr + ros_graph.outputs()
