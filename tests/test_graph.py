@@ -256,7 +256,7 @@ def tip_deviation(states, t_from_ns: int = 0) -> tuple[float, float]:
 # --------------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def rt_graph(tmp_path_factory):
     g = RosGraph(tmp_path_factory.mktemp("rt_graph"))
     try:
@@ -280,98 +280,107 @@ def rt_graph(tmp_path_factory):
         g.close()
 
 
-def test_graph_starts_and_joint_states_at_the_configured_rate(rt_graph) -> None:
-    """Rates as the nodes themselves measure them (a Python probe on a loaded 2-core machine
-    drops best-effort samples), and the stamp period as received."""
-    g, launch, probe, w = rt_graph
-    window = RealtimeWindow(w)
-    sim = w.diag("valve_sim: driver", lambda d: float(d["achieved_rate_hz"]) > 0, 5.0)
-    ctl = w.diag("osc_controller: joint states", lambda d: float(d["state_rate_hz"]) > 0, 5.0)
-    loop = w.diag("osc_controller: loop", lambda d: True, 5.0)
-    assert sim is not None and ctl is not None and loop is not None
-    n0 = w.js.received
+class TestRealtimeGraph:
+    """Tests on one real-time graph; it ends before the next class's graph starts (no two
+    graphs share the CPU)."""
 
-    def two_in_a_row() -> bool:  # a starved sim publishes one reading per several steps
-        st = [stamp_ns(m) for m in w.js.since(n0)]
-        return len(st) > 100 and bool(np.any(np.diff(st) == 2_000_000))
+    def test_graph_starts_and_joint_states_at_the_configured_rate(self, rt_graph) -> None:
+        """Rates as the nodes themselves measure them (a Python probe on a loaded 2-core machine
+        drops best-effort samples), and the stamp period as received."""
+        g, launch, probe, w = rt_graph
+        window = RealtimeWindow(w)
+        sim = w.diag("valve_sim: driver", lambda d: float(d["achieved_rate_hz"]) > 0, 5.0)
+        ctl = w.diag("osc_controller: joint states", lambda d: float(d["state_rate_hz"]) > 0, 5.0)
+        loop = w.diag("osc_controller: loop", lambda d: True, 5.0)
+        assert sim is not None and ctl is not None and loop is not None
+        n0 = w.js.received
 
-    probe.spin_for(1.0)
-    probe.spin_until(two_in_a_row, 10.0)
-    stamps = np.array([stamp_ns(m) for m in w.js.since(n0)])
-    diffs = np.diff(stamps)
-    period = float(diffs.min()) * 1e-9  # the probe may drop samples, never add any
-    assert np.all(diffs % 2_000_000 == 0), "stamps off the 2 ms grid"
-    js_rate, cmd_rate = float(ctl["state_rate_hz"]), float(loop["achieved_command_rate_hz"])
-    print(
-        f"\nrealtime graph: sensors {float(sim['achieved_rate_hz']):.0f} Hz (valve_sim), "
-        f"/joint_states {js_rate:.0f} Hz at osc_controller (stamp period {period * 1e3:.2f} ms), "
-        f"/joint_torque_command {cmd_rate:.0f} Hz"
-    )
-    # The configured rate is in the stamps (exact); the achieved rates are timing figures,
-    # relaxed when the shared 2-core machine is overloaded (Python nodes then lose samples).
-    assert period == pytest.approx(0.002, abs=1e-5)  # valve_sim.yaml sensor_rate_hz 500
-    over, note = ros_helpers.machine_overloaded()
-    lo_sim, lo_js, lo_cmd = (0.4, 0.4, 0.75) if over else (0.9, 0.8, 0.9)
-    print(f"  ({note})")
-    low = (
-        float(sim["achieved_rate_hz"]) < lo_sim * 500
-        or js_rate < lo_js * 500
-        or cmd_rate < lo_cmd * 200
-    )
-    if low:
-        window.check()
-    assert lo_sim * 500 <= float(sim["achieved_rate_hz"]) <= 1.1 * 500, note
-    assert lo_js * 500 <= js_rate <= 1.1 * 500, (js_rate, note)
-    assert lo_cmd * 200 <= cmd_rate <= 1.1 * 200, (cmd_rate, note)  # osc_controller rate_hz 200
-    assert launch.running, launch.output()
+        def two_in_a_row() -> bool:  # a starved sim publishes one reading per several steps
+            st = [stamp_ns(m) for m in w.js.since(n0)]
+            return len(st) > 100 and bool(np.any(np.diff(st) == 2_000_000))
+
+        probe.spin_for(1.0)
+        probe.spin_until(two_in_a_row, 10.0)
+        stamps = np.array([stamp_ns(m) for m in w.js.since(n0)])
+        diffs = np.diff(stamps)
+        period = float(diffs.min()) * 1e-9  # the probe may drop samples, never add any
+        assert np.all(diffs % 2_000_000 == 0), "stamps off the 2 ms grid"
+        js_rate, cmd_rate = float(ctl["state_rate_hz"]), float(loop["achieved_command_rate_hz"])
+        print(
+            f"\nrealtime graph: sensors {float(sim['achieved_rate_hz']):.0f} Hz (valve_sim), "
+            f"/joint_states {js_rate:.0f} Hz at osc_controller "
+            f"(stamp period {period * 1e3:.2f} ms), "
+            f"/joint_torque_command {cmd_rate:.0f} Hz"
+        )
+        # The configured rate is in the stamps (exact); the achieved rates are timing figures,
+        # relaxed when the shared 2-core machine is overloaded (Python nodes then lose samples).
+        assert period == pytest.approx(0.002, abs=1e-5)  # valve_sim.yaml sensor_rate_hz 500
+        over, note = ros_helpers.machine_overloaded()
+        lo_sim, lo_js, lo_cmd = (0.4, 0.4, 0.75) if over else (0.9, 0.8, 0.9)
+        print(f"  ({note})")
+        low = (
+            float(sim["achieved_rate_hz"]) < lo_sim * 500
+            or js_rate < lo_js * 500
+            or cmd_rate < lo_cmd * 200
+        )
+        if low:
+            window.check()
+        assert lo_sim * 500 <= float(sim["achieved_rate_hz"]) <= 1.1 * 500, note
+        assert lo_js * 500 <= js_rate <= 1.1 * 500, (js_rate, note)
+        assert lo_cmd * 200 <= cmd_rate <= 1.1 * 200, (cmd_rate, note)  # osc_controller rate_hz 200
+        assert launch.running, launch.output()
+
+    def test_realtime_idle_hold(self, rt_graph) -> None:
+        g, launch, probe, w = rt_graph
+        window = RealtimeWindow(w)
+        n0 = w.true.received
+        probe.spin_for(3.0)
+        dev, span = tip_deviation(w.true.since(n0))
+        print(f"\nrealtime idle hold: tip within {dev * 1e3:.2f} mm over {span:.1f} s")
+        if dev > 0.01:
+            window.check()  # skips when the machine starved the graph
+        assert span >= 2.5 and dev <= 0.01, (span, dev, window.stalls(), launch.output()[-3000:])
+
+    def test_rejections_with_reasons_in_the_graph(self, rt_graph) -> None:
+        g, launch, probe, w = rt_graph
+        exe = ros_helpers.console_script("excavator_goal")
+        p = subprocess.run(
+            [exe, "no_such_trajectory", "--mode", "online"],
+            env=dict(g.env),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert p.returncode == 1, p.stdout + p.stderr
+        assert "unknown trajectory 'no_such_trajectory'" in p.stderr and "excavation" in p.stderr
+        p = subprocess.run(
+            [exe, "--waypoints", "0,2.20,-0.30,-90; 2,2.60,-0.30,-90", "--mode", "online"],
+            env=dict(g.env),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert p.returncode == 1, p.stdout + p.stderr
+        assert "unreachable at t =" in p.stderr, p.stderr
+        # and over the action, the arm keeps holding
+        goals = GoalClient(probe)
+        why = goals.rejected(make_goal(waypoints=[(0, 2.20, -0.30, -90), (1, 2.20, -1.9, -90)]))
+        assert "unreachable" in why
+        window = RealtimeWindow(w)
+        n0 = w.true.received
+        probe.spin_for(0.5)
+        # >= 0.2 s of ground truth
+        assert probe.spin_until(lambda: len(w.true.since(n0)) > 20, 10.0)
+        dev = tip_deviation(w.true.since(n0))[0]
+        if dev > 0.01:
+            window.check()
+        assert dev <= 0.01, (dev, window.stalls(), launch.output()[-3000:])
+        assert launch.running
 
 
-def test_realtime_idle_hold(rt_graph) -> None:
-    g, launch, probe, w = rt_graph
-    window = RealtimeWindow(w)
-    n0 = w.true.received
-    probe.spin_for(3.0)
-    dev, span = tip_deviation(w.true.since(n0))
-    print(f"\nrealtime idle hold: tip within {dev * 1e3:.2f} mm over {span:.1f} s")
-    if dev > 0.01:
-        window.check()  # skips when the machine starved the graph
-    assert span >= 2.5 and dev <= 0.01, (span, dev, window.stalls(), launch.output()[-3000:])
 
 
-def test_rejections_with_reasons_in_the_graph(rt_graph) -> None:
-    g, launch, probe, w = rt_graph
-    exe = ros_helpers.console_script("excavator_goal")
-    p = subprocess.run(
-        [exe, "no_such_trajectory", "--mode", "online"],
-        env=dict(g.env),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert p.returncode == 1, p.stdout + p.stderr
-    assert "unknown trajectory 'no_such_trajectory'" in p.stderr and "excavation" in p.stderr
-    p = subprocess.run(
-        [exe, "--waypoints", "0,2.20,-0.30,-90; 2,2.60,-0.30,-90", "--mode", "online"],
-        env=dict(g.env),
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert p.returncode == 1, p.stdout + p.stderr
-    assert "unreachable at t =" in p.stderr, p.stderr
-    # and over the action, the arm keeps holding
-    goals = GoalClient(probe)
-    why = goals.rejected(make_goal(waypoints=[(0, 2.20, -0.30, -90), (1, 2.20, -1.9, -90)]))
-    assert "unreachable" in why
-    window = RealtimeWindow(w)
-    n0 = w.true.received
-    probe.spin_for(0.5)
-    assert probe.spin_until(lambda: len(w.true.since(n0)) > 20, 10.0)  # >= 0.2 s of ground truth
-    dev = tip_deviation(w.true.since(n0))[0]
-    if dev > 0.01:
-        window.check()
-    assert dev <= 0.01, (dev, window.stalls(), launch.output()[-3000:])
-    assert launch.running
+
 
 
 # --------------------------------------------------------------------------------------------
@@ -379,7 +388,7 @@ def test_rejections_with_reasons_in_the_graph(rt_graph) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def ls_graph(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ls_graph")
     g = RosGraph(tmp)
@@ -408,75 +417,82 @@ def _sim_time(clock) -> float:
     return stamp_ns(clock.last.clock) * 1e-9 if clock else 0.0
 
 
-def test_lockstep_joint_states_every_sensor_step(ls_graph) -> None:
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+class TestLockstepGraph:
+    """Tests on one lockstep graph (the arm at the step pose); it ends with the class."""
 
-    g, launch, probe, w, clock = ls_graph
-    stamps: list[int] = []
-    # best effort like the graph's SENSOR profile, but a deep queue: this probe takes messages
-    # late on a loaded machine, and a depth-1 reader would then drop them itself
-    deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
-    sub = probe.node.create_subscription(
-        msgs()["JointState"], "/joint_states", lambda m: stamps.append(stamp_ns(m)), deep
-    )
-    try:
-        assert probe.spin_until(lambda: len(stamps) >= 300, 60.0)
-    finally:
-        probe.node.destroy_subscription(sub)
-    steps = np.diff(np.array(stamps))
-    # every 2 ms of sim time (500 Hz); best effort may drop a copy, never a step. A reading
-    # that stays unanswered for lockstep_resend_s (0.1 s wall, a stall of the loaded machine)
-    # is re-sent and answered again with the same stamp (docs/controller.md): a repeat, never
-    # a step backwards.
-    repeats = int(np.sum(steps == 0))
-    assert np.all(steps >= 0), "a /joint_states stamp went backwards"
-    assert repeats <= 0.05 * len(steps), f"{repeats} repeated stamps in {len(steps)}"
-    fwd = steps[steps > 0]
-    assert np.median(fwd) == 2_000_000 and np.all(fwd % 2_000_000 == 0)
-    assert np.mean(fwd == 2_000_000) > 0.8
+    def test_lockstep_joint_states_every_sensor_step(self, ls_graph) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        g, launch, probe, w, clock = ls_graph
+        stamps: list[int] = []
+        # best effort like the graph's SENSOR profile, but a deep queue: this probe takes messages
+        # late on a loaded machine, and a depth-1 reader would then drop them itself
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+        sub = probe.node.create_subscription(
+            msgs()["JointState"], "/joint_states", lambda m: stamps.append(stamp_ns(m)), deep
+        )
+        try:
+            assert probe.spin_until(lambda: len(stamps) >= 300, 60.0)
+        finally:
+            probe.node.destroy_subscription(sub)
+        steps = np.diff(np.array(stamps))
+        # every 2 ms of sim time (500 Hz); best effort may drop a copy, never a step. A reading
+        # that stays unanswered for lockstep_resend_s (0.1 s wall, a stall of the loaded machine)
+        # is re-sent and answered again with the same stamp (docs/controller.md): a repeat, never
+        # a step backwards.
+        repeats = int(np.sum(steps == 0))
+        assert np.all(steps >= 0), "a /joint_states stamp went backwards"
+        assert repeats <= 0.05 * len(steps), f"{repeats} repeated stamps in {len(steps)}"
+        fwd = steps[steps > 0]
+        assert np.median(fwd) == 2_000_000 and np.all(fwd % 2_000_000 == 0)
+        assert np.mean(fwd == 2_000_000) > 0.8
+
+    def test_lockstep_idle_hold_10s(self, ls_graph) -> None:
+        g, launch, probe, w, clock = ls_graph
+        w0, s0 = time.monotonic(), _sim_time(clock)
+        n0 = w.true.received
+        assert probe.spin_until(lambda: len(w.true.since(n0)) > 0, 10.0)
+        t_first = stamp_ns(w.true.since(n0)[0])
+        # (lockstep runs at ~0.3x real time, ~0.1x with the shared machine overloaded)
+        assert probe.spin_until(lambda: stamp_ns(w.true.last) >= t_first + 10_050_000_000, 240.0), (
+            launch.output()[-3000:]
+        )
+        rtf = (_sim_time(clock) - s0) / (time.monotonic() - w0)
+        dev, span = tip_deviation(w.true.since(n0))
+        print(
+            f"\nlockstep idle hold: tip within {dev * 1e3:.2f} mm over {span:.1f} s of sim time "
+            f"({len(w.true.since(n0))} samples); lockstep speed {rtf:.2f}x real time"
+        )
+        assert span >= 10.0 and dev <= 0.01
+
+    def test_lockstep_step_online_steady_state_error(self, ls_graph) -> None:
+        g, launch, probe, w, clock = ls_graph
+        goals = GoalClient(probe)
+        status, res, fb = goals.run(make_goal("step_x", mode="online"), timeout=240.0)  # lockstep
+        ss = math.hypot(res.final_error[0], res.final_error[1])
+        print(
+            f"\nstep_x online (lockstep): {status}: steady-state (final) error {ss * 1e3:.1f} mm "
+            f"(x {res.final_error[0] * 1e3:+.1f}, y {res.final_error[1] * 1e3:+.1f} mm), RMS "
+            f"{res.rms_tip_error_m * 1e3:.1f} mm, max {res.max_tip_error_m * 1e3:.1f} mm, "
+            f"{res.duration_s:.2f} s"
+        )
+        # the action result reports it
+        assert status == "succeeded" and res.success, res.message
+        assert res.duration_s == pytest.approx(7.0, abs=0.02)  # 6 s + settle_s 1 s
+        assert all(math.isfinite(v)
+                   for v in (*res.final_error, *res.rms_error, res.max_tip_error_m))
+        assert len(fb) > 5
+        # settles: the matched online loop decays (small-signal growth -0.45 1/s at this pose,
+        # docs/model.md "Online margin"); stiction leaves a few mm (offline, the same case
+        # excavator_sim.core.experiments "E5_online": 0.1 mm in x, <= 7 mm over the last second)
+        assert ss <= 0.03, f"steady-state error {ss * 1e3:.1f} mm > 30 mm"
+        # and it is a real step response, not a hold: the tip overshot the 10 cm step
+        assert res.max_tip_error_m >= 0.09
 
 
-def test_lockstep_idle_hold_10s(ls_graph) -> None:
-    g, launch, probe, w, clock = ls_graph
-    w0, s0 = time.monotonic(), _sim_time(clock)
-    n0 = w.true.received
-    assert probe.spin_until(lambda: len(w.true.since(n0)) > 0, 10.0)
-    t_first = stamp_ns(w.true.since(n0)[0])
-    # (lockstep runs at ~0.3x real time, ~0.1x with the shared machine overloaded)
-    assert probe.spin_until(lambda: stamp_ns(w.true.last) >= t_first + 10_050_000_000, 240.0), (
-        launch.output()[-3000:]
-    )
-    rtf = (_sim_time(clock) - s0) / (time.monotonic() - w0)
-    dev, span = tip_deviation(w.true.since(n0))
-    print(
-        f"\nlockstep idle hold: tip within {dev * 1e3:.2f} mm over {span:.1f} s of sim time "
-        f"({len(w.true.since(n0))} samples); lockstep speed {rtf:.2f}x real time"
-    )
-    assert span >= 10.0 and dev <= 0.01
 
 
-def test_lockstep_step_online_steady_state_error(ls_graph) -> None:
-    g, launch, probe, w, clock = ls_graph
-    goals = GoalClient(probe)
-    status, res, fb = goals.run(make_goal("step_x", mode="online"), timeout=240.0)  # lockstep
-    ss = math.hypot(res.final_error[0], res.final_error[1])
-    print(
-        f"\nstep_x online (lockstep): {status}: steady-state (final) error {ss * 1e3:.1f} mm "
-        f"(x {res.final_error[0] * 1e3:+.1f}, y {res.final_error[1] * 1e3:+.1f} mm), RMS "
-        f"{res.rms_tip_error_m * 1e3:.1f} mm, max {res.max_tip_error_m * 1e3:.1f} mm, "
-        f"{res.duration_s:.2f} s"
-    )
-    # the action result reports it
-    assert status == "succeeded" and res.success, res.message
-    assert res.duration_s == pytest.approx(7.0, abs=0.02)  # 6 s + settle_s 1 s
-    assert all(math.isfinite(v) for v in (*res.final_error, *res.rms_error, res.max_tip_error_m))
-    assert len(fb) > 5
-    # settles: the matched online loop decays (small-signal growth -0.45 1/s at this pose,
-    # docs/model.md "Online margin"); stiction leaves a few mm (offline, the same case
-    # excavator_sim.core.experiments "E5_online": 0.1 mm in x, <= 7 mm over the last second)
-    assert ss <= 0.03, f"steady-state error {ss * 1e3:.1f} mm > 30 mm"
-    # and it is a real step response, not a hold: the tip overshot the 10 cm step
-    assert res.max_tip_error_m >= 0.09
+
 
 
 # --------------------------------------------------------------------------------------------
@@ -537,10 +553,11 @@ def _lockstep_run(tmp: Path, plant: Path) -> dict:
         )
         # the sim starts once the controller and the HI see each other (the HI answers
         # immediately while no controller is there, which would not be deterministic)
-        assert probe.wait_for_publishers("/joint_torque_command", timeout=TIMEOUT)
-        assert probe.wait_for_subscribers("/joint_torque_command", timeout=TIMEOUT)
-        assert probe.wait_for_publishers("/valve/command_hi", timeout=TIMEOUT)
-        assert probe.wait_for_subscribers("/joint_states", timeout=TIMEOUT)
+        for ok in (lambda: probe.wait_for_publishers("/joint_torque_command", timeout=TIMEOUT),
+                   lambda: probe.wait_for_subscribers("/joint_torque_command", timeout=TIMEOUT),
+                   lambda: probe.wait_for_publishers("/valve/command_hi", timeout=TIMEOUT),
+                   lambda: probe.wait_for_subscribers("/joint_states", timeout=TIMEOUT)):
+            assert ok(), g.outputs()[-4000:]
         sim = start_nodes(
             g, lockstep=True, plant=plant, order=("sim",), sim={"lockstep_timeout_s": 60.0}
         )["sim"]

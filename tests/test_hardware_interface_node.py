@@ -205,8 +205,9 @@ def _torque_publisher(probe: RosProbe):
         """Publish once, or (``until``: a condition) re-publish until it holds (5 s)."""
         m = JointTorqueCommand(joint_names=list(names), effort=[float(x) for x in effort])
         m.header.stamp = probe.node.get_clock().now().to_msg()
-        if state_stamp is not None:
-            m.state_stamp = state_stamp
+        # the stamp of the reading a command answers: now (the HI refuses commands whose
+        # stamps lie further than stamp_tolerance_s from its clock)
+        m.state_stamp = state_stamp if state_stamp is not None else m.header.stamp
         if until is None:
             pub.publish(m)
         else:
