@@ -28,7 +28,8 @@ from excavator_control.tools import launch as L  # noqa: E402
 
 PKG = "excavator_osc"
 SHIPPED = REPO / "launch" / "excavator.launch.yaml"
-CONFIG_FILES = ("valve_sim", "plant", "hardware_interface", "osc_controller", "recorder")
+CONFIG_FILES = ("valve_sim", "plant", "hardware_interface", "hardware_interface_realtime",
+                "osc_controller", "recorder")
 NODES = ("valve_sim", "hardware_interface", "osc_controller", "recorder")
 
 TIMEOUT_S = 20.0
@@ -793,7 +794,8 @@ def test_shipped_launch_file_arguments():
     desc = L.load_launch_file(SHIPPED)
     args = {a.name: a for a in desc.arguments}
     assert list(args) == [
-        "lockstep", "driver", "config_dir", "plant_file", "table_dir", "record", "session"
+        "lockstep", "driver", "one_process", "thread_priority", "lock_memory", "config_dir",
+        "plant_file", "table_dir", "record", "session",
     ]
     assert args["lockstep"].default_source == "false"
     assert args["driver"].default_source == "sim" and args["driver"].choices == ("sim", "external")
@@ -802,6 +804,9 @@ def test_shipped_launch_file_arguments():
     assert args["table_dir"].default_source == "tables"
     assert args["record"].default_source == "true"
     assert args["session"].default_source == ""
+    assert args["one_process"].default_source == "false"
+    assert args["thread_priority"].default_source == "0"
+    assert args["lock_memory"].default_source == "false"
 
 
 def test_shipped_launch_file_commands(shipped_env):
@@ -824,11 +829,14 @@ def test_shipped_launch_file_commands(shipped_env):
             cmd += ["-p", p]
         return cmd
 
+    rt = ("thread_priority:=0", "lock_memory:=false")
     assert cmds["valve_sim"] == expected(
-        "valve_sim", ["valve_sim"], "plant_file:=plant.yaml", "time_mode:=realtime"
+        "valve_sim", ["valve_sim"], "plant_file:=plant.yaml", "time_mode:=realtime", *rt
     )
+    # real time: the softer inner loop's file after the HI's own
     assert cmds["hardware_interface"] == expected(
-        "hardware_interface", ["hardware_interface"], "lockstep:=false", "use_sim_time:=false"
+        "hardware_interface", ["hardware_interface", "hardware_interface_realtime"],
+        "lockstep:=false", "use_sim_time:=false", *rt
     )
     assert cmds["osc_controller"] == expected(
         "osc_controller",
@@ -836,6 +844,7 @@ def test_shipped_launch_file_commands(shipped_env):
         "table_dir:=tables",
         "lockstep:=false",
         "use_sim_time:=false",
+        *rt,
     )
     assert cmds["recorder"] == expected(
         "recorder", ["recorder"], "session:='007'", "use_sim_time:=false"
@@ -1083,3 +1092,28 @@ def test_children_get_sigint_if_the_launcher_is_killed(harness):
     for name, info in infos.items():
         wait_for(lambda n=name: harness.stopped(n) == "SIGINT", what=f"{name} to get SIGINT")
         wait_for(lambda pid=info["pid"]: not pid_alive(pid), what=f"{name} to exit")
+
+
+@pytest.mark.parametrize("lockstep", ["false", "true"])
+def test_shipped_launch_file_one_process(shipped_env, lockstep):
+    """one_process:=true: driver_side (valve_sim + hardware_interface) instead of the two,
+    with both nodes' parameter files; nothing changes for the controller and the recorder."""
+    config, index, prefix = shipped_env
+    (config / "hardware_interface_realtime.yaml").write_text("/**:\n  ros__parameters: {}\n")
+    desc = L.load_launch_file(SHIPPED)
+    args = {"config_dir": str(config), "lockstep": lockstep, "one_process": "true",
+            "thread_priority": "50"}
+    exe = prefix / "lib" / PKG / "driver_side"
+    exe.write_text("#!/bin/sh\n")
+    exe.chmod(0o755)
+    result = L.evaluate(desc, args, environ={"PATH": ""}, ament=index)
+    labels = [n.label for n in result.nodes]
+    assert labels == ["driver_side", "osc_controller", "recorder"], labels
+    cmd = result.nodes[0].cmd
+    files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
+    want = ["valve_sim", "hardware_interface"] + (
+        [] if lockstep == "true" else ["hardware_interface_realtime"])
+    assert files == [str(config / f"{f}.yaml") for f in want]
+    assert "__node:=driver_side" not in " ".join(cmd)  # a name would rename both nodes
+    assert f"lockstep:={lockstep}" in cmd and "thread_priority:=50" in cmd
+    assert "thread_priority:=50" in result.nodes[1].cmd
