@@ -150,12 +150,14 @@
     # Oscillation: at least oscillation_min_reversals reversals of a joint's estimated
     # velocity about its mean with an RMS swing above oscillation_speed_fraction of its speed
     # limit within oscillation_window_s latch "loop oscillating" (a motion has a steady
-    # velocity, an unstable loop swings the joint; the fraction keeps the start-up ring of the
-    # light bucket, ~0.4 rad/s, below it). The spool is not judged: the inner loop's quantisation chatter
+    # velocity, an unstable loop swings the joint. 0.5: the start-up ring of the light bucket,
+    # ~0.4 rad/s, and the online step's transient on the arm in lockstep, 0.56 rad/s RMS at
+    # ~16 Hz, stay below it; the real-time 100 Hz loop's arm oscillation did not, at 0.46-0.49:
+    # overspeed catches what grows further). The spool is not judged: the inner loop's quantisation chatter
     # swings it +-1 at ~46 Hz while the piston moves hundredths of a mm (docs/model.md).
     oscillation_window_s: 0.25
     oscillation_min_reversals: 8
-    oscillation_speed_fraction: 0.25
+    oscillation_speed_fraction: 0.5
 
     # --- real-time deployment (nodes/realtime.py, docs/deployment.md) ---------------------------
     # rclpy executor: events (EventsExecutor: about half the CPU per message, lower latency)

@@ -885,7 +885,11 @@ def test_ros2_run_resolution_from_a_colcon_build(ros_graph: RosGraph, tmp_path: 
     site = install / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
     run_env = dict(ros_graph.env)
     run_env.update(
-        AMENT_PREFIX_PATH=os.pathsep.join([str(install), sys.prefix]), PYTHONPATH=str(site)
+        AMENT_PREFIX_PATH=os.pathsep.join([str(install), sys.prefix]), PYTHONPATH=str(site),
+        # the install's copy of the sources has no compiled-kernel cache yet: its first start
+        # would compile them (a minute or more on a loaded machine); this test is about the
+        # resolution, so the reference (uncompiled) paths
+        EXCAVATOR_NO_NUMBA="1",
     )
     # ros2 run: ament index -> package prefix -> lib/<package>/<executable>
     code = (

@@ -282,9 +282,14 @@ def payload_run(tmp_path_factory):
     spec = SessionSpec(
         mode="none", hold_s=0.5, duration_s=13.5, topics=("/joint_states",), config_dir=str(cdir)
     )
+    from excavator_control.core import fastdyn
+
     with pytest.MonkeyPatch.context() as mpatch:
         mpatch.setattr(plant_module, "friction_torque", observed)
+        # the oracle observes the reference plant loop (as excavation_run)
+        mpatch.setattr(fastdyn, "AVAILABLE", False)
         record_offline_session(path, spec)
+    assert log, "the plant no longer calls friction_torque: the friction oracle needs updating"
     return path, np.array(log), cdir
 
 

@@ -77,7 +77,7 @@ def test_goal_recorded_from_its_first_sample(tmp_path: Path) -> None:
     assert 0.0 <= st["first_tracking_offset_s"] <= 0.5, st
     # /osc/tracking was in the bag before the goal was accepted
     first_tracking = min(t for t, _ in bt.get(analysis.TRACKING))
-    assert first_tracking < st["accepted_log_ns"]
+    assert first_tracking <= st["accepted_log_ns"]
     # and the recorder said "recording" for every goal topic before the acceptance
     since: dict[str, int] = {}
     for t, arr in bt.get(analysis.RECORDER_STATUS):

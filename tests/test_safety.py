@@ -88,7 +88,7 @@ def test_answer_latency_latches() -> None:
     assert "median latency reading -> valve command 30.0 ms" in out
 
 
-@pytest.mark.parametrize("freq_hz, amp, trips", [(20.0, 1.0, True), (40.0, 0.3, False),
+@pytest.mark.parametrize("freq_hz, amp, trips", [(20.0, 2.0, True), (40.0, 0.3, False),
                                                  (1.0, 1.0, False)])
 def test_oscillation_check(freq_hz: float, amp: float, trips: bool) -> None:
     """A joint swinging fast and wide trips; small chatter and a slow motion do not."""

@@ -83,7 +83,7 @@ class SafetyParams:
     max_answer_latency_s: float = 0.02
     oscillation_window_s: float = 0.25
     oscillation_min_reversals: int = 8
-    oscillation_speed_fraction: float = 0.25
+    oscillation_speed_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         _v3("joint_velocity_limit_rad_s", self.joint_velocity_limit_rad_s, positive=True)
