@@ -109,8 +109,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument(
         "--server-timeout",
         type=float,
-        default=10.0,
-        help="wait this long for the action server, s (default 10)",
+        default=60.0,
+        help="wait this long for the action server, s (default 60: a controller starting "
+        "on a loaded machine loads its compiled kernels first)",
     )
     ap.add_argument(
         "--wait-recorder",

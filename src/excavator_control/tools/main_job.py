@@ -183,7 +183,8 @@ def _main(argv: list[str] | None = None) -> int:
     mode.add_argument("--lockstep", action="store_true", help="lockstep (the default)")
     ap.add_argument("--out", default="out/main_job")
     ap.add_argument("--table-dir", default="tables")
-    ap.add_argument("--timeout", type=float, default=120.0, help="per goal, s")
+    ap.add_argument("--timeout", type=float, default=600.0,
+                    help="per goal, s (default 600: lockstep runs as fast as the machine can)")
     a = ap.parse_args(argv)
     a.lockstep = not a.realtime
     t0 = time.perf_counter()
