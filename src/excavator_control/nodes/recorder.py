@@ -586,7 +586,14 @@ def main(args: list[str] | None = None) -> int:
             # spin the recorder took messages ~2x late and lost best-effort ones)
             install_signal_handlers(SignalHandlerOptions.ALL)
             if not _STOP_SIGNALS:
-                rclpy.spin(node)
+                try:
+                    rclpy.spin(node)
+                except Exception:  # noqa: BLE001
+                    # rclpy's SIGINT handler shuts the context down; the executor may then
+                    # fail to build its wait set (RCLError) instead of raising
+                    # ExternalShutdownException: a normal stop, not a crash
+                    if rclpy.ok():
+                        raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, BagError) as exc:
