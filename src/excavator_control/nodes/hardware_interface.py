@@ -189,8 +189,7 @@ class HardwareInterface(Node):
 
     def _stamp_now(self) -> TimeMsg:
         if self._system_clock:
-            sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-            return TimeMsg(sec=sec, nanosec=nsec)
+            return ns_to_time(time.time_ns())
         return self.get_clock().now().to_msg()
 
     def _order(self, names: list[str]) -> np.ndarray:

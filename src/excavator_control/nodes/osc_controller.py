@@ -85,6 +85,7 @@ from excavator_control.nodes.common import (
     ThrottledLog,
     diagnostic_array,
     diagnostic_status,
+    ns_to_time,
     run_node,
     time_to_ns,
 )
@@ -335,8 +336,7 @@ class OscController(Node):
             self.counters["overruns"] += 1
 
     def _stamp_msg(self, ns: int | None) -> TimeMsg:
-        sec, nsec = divmod(self._now_ns() if ns is None else ns, 1_000_000_000)
-        return TimeMsg(sec=sec, nanosec=nsec)
+        return ns_to_time(self._now_ns() if ns is None else ns)
 
     # ---------------------------------------------------------------------- control
     def _on_control_timer(self) -> None:
