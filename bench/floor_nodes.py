@@ -14,6 +14,12 @@ Three roles, each one process, on the same topics, types and QoS as the real nod
   time (``--ctrl-rate``, the real controller's sensor-synchronised cycle) a
   ``JointTorqueCommand`` with ``state_stamp`` = the joint state's stamp goes out.
 
+``--lockstep``: the lockstep protocol instead (valve_sim ``time_mode: lockstep``): ``sim``
+publishes reading k (stamp k x 2 ms, sim time) and the next one only when the ValveCommand
+answering it (``sensor_stamp``) has arrived; ``hi`` sends the JointState, waits for the
+JointTorqueCommand answering it, then the ValveCommand; ``ctrl`` answers every JointState. Its
+``/floor/report`` carries the steps per wall second (``bench/bench_lockstep.py``).
+
 ``bench/bench_graph.py`` starts them (and the real graph) in the same invocation so that its
 figures are ratios to this floor. Run alone: ``python bench/floor_nodes.py sim`` etc.
 ``--executor single|events`` picks rclpy's executor, as ``EXCAVATOR_EXECUTOR`` does for the
@@ -92,6 +98,98 @@ def role_sim(node, args, stop: threading.Event) -> None:
     threading.Thread(target=loop, daemon=True).start()
 
 
+def role_sim_lockstep(node, args, stop: threading.Event) -> None:
+    pub = node.create_publisher(SensorReading, "/valve/sensors", SENSOR)
+    rep = node.create_publisher(DiagnosticArray, "/floor/report", STATUS)
+    answered = threading.Event()
+    want = [0]
+
+    def on_cmd(m: ValveCommand) -> None:
+        if _ns(m.sensor_stamp) == want[0]:
+            answered.set()
+
+    node.create_subscription(ValveCommand, "/valve/command", on_cmd, COMMAND)
+
+    def loop() -> None:
+        dt = int(1e9 / args.rate)
+        msg = SensorReading()
+        msg.joint_names = NAMES
+        seq, t = 0, dt
+        w_rep, n_rep = time.monotonic(), 0
+        while not stop.is_set():
+            want[0] = t
+            answered.clear()
+            msg.header.stamp = _msg(t)
+            msg.sequence = seq
+            msg.encoder_counts = [100 + seq % 3, -300, -480]
+            msg.pressure_a_pa = [5.0e6, 3.0e6, 1.0e6]
+            msg.pressure_b_pa = [1.0e5, 1.0e5, 1.0e5]
+            pub.publish(msg)
+            while not answered.wait(0.5):  # a peer not up yet: send the reading again
+                if stop.is_set():
+                    return
+                pub.publish(msg)
+            seq += 1
+            n_rep += 1
+            t += dt
+            w = time.monotonic()
+            if w - w_rep >= 1.0:
+                st = DiagnosticStatus(name="floor: sim", message="lockstep steps")
+                st.values = [KeyValue(key="steps", value=str(n_rep)),
+                             KeyValue(key="wall_s", value=f"{w - w_rep:.6f}"),
+                             KeyValue(key="step_s", value=f"{dt * 1e-9:.6f}")]
+                arr = DiagnosticArray(status=[st])
+                arr.header.stamp = _msg(time.time_ns())
+                rep.publish(arr)
+                w_rep, n_rep = w, 0
+
+    threading.Thread(target=loop, daemon=True).start()
+
+
+def role_hi_lockstep(node, args, stop: threading.Event) -> None:
+    pub_cmd = node.create_publisher(ValveCommand, "/valve/command", COMMAND)
+    pub_js = node.create_publisher(JointState, "/joint_states", SENSOR)
+    cmd = ValveCommand()
+    cmd.joint_names = NAMES
+    cmd.spool = [0.0, 0.0, 0.0]
+    js = JointState()
+    js.name = NAMES
+    pending = [None]
+
+    def on_reading(m: SensorReading) -> None:
+        pending[0] = m.header.stamp
+        js.header.stamp = m.header.stamp
+        js.position = [0.1, -0.9, -1.4]
+        js.velocity = [0.0, 0.0, 0.0]
+        js.effort = [1.0e3, 5.0e2, 1.0e2]
+        pub_js.publish(js)
+
+    def on_torque(m: JointTorqueCommand) -> None:
+        if pending[0] is None or _ns(m.state_stamp) != _ns(pending[0]):
+            return
+        cmd.header.stamp = pending[0]
+        cmd.sensor_stamp = pending[0]
+        pending[0] = None
+        pub_cmd.publish(cmd)
+
+    node.create_subscription(SensorReading, "/valve/sensors", on_reading, SENSOR)
+    node.create_subscription(JointTorqueCommand, "/joint_torque_command", on_torque, COMMAND)
+
+
+def role_ctrl_lockstep(node, args, stop: threading.Event) -> None:
+    pub = node.create_publisher(JointTorqueCommand, "/joint_torque_command", COMMAND)
+    out = JointTorqueCommand()
+    out.joint_names = NAMES
+    out.effort = [1.0e3, 5.0e2, 1.0e2]
+
+    def on_js(m: JointState) -> None:
+        out.header.stamp = m.header.stamp
+        out.state_stamp = m.header.stamp
+        pub.publish(out)
+
+    node.create_subscription(JointState, "/joint_states", on_js, SENSOR)
+
+
 def role_hi(node, args, stop: threading.Event) -> None:
     pub_cmd = node.create_publisher(ValveCommand, "/valve/command", COMMAND)
     pub_js = node.create_publisher(JointState, "/joint_states", SENSOR)
@@ -136,6 +234,7 @@ def role_ctrl(node, args, stop: threading.Event) -> None:
 
 
 ROLES = {"sim": role_sim, "hi": role_hi, "ctrl": role_ctrl}
+LOCKSTEP_ROLES = {"sim": role_sim_lockstep, "hi": role_hi_lockstep, "ctrl": role_ctrl_lockstep}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=500.0, help="sensor rate, Hz")
     ap.add_argument("--ctrl-rate", type=float, default=200.0, help="controller rate, Hz")
     ap.add_argument("--executor", choices=("single", "events"), default="events")
+    ap.add_argument("--lockstep", action="store_true", help="the lockstep protocol")
     args, rest = ap.parse_known_args(argv)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -152,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rclpy.init(args=rest, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f"floor_{args.role}")
-    ROLES[args.role](node, args, stop)
+    (LOCKSTEP_ROLES if args.lockstep else ROLES)[args.role](node, args, stop)
     if args.executor == "events":
         from rclpy.experimental import EventsExecutor
 

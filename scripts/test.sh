@@ -14,7 +14,7 @@ export PYTHONDONTWRITEBYTECODE=1
 # pytest's cache (for --lf) lives in a temp dir, not in the checkout
 CACHE="$(mktemp -d)"
 trap 'rm -rf "$CACHE"' EXIT
-python -m pytest -o cache_dir="$CACHE" --timeout="${PYTEST_TIMEOUT:-300}" "$@" < /dev/null
+python -m pytest -o cache_dir="$CACHE" --durations=25 --timeout="${PYTEST_TIMEOUT:-300}" "$@" < /dev/null
 rc=$?
 if [ "$rc" -eq 5 ]; then
     echo "test.sh: pytest collected no tests: failing" >&2

@@ -464,8 +464,11 @@ class RosProbe:
 
     def wait_matched(self, publisher: Any, n: int = 1, timeout: float = 10.0) -> bool:
         """Wait until ``publisher`` is matched with ``n`` subscriptions (so a reliable message
-        published now is delivered to them)."""
-        return self.spin_until(lambda: publisher.get_subscription_count() >= n, timeout)
+        published now is delivered to them). The wait is at least 60 s: discovery includes the
+        peer's start-up (imports, compiled kernels), which takes 20-40 s on a loaded 2-core
+        machine; a passing run never waits it out."""
+        return self.spin_until(lambda: publisher.get_subscription_count() >= n,
+                               max(timeout, 60.0))
 
     def publish_until(self, publisher: Any, msg: Any, cond: Callable[[], Any], timeout: float,
                       period: float = 0.05) -> bool:

@@ -382,3 +382,25 @@ def test_sensor_params_validation():
         SensorParams(encoder_counts_per_rad=(1.0, 1.0, 1.0), encoder_sign=(1, 0, 1))
     with pytest.raises(ValueError, match="pressure_noise_std_pa"):
         SensorParams(encoder_counts_per_rad=(1.0, 1.0, 1.0), pressure_noise_std_pa=-1.0)
+
+
+def test_sensor_read_matches_its_reference_form_bit_for_bit(pp, arm) -> None:
+    """SensorModel.read (Python floats) gives exactly what read_reference (numpy) gives: the
+    same counts, pressures and noise draws, so lockstep results do not change."""
+    plant = Plant(pp, arm)
+    fast, ref = SensorModel(plant), SensorModel(plant)
+    s = plant.initial_state()
+    rng = np.random.default_rng(7)
+    h = pp.hydraulics
+    thr = h.return_pressure_pa * (np.asarray(h.cap_area_m2) - np.asarray(h.rod_area_m2))
+    pushed = pulled = False
+    for k in range(400):
+        u = np.clip(rng.normal(0.0, 0.6, 3), -1, 1) if k % 50 < 40 else np.zeros(3)
+        s = plant.step(s, u, 0.002)
+        a, b = fast.read(s), ref.read_reference(s)
+        for x, y in zip(a, b):
+            assert x.dtype == y.dtype and np.array_equal(x, y), (k, x, y)
+        force = s.tau_h / np.asarray(h.moment_arm_m)
+        pushed |= bool((force >= thr).any())
+        pulled |= bool((force < thr).any())
+    assert pushed and pulled  # both branches of the pressure split were compared

@@ -32,7 +32,11 @@ def test_plausible_reading_passes_and_implausible_ones_are_named() -> None:
         m.check_reading(Q, np.array([5e6, 5e6, 1e300]), pb)
     with pytest.raises(ValueError, match="implausible pressure_b of 'boom'"):
         m.check_reading(Q, pa, np.array([-1e8, 1e5, 1e5]))
-    assert m.counters["implausible"] == 4
+    with pytest.raises(ValueError, match="implausible pressure_a of 'arm': nan"):
+        m.check_reading(Q, np.array([5e6, np.nan, 1e5]), pb)  # NaN fails every comparison
+    with pytest.raises(ValueError, match="implausible pressure_b of 'boom': inf"):
+        m.check_reading(Q, pa, np.array([np.inf, 1e5, 1e5]))
+    assert m.counters["implausible"] == 6
 
 
 def test_stamps_in_the_past_and_future_are_rejected() -> None:

@@ -290,6 +290,8 @@ class HardwareCore:
         self._lo = np.radians(p.joint_lower_deg) + math.radians(p.soft_limit_margin_deg)
         self._hi = np.radians(p.joint_upper_deg) - math.radians(p.soft_limit_margin_deg)
         self._emax = np.asarray(p.effort_limit_nm)
+        self._emax_l = [float(e) for e in p.effort_limit_nm]
+        self._orders: dict[tuple[str, ...], np.ndarray] = {}  # joint order -> index array
         self._w = 2.0 * math.pi * p.velocity_filter_hz
         self._z = p.velocity_filter_damping
         flow = p.flow_observer
@@ -345,6 +347,11 @@ class HardwareCore:
         if not (np.all(np.isfinite(p_a)) and np.all(np.isfinite(p_b))):
             raise ValueError("sensor reading: non-finite pressure")
         q, tau = self.decode(counts, p_a, p_b)
+        return self.update_decoded(t, q, tau)
+
+    def update_decoded(self, t: float, q: np.ndarray, tau: np.ndarray) -> JointEstimate:
+        """:meth:`update_sensors` after :meth:`decode` (the node decodes once for its
+        plausibility checks): angles ``q`` (rad) and torques ``tau`` (N m), finite, (3,)."""
         if self._t_sensor is not None and t - self._t_sensor <= 0:
             raise ValueError(
                 f"sensor reading: time went backwards or repeated (dt = {t - self._t_sensor:.6f} s)"
@@ -352,41 +359,63 @@ class HardwareCore:
         if self._observer is not None:
             self._vf = self._observer.update(t, q, tau)
             self.feedforward_velocity = self._ff_observer.update(t, q, tau)
+            vf = self._vf.copy()
         elif self._xf is None or self._t_sensor is None:
             self._xf = q.copy()
             self._vf = np.zeros(3)
+            vf = np.zeros(3)
         else:
-            dt = t - self._t_sensor
-            if dt <= 0:
-                raise ValueError(
-                    f"sensor reading: time went backwards or repeated (dt = {dt:.6f} s)"
-                )
-            dt = min(dt, 0.02)
-            # 2nd-order tracking filter (semi-implicit): xf'' = w^2 (q - xf) - 2 z w xf'
-            w, z = self._w, self._z
-            n = max(1, int(math.ceil(dt * w / 0.2)))
-            h = dt / n
-            # the new sample is interpolated linearly over the sub-steps (first-order hold);
-            # holding it biased a ramp's velocity low (0.8 % at 30 Hz, 11 % at 100 Hz)
-            q0 = self.estimate.position if self.estimate is not None else q
-            for i in range(n):
-                qi = q0 + (i + 1) / n * (q - q0)
-                self._vf = (self._vf + h * w * w * (qi - self._xf)) / (1.0 + 2.0 * z * w * h)
-                self._xf = self._xf + h * self._vf
+            vf = self._track(t - self._t_sensor, q)
         self._t_sensor = t
-        self.estimate = JointEstimate(t, q, self._vf.copy(), tau)
+        self.estimate = JointEstimate(t, q, vf, tau)
         return self.estimate
+
+    def _track(self, dt: float, q: np.ndarray) -> np.ndarray:
+        """One sample of the 2nd-order tracking filter (semi-implicit sub-steps):
+        ``xf'' = w^2 (q - xf) - 2 z w xf'``; returns the new velocity (a new array).
+
+        Written on Python floats, joint by joint: for three joints that is ~10x cheaper than
+        numpy's per-call overhead and gives the same IEEE operations in the same order (the
+        same results, bit for bit, as the former array form)."""
+        dt = min(dt, 0.02)
+        w, z = self._w, self._z
+        n = max(1, int(math.ceil(dt * w / 0.2)))
+        h = dt / n
+        hww = h * w * w
+        den = 1.0 + 2.0 * z * w * h
+        # the new sample is interpolated linearly over the sub-steps (first-order hold);
+        # holding it biased a ramp's velocity low (0.8 % at 30 Hz, 11 % at 100 Hz)
+        q0s = (self.estimate.position if self.estimate is not None else q).tolist()
+        qs = q.tolist()
+        xs = self._xf.tolist()
+        vs = self._vf.tolist()
+        fr = [(i + 1) / n for i in range(n)]
+        for j in range(3):
+            q0, dq, x, v = q0s[j], qs[j] - q0s[j], xs[j], vs[j]
+            for f in fr:
+                v = (v + hww * ((q0 + f * dq) - x)) / den
+                x = x + h * v
+            xs[j], vs[j] = x, v
+        self._xf = np.array(xs)
+        self._vf = np.array(vs)
+        return np.array(vs)
 
     # -- commands ------------------------------------------------------------------------
     def order_of(self, names: list[str]) -> np.ndarray:
         """Index array mapping ``names`` onto our joint order; CommandRejected if they differ."""
-        if len(names) != 3 or sorted(names) != sorted(self.names):
-            unknown = [n for n in names if n not in self.names]
-            raise CommandRejected(
-                f"joint names {list(names)} do not match {self.names}"
-                + (f" (unknown: {unknown})" if unknown else "")
-            )
-        return np.array([names.index(n) for n in self.names])
+        key = tuple(names)
+        idx = self._orders.get(key)
+        if idx is None:
+            if len(names) != 3 or sorted(names) != sorted(self.names):
+                unknown = [n for n in names if n not in self.names]
+                raise CommandRejected(
+                    f"joint names {list(names)} do not match {self.names}"
+                    + (f" (unknown: {unknown})" if unknown else "")
+                )
+            idx = np.array([names.index(n) for n in self.names])
+            if len(self._orders) < 16:
+                self._orders[key] = idx
+        return idx
 
     def set_command(self, t: float, names: list[str], effort: np.ndarray) -> None:
         """Accept a torque command (N m) at time ``t``; raises CommandRejected (counted)."""
@@ -398,17 +427,18 @@ class HardwareCore:
                 )
             idx = self.order_of(list(names))
             effort = effort[idx]
-            if not np.all(np.isfinite(effort)):
-                raise CommandRejected(f"non-finite effort {effort.tolist()}")
-            if np.any(np.abs(effort) > self.p.reject_effort_nm):
+            vals = effort.tolist()
+            if not all(math.isfinite(e) for e in vals):
+                raise CommandRejected(f"non-finite effort {vals}")
+            if max(abs(e) for e in vals) > self.p.reject_effort_nm:
                 raise CommandRejected(
-                    f"effort {effort.tolist()} beyond the sanity bound {self.p.reject_effort_nm} N m"
+                    f"effort {vals} beyond the sanity bound {self.p.reject_effort_nm} N m"
                 )
         except CommandRejected as exc:
             self.counters["rejected"] += 1
             self.last_reject_reason = str(exc)
             raise
-        if np.any(np.abs(effort) > self._emax):
+        if any(abs(e) > m for e, m in zip(vals, self._emax_l)):
             self.counters["saturated"] += 1
             effort = np.clip(effort, -self._emax, self._emax)
         self._tau_d = effort

@@ -147,8 +147,9 @@ class LoopMonitor:
             )
 
     def check_reading(self, q: np.ndarray, p_a: np.ndarray, p_b: np.ndarray) -> None:
-        """Raise ValueError when decoded angles (rad) or pressures (Pa) are implausible."""
-        bad = (q < self._lo) | (q > self._hi)
+        """Raise ValueError when decoded angles (rad) or pressures (Pa) are implausible
+        (non-finite values included)."""
+        bad = ~((q >= self._lo) & (q <= self._hi))
         if bad.any():
             self.counters["implausible"] += 1
             i = int(np.flatnonzero(bad)[0])
@@ -159,7 +160,7 @@ class LoopMonitor:
             )
         p = self.p
         for side, arr in (("a", p_a), ("b", p_b)):
-            bad = (arr < p.pressure_min_pa) | (arr > p.pressure_max_pa)
+            bad = ~((arr >= p.pressure_min_pa) & (arr <= p.pressure_max_pa))
             if bad.any():
                 self.counters["implausible"] += 1
                 i = int(np.flatnonzero(bad)[0])

@@ -268,9 +268,9 @@ class HardwareInterface(Node):
             counts = np.asarray(msg.encoder_counts, dtype=np.int64)[idx]
             p_a = np.asarray(msg.pressure_a_pa, dtype=float)[idx]
             p_b = np.asarray(msg.pressure_b_pa, dtype=float)[idx]
-            q, _ = self.core.decode(counts, p_a, p_b)
+            q, tau = self.core.decode(counts, p_a, p_b)  # once: checked, then filtered
             self.monitor.check_reading(q, p_a, p_b)
-            est = self.core.update_sensors(t, counts, p_a, p_b)
+            est = self.core.update_decoded(t, q, tau)
         except ValueError as exc:
             self._reject_reading(str(exc))
             return

@@ -25,9 +25,43 @@ class SensorModel:
         self.sign = np.asarray(p.encoder_sign, dtype=float)
         self.noise = float(p.pressure_noise_std_pa)
         self.rng = np.random.default_rng(p.seed)
+        # the same constants as Python floats for read() (three joints: numpy's per-call
+        # overhead is most of the cost on arrays this small)
+        h = plant.params.hydraulics
+        self._enc = [(float(sg), float(c), int(o)) for sg, c, o in
+                     zip(self.sign, self.counts_per_rad, self.offset)]
+        pr = float(h.return_pressure_pa)
+        self._hyd = [(float(r), float(a), float(b), pr, pr * float(b), pr * float(a),
+                      pr * (float(a) - float(b)))
+                     for r, a, b in zip(h.moment_arm_m, h.cap_area_m2, h.rod_area_m2)]
 
     def read(self, s: PlantState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return ``(encoder_counts int32 (3,), p_a Pa (3,), p_b Pa (3,))``."""
+        """Return ``(encoder_counts int32 (3,), p_a Pa (3,), p_b Pa (3,))``.
+
+        The arithmetic of :meth:`read_reference` joint by joint on Python floats (the same
+        IEEE operations in the same order, and the same noise draws: the results are
+        identical; tests/test_plant.py checks it)."""
+        counts = [int(round(sg * q * c)) + o for (sg, c, o), q in zip(self._enc, s.q.tolist())]
+        if max(abs(c) for c in counts) > 2**31 - 1:  # a diverged plant: int32 wraps as before
+            return self.read_reference(s)
+        p_a, p_b = [], []
+        for (r, a, b, pr, prb, pra, thr), tau in zip(self._hyd, s.tau_h.tolist()):
+            f = tau / r
+            if f >= thr:
+                p_a.append((f + prb) / a)
+                p_b.append(pr)
+            else:
+                p_a.append(pr)
+                p_b.append((pra - f) / b)
+        if self.noise > 0:
+            n = self.rng.normal(0.0, self.noise, 6).tolist()  # = two draws of 3, in order
+            p_a = [x + e for x, e in zip(p_a, n[:3])]
+            p_b = [x + e for x, e in zip(p_b, n[3:])]
+        return (np.array(counts, dtype=np.int32), np.array([max(x, 0.0) for x in p_a]),
+                np.array([max(x, 0.0) for x in p_b]))
+
+    def read_reference(self, s: PlantState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`read` on numpy arrays (the reference form)."""
         counts = (
             np.round(self.sign * s.q * self.counts_per_rad).astype(np.int64) + self.offset
         ).astype(np.int32)

@@ -31,6 +31,7 @@ from excavator_control.nodes.common import early_stop_handlers
 
 early_stop_handlers("valve_sim")  # a Ctrl-C during the imports below still ends cleanly
 
+import math
 import sys
 import threading
 import time
@@ -166,6 +167,7 @@ class SimDriver:
         #: neutral on that joint (the driver's own protection, like a real machine's
         #: overspeed / load-holding valves)
         self.speed_limit = np.asarray(plant.arm_params.joint_velocity_limit_rad_s, dtype=float)
+        self._speed_limit_l = self.speed_limit.tolist()
         self._order_cache: dict[tuple[str, ...], np.ndarray | str] = {}
         self.saturated_per_joint = [0] * len(self.names)
         self.last_reject_reason = ""
@@ -177,6 +179,7 @@ class SimDriver:
             CommandInvalid: wrong sizes, unknown/duplicate/missing joints, non-finite values.
         """
         u = np.asarray(spool, dtype=float).reshape(-1)
+        vals = u.tolist()
         key = tuple(names)
         order = self._order_cache.get(key)
         if order is None:
@@ -187,8 +190,8 @@ class SimDriver:
             raise CommandInvalid(f"{len(u)} spool values for {len(key)} joint names")
         if isinstance(order, str):
             raise CommandInvalid(order)
-        if not np.all(np.isfinite(u)):
-            raise CommandInvalid(f"non-finite spool {u.tolist()}")
+        if not all(math.isfinite(x) for x in vals):
+            raise CommandInvalid(f"non-finite spool {vals}")
         return u[order]
 
     def _name_order(self, names: list[str]) -> np.ndarray | str:
@@ -213,13 +216,15 @@ class SimDriver:
             self.counters["rejected"] += 1
             self.last_reject_reason = str(exc)
             raise
-        sat = np.abs(u) > 1.0
-        if np.any(sat):
+        vals = u.tolist()
+        if any(abs(x) > 1.0 for x in vals):
             self.counters["saturated"] += 1
-            for i in np.flatnonzero(sat):
-                self.saturated_per_joint[i] += 1
+            for i, x in enumerate(vals):
+                if abs(x) > 1.0:
+                    self.saturated_per_joint[i] += 1
+            u = np.clip(u, -1.0, 1.0)
         self.counters["accepted"] += 1
-        self.u = np.clip(u, -1.0, 1.0)
+        self.u = u
         self.t_cmd = t
         return self.u.copy()
 
@@ -240,10 +245,11 @@ class SimDriver:
     def protect(self, u: np.ndarray) -> np.ndarray:
         """``u`` with the spool of every joint that moves faster than its speed limit held
         neutral where it would drive that joint further the same way (counted)."""
-        qd = self.state.qd
-        over = (np.abs(qd) > self.speed_limit) & (u * qd > 0)
-        if not over.any():
+        qd = self.state.qd.tolist()
+        if not any(abs(v) > lim and x * v > 0
+                   for v, lim, x in zip(qd, self._speed_limit_l, u.tolist())):
             return u
+        over = (np.abs(self.state.qd) > self.speed_limit) & (u * self.state.qd > 0)
         self.counters["overspeed"] += 1
         for i in np.flatnonzero(over):
             self.overspeed_per_joint[i] += 1
