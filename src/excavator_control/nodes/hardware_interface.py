@@ -58,6 +58,7 @@ from excavator_control.nodes.common import (
     OK,
     WARN,
     RateMeter,
+    StatsWindow,
     ThrottledLog,
     diagnostic_array,
     diagnostic_status,
@@ -129,6 +130,11 @@ class HardwareInterface(Node):
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._log = ThrottledLog(self.get_logger(), period_s=1.0)
         self._rate = RateMeter(window_s=2.0)
+        #: gaps between receipts of valid torque commands (what the watchdog sees; wall
+        #: clock), s: the last 4000 (~20 s at 200 Hz) and counts above 10/20/50 ms since start
+        self._cmd_gaps = StatsWindow(4000)
+        self._cmd_rx_wall: float | None = None
+        self._gaps_over = {10: 0, 20: 0, 50: 0}
         self._order_cache: dict[tuple[str, ...], np.ndarray | str] = {}
         self.counters = {
             "readings": 0, "readings_rejected": 0, "reading_gaps": 0, "duplicate_readings": 0,
@@ -336,12 +342,23 @@ class HardwareInterface(Node):
                     raise CommandRejected(str(exc)) from None
             self.core.set_command(now, list(msg.joint_names),
                                   np.asarray(msg.effort, dtype=float))
+            self._note_command_gap()
         except CommandRejected as exc:
             reason = str(exc)
             self._log.log("torque:" + reason[:12], f"JointTorqueCommand rejected: {reason}",
                           self._wall())
         if self.params.lockstep:
             self._answer_pending()
+
+    def _note_command_gap(self) -> None:
+        w = self._wall()
+        if self._cmd_rx_wall is not None:
+            gap = w - self._cmd_rx_wall
+            self._cmd_gaps.add(gap)
+            for ms in self._gaps_over:
+                if gap > ms * 1e-3:
+                    self._gaps_over[ms] += 1
+        self._cmd_rx_wall = w
 
     def _answer_pending(self) -> None:
         """Lockstep: answer the pending reading with the spool command for its time."""
@@ -479,6 +496,9 @@ class HardwareInterface(Node):
             "soft_limited": core.counters["soft_limited"],
             "neutral_keepalives": self.counters["neutral_keepalives"],
         }
+        g50, g99, gmax = self._cmd_gaps.stats()
+        cvals.update(command_gap_p50_s=g50, command_gap_p99_s=g99, command_gap_max_s=gmax,
+                     **{f"command_gaps_over_{ms}ms": n for ms, n in self._gaps_over.items()})
         if self.params.lockstep:
             for k in ("lockstep_answers", "lockstep_wait_timeouts", "lockstep_immediate",
                       "lockstep_unmatched", "lockstep_dropped"):

@@ -169,6 +169,16 @@ class SimDriver:
         self._order_cache: dict[tuple[str, ...], np.ndarray | str] = {}
         self.saturated_per_joint = [0] * len(self.names)
         self.last_reject_reason = ""
+        #: the applied spool on the driver's own stamps (steps given ``t``): the start of the
+        #: current neutral stretch (None while a spool is open), the end of the last step
+        #: integrated with an open spool, and per change to neutral (``neutral_events``) its
+        #: delay from the receipt of the last valid command and whether the command timeout
+        #: (rather than a neutral command) did it
+        self.neutral_since: float | None = 0.0
+        self.open_until: float | None = None
+        self.neutral_events = 0
+        self.last_neutral_after_command_s = float("nan")
+        self.last_neutral_by_timeout = False
 
     def validate(self, names: list[str], spool: Any) -> np.ndarray:
         """The command as a spool vector in plant order (not yet saturated).
@@ -249,11 +259,24 @@ class SimDriver:
             self.overspeed_per_joint[i] += 1
         return np.where(over, 0.0, u)
 
-    def step(self, u: np.ndarray, dt: float) -> None:
+    def step(self, u: np.ndarray, dt: float, t: float | None = None) -> None:
         """Integrate ``dt`` s with spool ``u`` (after :meth:`protect`) and sample the
-        sensors (once per step)."""
-        self.state = self.plant.step(self.state, self.protect(u), dt)
+        sensors (once per step). ``t``: the step's start (the driver's stamp, s), for the
+        applied-spool record (:attr:`neutral_since`)."""
+        applied = self.protect(u)
+        self.state = self.plant.step(self.state, applied, dt)
         self.reading = self.sensors.read(self.state)
+        if t is None:
+            return
+        if np.any(applied != 0.0):
+            self.neutral_since = None
+            self.open_until = t + dt
+        elif self.neutral_since is None:
+            self.neutral_since = t
+            self.neutral_events += 1
+            self.last_neutral_by_timeout = not self.command_fresh(t + dt)
+            self.last_neutral_after_command_s = (float("nan") if self.t_cmd is None
+                                                 else t - self.t_cmd)
 
 
 class ValveSim(Node):
@@ -445,15 +468,19 @@ class ValveSim(Node):
                                f"({self.counters['skipped_steps']} so far)", self._wall())
             n = limit
         for _ in range(n):
-            u = self.driver.commanded_spool(self.t_ns * 1e-9)
-            self.driver.step(u, self.dt)
+            # the command in force over the whole step: one that times out before the step
+            # ends is not applied to it (the applied spool is neutral by command_timeout_s
+            # after the last command, not up to a step later)
+            t = self.t_ns * 1e-9
+            u = self.driver.commanded_spool(t + self.dt)
+            self.driver.step(u, self.dt, t)
             self.t_ns += self.dt_ns
         self._publish_reading()
 
     # -- lockstep ------------------------------------------------------------------------
     def _lockstep_advance(self, u: np.ndarray) -> None:
-        self.driver.step(u, self.dt)
         assert self.t_ns is not None
+        self.driver.step(u, self.dt, self.t_ns * 1e-9)
         self.t_ns += self.dt_ns
         self._publish_reading()
         self._sent_wall = self._resent_wall = self._wall()
@@ -545,6 +572,18 @@ class ValveSim(Node):
             "commands_saturated": d.counters["saturated"],
             "saturated_per_joint": d.saturated_per_joint,
             "overspeed_steps": d.counters["overspeed"],
+            # the applied spool on this driver's stamps (docs/faults.md): neutral since (s;
+            # -1 while a spool is open), the end of the last open step (s; -1: none yet), and
+            # the last change to neutral: its delay after the receipt of the last valid
+            # command (s; realtime) and whether the command timeout did it
+            "applied_neutral_since_s": ("-1" if d.neutral_since is None
+                                        else f"{d.neutral_since:.6f}"),
+            "applied_open_until_s": "-1" if d.open_until is None else f"{d.open_until:.6f}",
+            "neutral_events": d.neutral_events,
+            # (lockstep: receipts are wall time, stamps sim time; no command timeout)
+            "last_neutral_after_command_s": (float("nan") if self.lockstep
+                                             else d.last_neutral_after_command_s),
+            "last_neutral_by_timeout": d.last_neutral_by_timeout and not self.lockstep,
             "overspeed_per_joint": d.overspeed_per_joint,
             **self.counters,
         }

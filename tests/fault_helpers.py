@@ -1,0 +1,202 @@
+"""Helpers of the fault tests from outside (tests/test_faults.py) and their benchmark
+(bench/bench_faults.py): kill, freeze and starve nodes of a running graph, and measure from the
+nodes' own stamps when the valves went neutral.
+
+Stamps used (all nodes stamp with the same system clock in real time; in lockstep with sim
+time):
+
+- the HI's receipt of the last torque command: its ``hardware_interface: watchdog`` status
+  (array stamp - ``command_age_s``, both the HI's clock);
+- the HI's first neutral ``/valve/command`` (its ``header.stamp``);
+- valve_sim's applied spool: ``valve_sim: driver`` ``applied_neutral_since_s`` (the start of
+  the step from which it integrates a neutral spool, its stamps), ``last_neutral_after_command_s``
+  (that minus its receipt of the last valid command) and ``last_neutral_by_timeout``;
+- the physical spool and the arm: ``/sim/true_state`` (valve_sim's stamps).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ros_helpers import RosProbe, stamp_ns
+from test_graph import Watch, _spool_zero
+from test_osc_controller_node import diag_values
+
+#: machine.yaml joint_velocity_limit_rad_s (boom, arm, bucket)
+SPEED_LIMIT = np.array([1.4, 1.85, 4.7])
+MAX_TIP_MOTION_M = 0.02
+
+
+def newest_diag(w: Watch, name: str, after_ns: int = 0):
+    """(array stamp ns, values) of the newest /diagnostics status ``name`` stamped after
+    ``after_ns``, or None."""
+    for arr in reversed(list(w.diags)):
+        if stamp_ns(arr.header.stamp) <= after_ns:
+            continue
+        d = diag_values(arr, name)
+        if d is not None:
+            return stamp_ns(arr.header.stamp), d
+    return None
+
+
+def wait_diag(w: Watch, name: str, cond, timeout: float, after_ns: int = 0):
+    """Spin until a status ``name`` stamped after ``after_ns`` satisfies ``cond(values)``;
+    (stamp ns, values) or None."""
+    found: list = []
+
+    def check() -> bool:
+        for arr in list(w.diags):
+            if stamp_ns(arr.header.stamp) <= after_ns:
+                continue
+            d = diag_values(arr, name)
+            if d is not None and cond(d):
+                found.append((stamp_ns(arr.header.stamp), d))
+                return True
+        return False
+
+    w.probe.spin_until(check, timeout)
+    return found[0] if found else None
+
+
+def sim_moving(d: dict) -> bool:
+    """valve_sim's applied spool is open (a ``valve_sim: driver`` status)."""
+    return d.get("applied_neutral_since_s") == "-1"
+
+
+def hi_fault(w: Watch, after_ns: int = 0) -> str:
+    """The newest latched HI fault ('' when none) from statuses stamped after ``after_ns``."""
+    r = newest_diag(w, "hardware_interface: watchdog", after_ns)
+    return r[1]["_message"] if r is not None and r[1]["_level"] == 2 else ""
+
+
+@dataclass
+class Motion:
+    """Ground truth over a window: the largest tip displacement from the first sample (m),
+    the largest joint speeds (rad/s), and the sample count."""
+
+    tip_m: float
+    speed: np.ndarray
+    n: int
+    span_s: float
+
+    @property
+    def overspeed(self) -> bool:
+        return bool(np.any(self.speed > SPEED_LIMIT))
+
+    def __str__(self) -> str:
+        return (f"tip moved {self.tip_m * 1e3:.1f} mm, fastest joints "
+                f"{np.round(self.speed, 2).tolist()} rad/s (limits {SPEED_LIMIT.tolist()}), "
+                f"{self.n} samples over {self.span_s:.2f} s")
+
+
+def motion(states) -> Motion:
+    states = list(states)
+    if not states:
+        return Motion(math.nan, np.full(3, math.nan), 0, 0.0)
+    tips = np.array([s.tip_pose[:2] for s in states])
+    vel = np.abs(np.array([s.velocity_rad_s for s in states]))
+    return Motion(float(np.max(np.hypot(*(tips - tips[0]).T))), vel.max(axis=0), len(states),
+                  (stamp_ns(states[-1]) - stamp_ns(states[0])) * 1e-9)
+
+
+def physical_neutral_ns(w: Watch, after_ns: int, tol: float = 0.01) -> int | None:
+    """Stamp of the first /sim/true_state after ``after_ns`` with every physical spool within
+    ``tol`` of neutral and staying so, or None."""
+    st = [s for s in list(w.true) if stamp_ns(s) > after_ns]
+    ok = [bool(np.all(np.abs(s.spool) < tol)) for s in st]
+    for i in range(len(st)):
+        if all(ok[i:]):
+            return stamp_ns(st[i]) if i < len(st) else None
+    return None
+
+
+@dataclass
+class KillFigures:
+    """One kill episode, s (NaN where not measured)."""
+
+    node: str
+    hi_neutral_after_cmd_s: float = math.nan   # HI: first neutral valve cmd - its last cmd rx
+    sim_neutral_after_cmd_s: float = math.nan  # sim applied neutral - its last valve cmd rx
+    sim_neutral_after_torque_s: float = math.nan  # sim applied neutral - HI's last torque rx
+    physical_after_s: float = math.nan         # true spool < 0.01 - (HI's / sim's) last rx
+    by_timeout: bool = False
+    fault: str = ""
+    tip_m: float = math.nan
+    notes: list[str] = field(default_factory=list)
+
+
+def controller_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
+                            timeout: float = 30.0) -> KillFigures:
+    """After a SIGKILL of the controller: the HI's watchdog fault, its first neutral valve
+    command and valve_sim's applied neutral, all from their own stamps."""
+    r = wait_diag(w, "hardware_interface: watchdog", lambda d: d["_level"] == 2, timeout,
+                  after_ns=t_kill_ns)
+    assert r is not None, "no watchdog fault reported after the controller's SIGKILL"
+    t_rep, d = r
+    fig.fault = d["_message"]
+    t_rx = t_rep - int(float(d["command_age_s"]) * 1e9)  # HI's receipt of the last command
+    sim = wait_diag(w, "valve_sim: driver",
+                    lambda d: not sim_moving(d) and float(d["applied_neutral_since_s"]) * 1e9
+                    > t_rx - 1e6, 10.0, after_ns=t_rep)
+    w.probe.spin_for(0.1)
+    after = [v for v in list(w.valve) if stamp_ns(v) > t_rx]
+    neutral = [v for v in after if _spool_zero(v)]
+    if neutral:
+        fig.hi_neutral_after_cmd_s = (stamp_ns(neutral[0]) - t_rx) * 1e-9
+    late = [v for v in after if not _spool_zero(v) and neutral
+            and stamp_ns(v) > stamp_ns(neutral[0])]
+    if late:
+        fig.notes.append(f"{len(late)} moving valve commands after the first neutral one")
+    if sim is not None:
+        t_sim = float(sim[1]["applied_neutral_since_s"])
+        fig.sim_neutral_after_torque_s = t_sim - t_rx * 1e-9
+        fig.sim_neutral_after_cmd_s = float(sim[1]["last_neutral_after_command_s"])
+        fig.by_timeout = sim[1]["last_neutral_by_timeout"] == "True"
+    t_phys = physical_neutral_ns(w, t_rx)
+    if t_phys is not None:
+        fig.physical_after_s = (t_phys - t_rx) * 1e-9
+    return fig
+
+
+def hi_kill_figures(w: Watch, t_kill_ns: int, events0: int, fig: KillFigures,
+                    timeout: float = 10.0) -> KillFigures:
+    """After a SIGKILL of the HI: valve_sim's command timeout (its own stamps)."""
+    sim = wait_diag(w, "valve_sim: driver",
+                    lambda d: int(d["neutral_events"]) > events0 and not sim_moving(d),
+                    timeout, after_ns=t_kill_ns)
+    assert sim is not None, "valve_sim's applied spool not neutral after the HI's SIGKILL"
+    d = sim[1]
+    fig.sim_neutral_after_cmd_s = float(d["last_neutral_after_command_s"])
+    fig.by_timeout = d["last_neutral_by_timeout"] == "True"
+    t_sim = float(d["applied_neutral_since_s"])
+    t_rx = int((t_sim - fig.sim_neutral_after_cmd_s) * 1e9)
+    t_phys = physical_neutral_ns(w, t_rx)
+    if t_phys is not None:
+        fig.physical_after_s = (t_phys - t_rx) * 1e-9
+    return fig
+
+
+def kill(proc) -> None:
+    """SIGKILL a NodeProcess by PID and reap it."""
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait(10.0) is not None, f"{proc.name} did not die"
+
+
+def percentiles(xs) -> str:
+    a = np.array([x for x in xs if math.isfinite(x)])
+    if not len(a):
+        return "n/a"
+    return (f"p50 {np.percentile(a, 50) * 1e3:.1f} / p99 {np.percentile(a, 99) * 1e3:.1f} / "
+            f"max {a.max() * 1e3:.1f} ms (n={len(a)})")
+
+
+def reset_hi(probe: RosProbe) -> str:
+    from std_srvs.srv import Trigger
+
+    res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
+    assert res is not None and res.success, res
+    return res.message

@@ -1,0 +1,355 @@
+"""Faults from outside (issue 12): SIGKILL, SIGSTOP and CPU starvation of the graph's nodes.
+
+Each class runs one graph of the three console scripts (valve_sim, hardware_interface,
+osc_controller; not the launcher, which would stop the graph when a node dies), the arm
+starting at hold_test's first pose; one graph at a time (the classes' fixtures end before the
+next starts). Timing is judged on the nodes' own stamps (tests/fault_helpers.py).
+
+Lockstep:
+- SIGKILL of osc_controller mid-goal: the HI's neutral within ``watchdog_timeout_s`` + 2
+  control periods of its receipt of the last torque command (sim time), valve_sim applies it;
+  the fault stays latched with a fresh controller (goals refused) until
+  ``/hardware_interface/reset``; then the recovery move (core/goals.py approach_waypoints, as
+  ``excavator_goal --approach``) and hold_test succeed.
+
+Real time (the graph at raised priority, as test_graph.py):
+- the same for SIGKILL of osc_controller mid-goal;
+- SIGKILL of hardware_interface on the held arm (``N_HI_KILLS`` episodes, restarting it):
+  valve_sim's command timeout makes its applied spool neutral within 50 ms of its receipt of
+  the last valve command (its stamps); the tip moves <= 2 cm (the 10-episode figure:
+  ``python bench/bench_faults.py``);
+- SIGSTOP / SIGCONT of osc_controller while holding: the watchdog latches, no joint faster than
+  its limit (/sim/true_state), <= 2 cm of tip motion; latched after SIGCONT until reset;
+- two busy loops (``python -c 'while True: pass'``, started and killed by PID) while holding:
+  the same bounds, or a named fault latched (printed: which happened).
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import ros_helpers
+from fault_helpers import (
+    MAX_TIP_MOTION_M,
+    SPEED_LIMIT,
+    KillFigures,
+    controller_kill_figures,
+    hi_fault,
+    hi_kill_figures,
+    kill,
+    motion,
+    newest_diag,
+    percentiles,
+    reset_hi,
+    wait_diag,
+)
+from ros_helpers import RosGraph, stamp_ns
+from test_graph import (
+    STEP_POSE_DEG,
+    Watch,
+    _hi_param,
+    _spool_zero,
+    clear_startup_trip,
+    plant_at,
+    start_nodes,
+)
+from test_osc_controller_node import GoalClient, make_goal, msgs, status_wait
+
+TIMEOUT = 60.0
+#: hold_test's first pose (config/trajectories/hold_test.yaml)
+START = (1.90, -0.40, math.radians(-120.0))
+CONTROL_PERIOD_S = 1.0 / 200.0  # osc_controller.yaml rate_hz
+N_HI_KILLS = 3
+
+
+def _watch(probe) -> Watch:
+    """Status, diagnostics, ground truth, tracking; torque and valve commands reliable with
+    deep reader queues (a depth-1 reader loses what a busy probe has not taken yet)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from excavator_msgs.msg import ValveCommand
+
+    w = Watch(probe, "true", "track", maxlen=20000)
+    deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    w.valve = probe.subscribe("/valve/command", ValveCommand, deep, maxlen=20000)
+    w.cmds = probe.subscribe("/joint_torque_command", msgs()["JointTorqueCommand"], deep,
+                             maxlen=5000)
+    return w
+
+
+def _hold(probe, w, timeout: float = TIMEOUT) -> None:
+    CS = msgs()["ControllerStatus"]
+    assert status_wait(probe, w.status, lambda s: s.state == CS.STATE_HOLD, timeout), (
+        "the controller does not hold")
+
+
+def _hi_moving(w, after_ns: int, n: int = 10) -> bool:
+    """The HI's last ``n`` valve commands are stamped after ``after_ns`` and open."""
+    vs = list(w.valve)[-n:]
+    return len(vs) == n and stamp_ns(vs[0]) > after_ns and not any(_spool_zero(v) for v in vs)
+
+
+def _recover_and_run(g: RosGraph, probe, w, ctl_params: dict, lockstep: bool,
+                     timeout: float) -> None:
+    """A fresh controller (goals refused while the fault is latched), reset, the recovery
+    move to hold_test's first pose (core/goals.py approach_waypoints: excavator_goal
+    --approach), then hold_test: succeeds."""
+    from excavator_control.core.goals import approach_waypoints
+
+    ctl = start_nodes(g, lockstep=lockstep, order=("ctl",), ctl=ctl_params)["ctl"]
+    assert ctl.wait_for_output(r"hardware fault: hardware_interface", TIMEOUT), ctl.output()
+    goals = GoalClient(probe)
+    why = goals.rejected(make_goal("hold_test", mode="none"))
+    assert "hardware fault latched" in why, why
+    # still latched: the HI's valve commands stay neutral with a live controller
+    t0 = stamp_ns(w.valve.last)
+    assert probe.spin_until(lambda: stamp_ns(w.valve.last) > t0 + 100_000_000, timeout)
+    assert all(_spool_zero(v) for v in w.valve if stamp_ns(v) > t0), "moved before a reset"
+    print(f"  reset: {reset_hi(probe)}")
+    t_reset = stamp_ns(w.valve.last)
+    assert probe.spin_until(lambda: _hi_moving(w, t_reset), timeout), g.outputs()[-3000:]
+    _hold(probe, w, timeout)
+    n = w.track.received
+    assert probe.spin_until(lambda: w.track.received > n, timeout)
+    x_now = np.array(w.track.last.actual_pose)
+    wps = approach_waypoints(x_now, np.array(START), min_duration_s=1.0, hold_s=0.3)
+    goal = make_goal(waypoints=[(t, x, y, math.degrees(th)) for t, x, y, th in wps])
+    status, res, _ = goals.run(goal, timeout=timeout)
+    d = math.hypot(*(x_now[:2] - np.array(START[:2])))
+    print(f"  approach from {d * 1e3:.0f} mm away ({wps[1][0]:.1f} s): {status}: {res.message}")
+    assert status == "succeeded", res.message
+    status, res, _ = goals.run(make_goal("hold_test", mode="none"), timeout=timeout)
+    print(f"  hold_test after recovery: {status}, RMS {res.rms_tip_error_m * 1e3:.1f} mm")
+    assert status == "succeeded" and res.success, res.message
+
+
+def _kill_controller_mid_goal(g, probe, w, p, lockstep: bool, timeout: float) -> KillFigures:
+    """hold_test (mode none) running for > 0.8 s, the HI moving the valves: SIGKILL of the
+    controller. Figures from the nodes' stamps."""
+    goals = GoalClient(probe)
+    handle, fb = goals.send(make_goal("hold_test", mode="none"))
+    result = handle.get_result_async()
+    assert probe.spin_until(
+        lambda: (fb and fb[-1].time_from_start_s > 0.8 and _hi_moving(w, 0)) or result.done(),
+        timeout), g.outputs()[-3000:]
+    if result.done():
+        why = result.result().result.message
+        if lockstep:
+            raise AssertionError(f"hold_test ended before the kill: {why}")
+        pytest.skip(f"the goal ended before the kill ({why}; "
+                    f"{ros_helpers.machine_overloaded()[1]})")
+    # after_ns for the nodes' stamps: sim time in lockstep, the system clock in real time
+    t_kill = stamp_ns(w.valve.last) - 10_000_000
+    kill(p["ctl"])
+    fig = controller_kill_figures(w, t_kill, KillFigures("osc_controller"), timeout)
+    return fig
+
+
+def _print_kill(fig: KillFigures, mode: str) -> None:
+    print(f"\n{mode}: SIGKILL of {fig.node} mid-goal: HI neutral "
+          f"{fig.hi_neutral_after_cmd_s * 1e3:.1f} ms after its last torque command (its "
+          f"stamps); valve_sim applied neutral {fig.sim_neutral_after_torque_s * 1e3:.1f} ms "
+          f"after it ({fig.sim_neutral_after_cmd_s * 1e3:.1f} ms after its own last valve "
+          f"command receipt, by timeout: {fig.by_timeout}); physical spool < 0.01 "
+          f"{fig.physical_after_s * 1e3:.0f} ms; fault: {fig.fault}"
+          + (f"; notes: {fig.notes}" if fig.notes else ""))
+
+
+# --------------------------------------------------------------------------------------------
+# lockstep
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="class")
+def ls_faults(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ls_faults")
+    g = RosGraph(tmp)
+    try:
+        plant = plant_at(tmp, STEP_POSE_DEG)
+        p = start_nodes(g, lockstep=True, plant=plant)
+        probe = g.probe("fault_probe")
+        w = _watch(probe)
+        _hold(probe, w)
+        yield g, p, probe, w
+    finally:
+        g.close()
+
+
+class TestLockstepFaults:
+    def test_controller_sigkill_mid_goal_then_reset_recover_and_goal(self, ls_faults) -> None:
+        g, p, probe, w = ls_faults
+        fig = _kill_controller_mid_goal(g, probe, w, p, lockstep=True, timeout=120.0)
+        _print_kill(fig, "lockstep")
+        wd = float(_hi_param("watchdog_timeout_s"))
+        assert "watchdog" in fig.fault, fig.fault
+        # sim time: deterministic, the first reading after the timeout
+        assert fig.hi_neutral_after_cmd_s <= wd + 2 * CONTROL_PERIOD_S, fig
+        assert fig.sim_neutral_after_torque_s <= wd + 2 * CONTROL_PERIOD_S, fig
+        assert not fig.notes, fig.notes
+        _recover_and_run(g, probe, w, {}, lockstep=True, timeout=180.0)
+        assert p["sim"].running and p["hi"].running, g.outputs()[-3000:]
+
+
+# --------------------------------------------------------------------------------------------
+# real time
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="class")
+def rt_faults(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("rt_faults")
+    g = RosGraph(tmp)
+    try:
+        plant = plant_at(tmp, STEP_POSE_DEG)
+        p = start_nodes(g, plant=plant)
+        probe = g.probe("fault_probe")
+        w = _watch(probe)
+        _hold(probe, w)
+        note = clear_startup_trip(probe, w)
+        if note:
+            print("\n" + note)
+        yield g, p, probe, w
+    finally:
+        g.close()
+
+
+def _ensure_holding(g, probe, w, timeout: float = 30.0) -> None:
+    """An un-faulted HI moving the valves (reset a trip a stall of the machine latched)."""
+    if hi_fault(w):
+        print(f"\nnote: fault latched before the test ({hi_fault(w)}): reset")
+        reset_hi(probe)
+    t0 = stamp_ns(w.valve.last) if w.valve else 0
+    if not probe.spin_until(lambda: _hi_moving(w, t0), timeout):
+        reset_hi(probe)
+        t0 = stamp_ns(w.valve.last)
+        assert probe.spin_until(lambda: _hi_moving(w, t0), timeout), g.outputs()[-3000:]
+    _hold(probe, w, timeout)
+
+
+class TestRealtimeFaults:
+    def test_controller_sigkill_mid_goal_then_reset_recover_and_goal(self, rt_faults) -> None:
+        g, p, probe, w = rt_faults
+        _ensure_holding(g, probe, w)
+        fig = _kill_controller_mid_goal(g, probe, w, p, lockstep=False, timeout=30.0)
+        _print_kill(fig, "real time")
+        wd = float(_hi_param("watchdog_timeout_s"))
+        assert "watchdog" in fig.fault, fig.fault
+        # on the HI's own clock: its check runs on every reading (2 ms) and at 100 Hz
+        assert fig.hi_neutral_after_cmd_s <= wd + 2 * CONTROL_PERIOD_S, fig
+        assert not fig.notes, fig.notes
+        _recover_and_run(g, probe, w, {}, lockstep=False, timeout=60.0)
+
+    def test_hi_sigkill_valve_sim_neutral_within_50ms(self, rt_faults) -> None:
+        g, p, probe, w = rt_faults
+        figs = []
+        hi = p["hi"]
+        for _ in range(N_HI_KILLS):
+            _ensure_holding(g, probe, w)
+            last = newest_diag(w, "valve_sim: driver")
+            assert last is not None
+            events0 = int(last[1]["neutral_events"])
+            n_true = w.true.received
+            t_kill = stamp_ns(w.valve.last)
+            kill(hi)
+            fig = hi_kill_figures(w, t_kill - 100_000_000, events0, KillFigures("hi"))
+            probe.spin_for(0.5)
+            fig.tip_m = motion(w.true.since(n_true)).tip_m
+            m = motion(w.true.since(n_true))
+            figs.append((fig, m))
+            hi = start_nodes(g, order=("hi",))["hi"]
+            p["hi"] = hi
+            t_start = stamp_ns(w.true.last)
+            assert probe.spin_until(lambda t=t_start: _hi_moving(w, t), TIMEOUT), hi.output()
+        print(f"\nreal time: SIGKILL of hardware_interface x{N_HI_KILLS} on the held arm: "
+              f"valve_sim applied spool neutral after its last valve command "
+              f"{percentiles([f.sim_neutral_after_cmd_s for f, _ in figs])} (its stamps; "
+              f"command_timeout_s 0.05); physical spool < 0.01 "
+              f"{percentiles([f.physical_after_s for f, _ in figs])}; tip moved up to "
+              f"{max(m.tip_m for _, m in figs) * 1e3:.1f} mm within 0.5 s")
+        for fig, m in figs:
+            assert fig.by_timeout, fig
+            assert fig.sim_neutral_after_cmd_s <= 0.050, fig
+            assert not m.overspeed and m.tip_m <= MAX_TIP_MOTION_M, m
+        assert p["sim"].running and p["ctl"].running
+
+    def test_controller_sigstop_latches_and_stays_latched_after_sigcont(self, rt_faults):
+        import signal
+
+        g, p, probe, w = rt_faults
+        _ensure_holding(g, probe, w)
+        ctl = p["ctl"]
+        n_true = w.true.received
+        t0 = stamp_ns(w.valve.last)
+        ctl.send_signal(signal.SIGSTOP)
+        try:
+            r = wait_diag(w, "hardware_interface: watchdog", lambda d: d["_level"] == 2, 5.0,
+                          after_ns=t0)
+            probe.spin_for(1.0)
+        finally:
+            ctl.send_signal(signal.SIGCONT)
+        t_cont = stamp_ns(w.valve.last)
+        assert r is not None, "no watchdog fault while the controller was stopped"
+        n_cmd = w.cmds.received
+        assert probe.spin_until(lambda: w.cmds.received > n_cmd + 200, 20.0), ctl.output()
+        probe.spin_for(1.0)  # commands flow again for >= 1 s: still latched
+        still = newest_diag(w, "hardware_interface: watchdog", t_cont)
+        after = [v for v in w.valve if stamp_ns(v) > t_cont]
+        m = motion(w.true.since(n_true))
+        print(f"\nreal time: SIGSTOP of osc_controller for 1 s while holding: {r[1]['_message']};"
+              f" {m}; after SIGCONT: {len(after)} valve commands, all neutral: "
+              f"{all(_spool_zero(v) for v in after)}")
+        assert "watchdog" in r[1]["_message"]
+        assert still is not None and still[1]["_level"] == 2, still
+        assert after and all(_spool_zero(v) for v in after), "moved after SIGCONT without reset"
+        assert not m.overspeed and m.tip_m <= MAX_TIP_MOTION_M, m
+        reset_hi(probe)
+        t_reset = stamp_ns(w.valve.last)
+        assert probe.spin_until(lambda: _hi_moving(w, t_reset), 20.0), g.outputs()[-3000:]
+
+    def test_two_busy_loops_hold_or_fail_safe(self, rt_faults) -> None:
+        g, p, probe, w = rt_faults
+        _ensure_holding(g, probe, w)
+        n_true = w.true.received
+        t0 = stamp_ns(w.valve.last)
+        trips0 = newest_diag(w, "hardware_interface: watchdog")
+        loops = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+        try:
+            probe.spin_for(5.0)
+        finally:
+            for lp in loops:
+                lp.kill()
+                lp.wait(10)
+        probe.spin_for(0.5)
+        m = motion(w.true.since(n_true))
+        fault = hi_fault(w, t0)
+        sim = newest_diag(w, "valve_sim: driver", t0)
+        skipped = int(sim[1]["skipped_steps"]) if sim else -1
+        trips = newest_diag(w, "hardware_interface: watchdog")
+        print(f"\nreal time, two busy loops for 5 s while holding: "
+              f"{'fault latched: ' + fault if fault else 'no fault latched'}; {m}; valve_sim "
+              f"skipped steps so far {skipped}; HI trips "
+              f"{trips0[1]['watchdog_trips'] if trips0 else '?'} -> "
+              f"{trips[1]['watchdog_trips'] if trips else '?'} (watchdog), "
+              f"{trips0[1]['monitor_trips'] if trips0 else '?'} -> "
+              f"{trips[1]['monitor_trips'] if trips else '?'} (loop monitor)")
+        assert not m.overspeed, m  # never, fault or not
+        assert m.tip_m <= MAX_TIP_MOTION_M, (m, fault)
+        assert all(pr.running for pr in p.values()), g.outputs()[-3000:]
+        if fault:
+            reset_hi(probe)
+
+
+def test_speed_limits_are_machine_yamls() -> None:
+    """The bounds the fault tests judge by are the machine's (config/machine.yaml)."""
+    import yaml
+
+    from excavator_control.core.paths import config_dir
+
+    m = yaml.safe_load((config_dir() / "machine.yaml").read_text())
+    (arm,) = [v for v in m.values() if isinstance(v, dict) and "joint_velocity_limit_rad_s" in v]
+    assert arm["joint_velocity_limit_rad_s"] == SPEED_LIMIT.tolist()
