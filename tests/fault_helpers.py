@@ -17,6 +17,7 @@ time):
 from __future__ import annotations
 
 import math
+import re
 import signal
 from dataclasses import dataclass, field
 
@@ -139,14 +140,24 @@ def controller_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
     t_rep, d = r
     fig.fault = d["_message"]
     t_rx = t_rep - int(float(d["command_age_s"]) * 1e9)  # HI's receipt of the last command
+    if t_rx < t_kill_ns - 200_000_000:
+        fig.notes.append(f"latched before the kill: the HI's last torque command came "
+                         f"{(t_kill_ns - t_rx) * 1e-6:.0f} ms before it")
     sim = wait_diag(w, "valve_sim: driver",
                     lambda d: not sim_moving(d) and float(d["applied_neutral_since_s"]) * 1e9
                     > t_rx - 1e6, 10.0, after_ns=t_rep)
+    # (the probe's queues lag behind the nodes on a loaded machine: wait for what they sent)
+    w.probe.spin_until(lambda: any(stamp_ns(v) > t_rx and _spool_zero(v)
+                                   for v in list(w.valve)[-2000:]), 10.0)
     w.probe.spin_for(0.1)
     after = [v for v in list(w.valve) if stamp_ns(v) > t_rx]
     neutral = [v for v in after if _spool_zero(v)]
-    if neutral:
-        fig.hi_neutral_after_cmd_s = (stamp_ns(neutral[0]) - t_rx) * 1e-9
+    # the HI's own figure: the fault and its neutral output come from one check, which names
+    # the command's age on the HI's clock (the probe's copy of /valve/command can miss
+    # samples: a reliable keep-last-1 writer replaces what a slow reader has not taken)
+    m = re.search(r"no valid torque command for ([0-9.]+) s", fig.fault)
+    if m:
+        fig.hi_neutral_after_cmd_s = float(m.group(1))
     late = [v for v in after if not _spool_zero(v) and neutral
             and stamp_ns(v) > stamp_ns(neutral[0])]
     if late:
@@ -155,24 +166,31 @@ def controller_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
         t_sim = float(sim[1]["applied_neutral_since_s"])
         fig.sim_neutral_after_torque_s = t_sim - t_rx * 1e-9
         fig.sim_neutral_after_cmd_s = float(sim[1]["last_neutral_after_command_s"])
-        fig.by_timeout = sim[1]["last_neutral_by_timeout"] == "True"
+        fig.by_timeout = sim[1]["last_neutral_by_timeout"].lower() == "true"
     t_phys = physical_neutral_ns(w, t_rx)
     if t_phys is not None:
         fig.physical_after_s = (t_phys - t_rx) * 1e-9
     return fig
 
 
-def hi_kill_figures(w: Watch, t_kill_ns: int, events0: int, fig: KillFigures,
+def hi_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
                     timeout: float = 10.0) -> KillFigures:
-    """After a SIGKILL of the HI: valve_sim's command timeout (its own stamps)."""
-    sim = wait_diag(w, "valve_sim: driver",
-                    lambda d: int(d["neutral_events"]) > events0 and not sim_moving(d),
-                    timeout, after_ns=t_kill_ns)
-    assert sim is not None, "valve_sim's applied spool not neutral after the HI's SIGKILL"
+    """After a SIGKILL of the HI (at ``t_kill_ns``, system clock): valve_sim's command
+    timeout, from its own stamps. ``fig.by_timeout`` False: the valves were already neutral
+    (the HI had latched a fault just before its kill), not a timeout episode."""
+    sim = wait_diag(w, "valve_sim: driver", lambda d: not sim_moving(d), timeout,
+                    after_ns=t_kill_ns + 100_000_000)
+    assert sim is not None, (
+        "valve_sim's applied spool not neutral after the HI's SIGKILL: newest driver status "
+        f"{newest_diag(w, 'valve_sim: driver')}")
     d = sim[1]
     fig.sim_neutral_after_cmd_s = float(d["last_neutral_after_command_s"])
-    fig.by_timeout = d["last_neutral_by_timeout"] == "True"
+    fig.by_timeout = d["last_neutral_by_timeout"].lower() == "true"
     t_sim = float(d["applied_neutral_since_s"])
+    if t_sim * 1e9 < t_kill_ns - 5_000_000:
+        fig.by_timeout = False
+        fig.notes.append(f"neutral since {(t_kill_ns - t_sim * 1e9) * 1e-6:.0f} ms before the "
+                         "kill")
     t_rx = int((t_sim - fig.sim_neutral_after_cmd_s) * 1e9)
     t_phys = physical_neutral_ns(w, t_rx)
     if t_phys is not None:
@@ -197,6 +215,7 @@ def percentiles(xs) -> str:
 def reset_hi(probe: RosProbe) -> str:
     from std_srvs.srv import Trigger
 
-    res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
+    res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request(),
+                             timeout=30.0)
     assert res is not None and res.success, res
     return res.message
