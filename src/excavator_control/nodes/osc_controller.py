@@ -190,6 +190,7 @@ class OscController(Node):
         self.hw_fault = ""
         # messages prepared once (the hot path only overwrites their fields)
         self._cmd_msg = JointTorqueCommand(joint_names=self.names)
+        self._track_msg = TaskSpaceTracking(joint_names=self.names)
         # publishers / subscriptions (all publishers live on this node; publish is thread-safe)
         self.pub_cmd = self.create_publisher(JointTorqueCommand, "/joint_torque_command", COMMAND)
         self.pub_track = self.create_publisher(TaskSpaceTracking, "/osc/tracking", STATUS)
@@ -450,10 +451,14 @@ class OscController(Node):
 
     def _publish_tracking(self, cs: ControlStep, st: _State) -> None:
         out = cs.out
-        m = TaskSpaceTracking(mode=cs.mode, time_from_start_s=float(cs.time_from_start_s),
-                              desired_pose=cs.x_d, desired_velocity=cs.xd_d,
-                              actual_pose=out.pose, actual_velocity=out.velocity, error=out.error,
-                              joint_names=self.names)
+        m = self._track_msg  # prepared: joint names set once, fields overwritten
+        m.mode = cs.mode
+        m.time_from_start_s = float(cs.time_from_start_s)
+        m.desired_pose = cs.x_d
+        m.desired_velocity = cs.xd_d
+        m.actual_pose = out.pose
+        m.actual_velocity = out.velocity
+        m.error = out.error
         m.header.stamp = self._stamp_msg(st.stamp_ns)
         m.effort_feedforward = out.effort_ff.tolist()
         m.effort_feedback = out.effort_fb.tolist()
