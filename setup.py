@@ -57,6 +57,8 @@ setup(
         where="src",
         include=["excavator_control", "excavator_control.*", "excavator_sim", "excavator_sim.*"],
     ),
+    # PEP 561: the packages ship their inline types
+    package_data={"excavator_control": ["py.typed"], "excavator_sim": ["py.typed"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (share(), ["package.xml"]),

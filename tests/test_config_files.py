@@ -307,8 +307,8 @@ SHIPPED_CONTROLLER_HASH = "23f25d30f6836332c51b43d3f608a00c046bb448b5ac0cabc3455
 def test_one_cache_spec_for_cacher_controller_main_job_and_hash(repo_root):
     from excavator_control.core.cacher import (
         DEFAULT_CACHE_SPEC,
-        CacheSpec,
         CacherParams,
+        CacheSpec,
         controller_description,
     )
     from excavator_control.core.config import from_mapping, load_node_params

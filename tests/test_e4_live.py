@@ -34,7 +34,9 @@ def _deserialize(rows, msg_type):
 
 
 def true_tip_error(bag: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(t_s, |tip error| m) over the goal: desired from /osc/tracking, actual from /sim/true_state."""
+    """(t_s, |tip error| m) over the goal.
+
+    Desired from /osc/tracking, actual from /sim/true_state."""
     from excavator_msgs.msg import TaskSpaceTracking, TrueState
 
     rows: dict[str, list] = {"/osc/tracking": [], "/sim/true_state": []}
@@ -111,8 +113,10 @@ def test_e4_live_cached_beats_feedback_only_and_agrees_with_offline(tmp_path, of
         assert t[-1] > 12.0, f"goal too short: {t[-1]:.1f} s"
         rms[mode] = float(np.sqrt(np.mean(e**2)))
     sys.stderr.write(
-        f"E4 live RMS: cached {rms['cached'] * 1000:.2f} mm, feedback only {rms['none'] * 1000:.2f} mm; "
-        f"offline {offline['cached']['rms_tip_error_m'] * 1000:.2f} / {offline['none']['rms_tip_error_m'] * 1000:.2f} mm\n"
+        f"E4 live RMS: cached {rms['cached'] * 1000:.2f} mm, "
+        f"feedback only {rms['none'] * 1000:.2f} mm; "
+        f"offline {offline['cached']['rms_tip_error_m'] * 1000:.2f} / "
+        f"{offline['none']['rms_tip_error_m'] * 1000:.2f} mm\n"
     )
     assert rms["cached"] <= rms["none"] / 3.0
     for mode in ("cached", "none"):

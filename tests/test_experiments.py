@@ -12,7 +12,6 @@ import pytest
 from excavator_control.core.paths import config_dir
 from excavator_sim.core.experiments import load_setup, run_all
 
-
 # The module fixture runs every case once (~75 s on a quiet 2-core machine, 270 s measured
 # under heavy load): more than the suite's per-test 300 s on an overloaded machine.
 pytestmark = pytest.mark.timeout(1200)

@@ -147,7 +147,7 @@ def _joint_sim(p: HardwareParams, u_of_t, q0, n: int, kq_true=None, tau0=None, e
 def _run_observer(p, u_of_t, n, **kw):
     obs = FlowObserver(p)
     err, vt = [], []
-    for t, q, v, counts, tau, u in _joint_sim(p, u_of_t, _inside(HardwareCore(p)), n, **kw):
+    for t, _q, v, counts, tau, u in _joint_sim(p, u_of_t, _inside(HardwareCore(p)), n, **kw):
         pa, pb = _pressures_for(HardwareCore(p), tau)
         qm, taum = HardwareCore(p).decode(counts, pa, pb)
         est = obs.update(t, qm, taum)
@@ -170,7 +170,7 @@ def test_flow_observer_tracks_a_slow_motion_far_better_than_the_tracking_filter(
     obs_rms = np.sqrt(np.mean(err[500:] ** 2, axis=0))
     hw = HardwareCore(_tf())
     errs = []
-    for t, q, v, counts, tau, u in _joint_sim(p, lambda t: u_const, _inside(hw), 1500):
+    for t, _q, v, counts, tau, _u in _joint_sim(p, lambda t: u_const, _inside(hw), 1500):
         pa, pb = _pressures_for(hw, tau)
         errs.append(hw.update_sensors(t, counts, pa, pb).velocity - v)
     tf_rms = np.sqrt(np.mean(np.array(errs)[500:] ** 2, axis=0))

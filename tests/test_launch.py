@@ -863,7 +863,9 @@ def test_shipped_launch_file_options(shipped_env):
     )
     assert [n.label for n in result.nodes] == ["valve_sim", "hardware_interface", "osc_controller"]
     assert "time_mode:=lockstep" in result.nodes[0].cmd
-    assert all("use_sim_time:=true" in n.cmd and "lockstep:=true" in n.cmd for n in result.nodes[1:])
+    assert all(
+        "use_sim_time:=true" in n.cmd and "lockstep:=true" in n.cmd for n in result.nodes[1:]
+    )
     with pytest.raises(L.LaunchFileError, match=r"lockstep.*evaluates to 'on\?'"):
         L.evaluate(desc, {"config_dir": str(config), "lockstep": "on?"}, ament=index)
 

@@ -145,6 +145,10 @@ def test_setup_py_layout():
             assert (REPO_ROOT / src).is_file(), src
     for yaml_file in (REPO_ROOT / "config").glob("*.yaml"):
         assert str(yaml_file.relative_to(REPO_ROOT)) in data[f"share/{PKG}/config"]
+    # PEP 561 marker, installed with each package (wheel, colcon install)
+    for top in ("excavator_control", "excavator_sim"):
+        assert kw["package_data"][top] == ["py.typed"]
+        assert (REPO_ROOT / "src" / top / "py.typed").is_file()
 
 
 def test_console_scripts_declared():

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from excavator_control.core import table as table_mod
+from excavator_control.core import table_file as table_mod
 from excavator_control.core.errors import ConfigError, TableError
 from excavator_control.core.table import (
     FORMAT,

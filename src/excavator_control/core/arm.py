@@ -75,7 +75,8 @@ class ArmParams:
         _vec3("link_inertia_com_kgm2", self.link_inertia_com_kgm2, positive=True)
         _vec3("joint_velocity_limit_rad_s", self.joint_velocity_limit_rad_s, positive=True)
         _vec3("joint_effort_limit_nm", self.joint_effort_limit_nm, positive=True)
-        for lo, hi, n in zip(self.joint_lower_deg, self.joint_upper_deg, self.joint_names):
+        limits = zip(self.joint_lower_deg, self.joint_upper_deg, self.joint_names, strict=True)
+        for lo, hi, n in limits:
             if not lo < hi:
                 raise ValueError(f"joint limits of '{n}': lower {lo} deg must be < upper {hi} deg")
         if self.gravity_m_s2 < 0:
@@ -189,7 +190,8 @@ def urdf_from_params(p: ArmParams, name: str = "excavator_arm") -> str:
             '    <axis xyz="0 0 1"/>',
             f'    <limit lower="{math.radians(p.joint_lower_deg[i])!r}" '
             f'upper="{math.radians(p.joint_upper_deg[i])!r}" '
-            f'effort="{p.joint_effort_limit_nm[i]!r}" velocity="{p.joint_velocity_limit_rad_s[i]!r}"/>',
+            f'effort="{p.joint_effort_limit_nm[i]!r}" '
+            f'velocity="{p.joint_velocity_limit_rad_s[i]!r}"/>',
             "  </joint>",
         ]
         parent = f"{jn}_link"

@@ -383,7 +383,8 @@ def run_batch(params: CacherParams, progress=None, log=print) -> list:
         path = lib.save(table)
         sim_s = table.end_time_s
         log(
-            f"{traj.name}: {table.n_samples} samples at {spec.rate_hz:g} Hz ({sim_s:.1f} s simulated in {wall:.2f} s, "
+            f"{traj.name}: {table.n_samples} samples at {spec.rate_hz:g} Hz "
+            f"({sim_s:.1f} s simulated in {wall:.2f} s, "
             f"{sim_s / wall:.1f}x real time) -> {path}"
         )
         written.append(path)

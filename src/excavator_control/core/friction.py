@@ -103,7 +103,8 @@ class FrictionParams:
     def __post_init__(self) -> None:
         if self.model not in FRICTION_MODELS:
             raise ValueError(
-                f"model: unknown friction model '{self.model}' (expected one of {', '.join(FRICTION_MODELS)})"
+                f"model: unknown friction model '{self.model}' "
+                f"(expected one of {', '.join(FRICTION_MODELS)})"
             )
         _check("viscous_nm_s_rad", self.viscous_nm_s_rad, nonneg=True)
         _check("coulomb_nm", self.coulomb_nm, nonneg=True)
@@ -113,10 +114,11 @@ class FrictionParams:
         _check("lugre_sigma0_nm_rad", self.lugre_sigma0_nm_rad, positive=True)
         _check("lugre_sigma1_nm_s_rad", self.lugre_sigma1_nm_s_rad, nonneg=True)
         if self.model in ("stribeck", "lugre"):
-            for fc, fs in zip(self.coulomb_nm, self.static_nm):
+            for fc, fs in zip(self.coulomb_nm, self.static_nm, strict=True):
                 if fs < fc:
                     raise ValueError(
-                        f"static_nm {list(self.static_nm)} must be >= coulomb_nm {list(self.coulomb_nm)}"
+                        f"static_nm {list(self.static_nm)} must be >= "
+                        f"coulomb_nm {list(self.coulomb_nm)}"
                     )
         if self.model == "lugre" and any(f <= 0 for f in self.coulomb_nm):
             raise ValueError(

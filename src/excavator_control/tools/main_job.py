@@ -145,7 +145,8 @@ def run_session(
             break
         if launch.poll() is not None:
             raise RuntimeError(
-                f"the graph stopped during the goal (exit {launch.returncode}); see {launch_log.name}"
+                f"the graph stopped during the goal (exit {launch.returncode}); "
+                f"see {launch_log.name}"
             )
         if r.returncode != 0 or result is None:
             raise RuntimeError(
@@ -157,7 +158,8 @@ def run_session(
         launch_log.close()
         if rc not in (0, None):
             _say(
-                f"warning: the launcher exited with {rc} (see {log_dir / (session + '.launch.log')})"
+                f"warning: the launcher exited with {rc} "
+                f"(see {log_dir / (session + '.launch.log')})"
             )
 
 
@@ -214,9 +216,8 @@ def _main(argv: list[str] | None = None) -> int:
     results, bags = {}, {}
     for mode, label in (("cached", "cached"), ("none", "feedback-only")):
         session = f"{stamp}_{a.trajectory}_{label}"
-        _say(
-            f"{label}: launching the graph ({'lockstep' if a.lockstep else 'real time'}), recording bags/{session}/"
-        )
+        clock = "lockstep" if a.lockstep else "real time"
+        _say(f"{label}: launching the graph ({clock}), recording bags/{session}/")
         try:
             results[label] = run_session(
                 a.trajectory, mode, session, a.lockstep, table_dir, out / "logs", env, a.timeout
@@ -225,9 +226,8 @@ def _main(argv: list[str] | None = None) -> int:
             _say(str(exc))
             return 1
         bags[label] = Path("bags") / session
-        _say(
-            f"{label}: RMS tip error {results[label].get('rms_tip_error_m', float('nan')) * 1000:.1f} mm"
-        )
+        rms_mm = results[label].get("rms_tip_error_m", float("nan")) * 1000
+        _say(f"{label}: RMS tip error {rms_mm:.1f} mm")
     report = out / "report"
     r = subprocess.run(
         [
@@ -273,12 +273,19 @@ def _main(argv: list[str] | None = None) -> int:
         _say("goal start not recorded: " + "; ".join(partial))
         return 1
     c, f = results["cached"], results["feedback-only"]
+    clock = "lockstep" if a.lockstep else "real time"
+
+    def _row(name: str, r: dict) -> str:
+        rms, mx = r["rms_tip_error_m"] * 1000, r["max_tip_error_m"] * 1000
+        return f"  {name:16s} {rms:11.1f} mm {mx:11.1f} mm"
+
     lines = [
         "",
-        f"Main job: '{a.trajectory}' on the simulator ({'lockstep' if a.lockstep else 'real time'}), {time.perf_counter() - t0:.0f} s",
+        f"Main job: '{a.trajectory}' on the simulator ({clock}), "
+        f"{time.perf_counter() - t0:.0f} s",
         f"  {'':16s} {'RMS tip error':>14s} {'max tip error':>14s}",
-        f"  {'cached':16s} {c['rms_tip_error_m'] * 1000:11.1f} mm {c['max_tip_error_m'] * 1000:11.1f} mm",
-        f"  {'feedback only':16s} {f['rms_tip_error_m'] * 1000:11.1f} mm {f['max_tip_error_m'] * 1000:11.1f} mm",
+        _row("cached", c),
+        _row("feedback only", f),
         f"  cached / feedback only: {c['rms_tip_error_m'] / f['rms_tip_error_m']:.2f}",
         f"  bags:   {bags['cached']}/  {bags['feedback-only']}/",
         f"  report: {report / 'report.md'}",

@@ -103,7 +103,9 @@ class ValveStage:
                 return u
         return np.zeros(3)
 
-    def advance(self, plant: Plant, s: PlantState, t: float, u: np.ndarray, dt: float) -> PlantState:
+    def advance(
+        self, plant: Plant, s: PlantState, t: float, u: np.ndarray, dt: float
+    ) -> PlantState:
         """Take command ``u`` at ``t`` (s) and advance the plant ``dt`` s through the stage."""
         self._cmds.append((t, np.clip(np.asarray(u, dtype=float), -1.0, 1.0)))
         if len(self._cmds) > 256:

@@ -9,7 +9,12 @@ from dataclasses import replace
 from excavator_control.core.paths import config_dir
 from excavator_control.core.trajectory import load_trajectory
 
-__all__ = ["MACHINE_VARIANTS", "machine_variant", "paper_class_candidate", "PAPER_CLASS_FRICTION_SCALE"]
+__all__ = [
+    "MACHINE_VARIANTS",
+    "machine_variant",
+    "paper_class_candidate",
+    "PAPER_CLASS_FRICTION_SCALE",
+]
 
 #: names :func:`machine_variant` knows
 MACHINE_VARIANTS = ("default", "deep", "mass1.5", "friction0.7", "fn0.8", "fn1.2")
@@ -80,6 +85,8 @@ def paper_class_candidate(setup):
     return replace(
         setup,
         hardware=replace(setup.hardware, flow_observer=True),
-        plant=replace(p, friction=replace(f, viscous_nm_s_rad=tuple(k * v for v in f.viscous_nm_s_rad))),
+        plant=replace(
+            p, friction=replace(f, viscous_nm_s_rad=tuple(k * v for v in f.viscous_nm_s_rad))
+        ),
         model=m.with_(viscous_nm_s_rad=tuple(k * v for v in m.viscous_nm_s_rad)),
     )

@@ -129,7 +129,7 @@ def _plt():
 def _path_plot(ax, cases, names, labels, title):
     ref = cases[names[0]].arrays["x_d"]
     ax.plot(ref[:, 0], ref[:, 1], color="0.6", lw=4, alpha=0.6, label="reference")
-    for n, lab in zip(names, labels):
+    for n, lab in zip(names, labels, strict=True):
         a = cases[n].arrays["x_true"]
         ax.plot(a[:, 0], a[:, 1], lw=1.2, label=lab)
     ax.set_xlabel("x [m]")
@@ -140,7 +140,7 @@ def _path_plot(ax, cases, names, labels, title):
 
 
 def _err_plot(ax, cases, names, labels):
-    for n, lab in zip(names, labels):
+    for n, lab in zip(names, labels, strict=True):
         a = cases[n].arrays
         e = np.hypot(*(a["x_d"][:, :2] - a["x_true"][:, :2]).T)
         ax.plot(a["t"], e * 1000, lw=1, label=lab)
@@ -255,7 +255,8 @@ def markdown(res: dict, meta: dict) -> str:
     lines = [
         "# Experiments E1-E5 (offline, deterministic)",
         "",
-        f"Configs: `{meta['config_dir']}`; mass scale {meta['mass_scale']}; wall time {meta['wall_s']:.0f} s.",
+        f"Configs: `{meta['config_dir']}`; mass scale {meta['mass_scale']}; "
+        f"wall time {meta['wall_s']:.0f} s.",
         "",
         "| case | mode | RMS tip error | max tip error | stable |",
         "|---|---|---|---|---|",
@@ -263,13 +264,15 @@ def markdown(res: dict, meta: dict) -> str:
     for n, c in cases.items():
         m = c.metrics
         lines.append(
-            f"| {n} | {m['mode']}{'' if m['feedback'] else ' (no feedback)'} | {_fmt(m['rms_tip_error_m'], 1000, ' mm')} | "
+            f"| {n} | {m['mode']}{'' if m['feedback'] else ' (no feedback)'} | "
+            f"{_fmt(m['rms_tip_error_m'], 1000, ' mm')} | "
             f"{_fmt(m['max_tip_error_m'], 1000, ' mm')} | {'yes' if m['stable'] else 'NO'} |"
         )
     if "E5" in summ:
         lines += [
             "",
-            "| step case | rise time 10-90 % | time to 90 % | settling (1 cm) | overshoot | steady-state error x |",
+            "| step case | rise time 10-90 % | time to 90 % | settling (1 cm) | overshoot "
+            "| steady-state error x |",
             "|---|---|---|---|---|---|",
         ]
         for k in ("E5_none", "E5_cache_3Hz", "E5_cache_12Hz_stiff", "E5_online"):
@@ -277,53 +280,63 @@ def markdown(res: dict, meta: dict) -> str:
                 continue
             m = summ["E5"][k]
             lines.append(
-                f"| {k} | {_fmt(m['rise_time_s'], 1000, ' ms', 0)} | {_fmt(m['t90_s'], 1000, ' ms', 0)} | "
-                f"{_fmt(m['settling_time_s'], 1, ' s', 2)} | {_fmt(m['overshoot_m'], 1000, ' mm')} | "
+                f"| {k} | {_fmt(m['rise_time_s'], 1000, ' ms', 0)} | "
+                f"{_fmt(m['t90_s'], 1000, ' ms', 0)} | "
+                f"{_fmt(m['settling_time_s'], 1, ' s', 2)} | "
+                f"{_fmt(m['overshoot_m'], 1000, ' mm')} | "
                 f"{_fmt(m['steady_state_error_x_m'], 1000, ' mm')} |"
             )
     lines += ["", "## Verdicts", ""]
     if "E1" in summ:
         lines.append(
-            f"- **E1** online 0.9x/1.0x stable, 1.1x unstable: **{'holds' if summ['E1']['holds'] else 'DOES NOT HOLD'}**"
+            "- **E1** online 0.9x/1.0x stable, 1.1x unstable: "
+            f"**{'holds' if summ['E1']['holds'] else 'DOES NOT HOLD'}**"
         )
         om = summ["E1"].get("online_margin")
         if om:
             poses = ", ".join(f"({x:.2f}, {y:.2f}, {th:.0f} deg)" for x, y, th in om["poses"])
             rates = "; ".join(
-                f"{fs}x: " + " / ".join(f"{g:+.2f}" for g in gs) for fs, gs in om["growth_per_s"].items()
+                f"{fs}x: " + " / ".join(f"{g:+.2f}" for g in gs)
+                for fs, gs in om["growth_per_s"].items()
             )
             lines.append(
                 f"- online loop small-signal growth rate (1/s, < 0 decays) at {poses}: {rates}"
             )
     if "E2" in summ:
         lines.append(
-            f"- **E2** open-loop caches bounded: {summ['E2']['bounded']}; spread between the three runs "
+            f"- **E2** open-loop caches bounded: {summ['E2']['bounded']}; "
+            "spread between the three runs "
             f"{_fmt(summ['E2']['spread_m'], 1000, ' mm')}"
         )
     if "E3" in summ:
         st = all(summ["E3"]["stable"].values())
         lines.append(
-            f"- **E3** cached + feedback all stable: {st}; spread {_fmt(summ['E3']['spread_m'], 1000, ' mm')} "
+            f"- **E3** cached + feedback all stable: {st}; "
+            f"spread {_fmt(summ['E3']['spread_m'], 1000, ' mm')} "
             f"(E1's online runs: {_fmt(summ['E3'].get('e1_spread_m'), 1000, ' mm')})"
         )
     if "E4" in summ:
         e4 = summ["E4"]
         gl = e4.get("gain_limit_hz")
         gl_txt = (
-            f"; feedback-only gain limit between {gl['stable_hz']:.2f} and {gl['unstable_hz']:.2f} Hz"
+            f"; feedback-only gain limit between {gl['stable_hz']:.2f} and "
+            f"{gl['unstable_hz']:.2f} Hz"
             if gl and gl.get("bracketed")
             else ""
         )
         lines.append(
             f"- **E4** cached RMS {_fmt(e4['cached_rms_m'], 1000, ' mm')} vs feedback only "
-            f"{_fmt(e4['feedback_only_rms_m'], 1000, ' mm')} (ratio {e4['ratio']:.2f}); feedback only stable at "
+            f"{_fmt(e4['feedback_only_rms_m'], 1000, ' mm')} (ratio {e4['ratio']:.2f}); "
+            "feedback only stable at "
             f"{', '.join(f'{k}: {v}' for k, v in e4['feedback_only_stable_at'].items())}{gl_txt}"
         )
     if "E5" in summ:
         e5 = summ["E5"]
         lines.append(
-            f"- **E5** the 3 Hz cache reaches 90 % in < {E5_RISE_RATIO:g} x the time of feedback alone: "
-            f"{e5['cache_3Hz_rises_faster']}; the 12 Hz stiff cache settles in < {E5_SETTLE_RATIO:g} x "
+            f"- **E5** the 3 Hz cache reaches 90 % in < {E5_RISE_RATIO:g} x "
+            "the time of feedback alone: "
+            f"{e5['cache_3Hz_rises_faster']}; "
+            f"the 12 Hz stiff cache settles in < {E5_SETTLE_RATIO:g} x "
             f"the 3 Hz cache's time: {e5['stiff_cache_settles_faster']}: "
             f"**{'holds' if e5['holds'] else 'DOES NOT HOLD'}**"
         )

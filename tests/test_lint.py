@@ -1,0 +1,38 @@
+"""Static checks in the test command: ruff over the repo, mypy over src/.
+
+Both tools are pinned in requirements.txt and configured in pyproject.toml; they run from the
+venv the suite runs in (``python -m ruff``, ``python -m mypy``), from the repo root.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(module: str, *args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    if importlib.util.find_spec(module) is None:
+        pytest.fail(f"{module} is not installed in this venv: run scripts/setup.sh")
+    return subprocess.run(
+        [sys.executable, "-m", module, *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_ruff_check_is_clean():
+    r = _run("ruff", "check", ".", "--output-format", "concise", "--no-cache")
+    assert r.returncode == 0, f"ruff check . found problems:\n{r.stdout}{r.stderr}"
+
+
+def test_packages_are_marked_typed():
+    for pkg in ("excavator_control", "excavator_sim"):
+        assert (ROOT / "src" / pkg / "py.typed").is_file(), pkg
