@@ -87,7 +87,7 @@ def effective_friction(log: np.ndarray, cfg: IdentConfig, dt: float = 0.002) -> 
     on the TRUE actuator velocity smoothed the same way (same threshold, same smoothed
     Coulomb regressor). Without chatter and above the Stribeck regime this is the plant's
     (b, Fc); with chatter it is the dithered friction that any fit from these data finds."""
-    from excavator_control.core.identification import _savgol, _window
+    from excavator_control.core.identification_data import _savgol, _window
 
     n_steps = int(round(EXCAVATION.duration_s / dt))
     sub = log.shape[0] // n_steps

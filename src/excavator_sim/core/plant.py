@@ -30,10 +30,10 @@ import numpy as np
 
 from excavator_control.core import fastdyn
 from excavator_control.core.arm import ArmModel, ArmParams, load_with_machine
+from excavator_control.core.compliance import ComplianceParams, compliance_gains
 from excavator_control.core.config import check_joint_vector as _v3
 from excavator_control.core.fastdyn import arm_consts
 from excavator_control.core.friction import FrictionParams, friction_torque, lugre_update
-from excavator_control.core.model import ComplianceParams, compliance_gains
 
 from .plant_kernel import FRICTION_CODES, pack_params
 from .plant_kernel import plant_substeps as _plant_substeps
