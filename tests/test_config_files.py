@@ -311,7 +311,8 @@ def test_one_cache_spec_for_cacher_controller_main_job_and_hash(repo_root):
         CacheSpec,
         controller_description,
     )
-    from excavator_control.core.config import from_mapping, load_node_params
+    from excavator_control.core.config import from_mapping
+    from excavator_control.core.params_file import load_node_params
     from excavator_control.core.table import dict_hash
     from excavator_control.nodes.osc_controller import OscControllerParams
     from excavator_control.tools import main_job

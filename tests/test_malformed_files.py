@@ -1,7 +1,7 @@
 """Malformed files of every kind are refused with ONE clear line naming the file (and the key),
 never a traceback, never silent defaults, never unbounded memory or a blocked read.
 
-In-process (fast): the core loaders every node and tool uses (``core.config.load_node_params``
+In-process (fast): the core loaders every node and tool uses (``core.params_file.load_node_params``
 for the nodes' ROS params files = the rules ``nodes/params.py`` applies; machine/plant/model
 loaders; tables; trajectories), each case under ``tracemalloc`` (peak bounded) and a thread
 with a deadline (a FIFO must not block). Subprocesses (sample): every node started with a bad
@@ -29,9 +29,9 @@ import pytest
 import yaml
 
 from excavator_control.core.arm import load_arm_params
-from excavator_control.core.config import load_node_params
 from excavator_control.core.errors import ConfigError, ExcavatorError, TableError, TrajectoryError
 from excavator_control.core.model import load_model_params
+from excavator_control.core.params_file import load_node_params
 from excavator_control.core.table import FeedforwardTable, TableLibrary, load_table, save_table
 from excavator_control.core.trajectory import MAX_DURATION_S, from_waypoints, load_trajectory
 from excavator_sim.core.plant import load_plant_params

@@ -477,13 +477,14 @@ def load_table(
     ):
         if want is not None and getattr(table, key) != want:
             what = key.removesuffix("_hash")
-            extra = (
+            made_for = (
                 f" (table made for trajectory '{table.trajectory_name}')"
                 if what == "trajectory"
                 else ""
             )
             raise TableError(
-                f"{key} mismatch: expected {want}, found {getattr(table, key)}{extra}; this table "
+                f"{key} mismatch: expected {want}, found {getattr(table, key)}{made_for}; "
+                "this table "
                 f"was computed for a different {what}",
                 file=src,
                 key=key,

@@ -12,7 +12,7 @@ Rules (``core.config`` module docstring has the full list):
   fixed length) or ``Optional[...]`` of those (``""`` = ``None``);
 - an integer is accepted for a ``float``; nothing else is converted (``"1.0"`` is not a number,
   ``1`` is not a ``bool``); non-finite and absurd (``|x| > 1e12``) values are refused;
-- the node's ``--params-file`` files are re-read strictly (``core.config.load_params_files``):
+- the node's ``--params-file`` files are re-read strictly (``core.params_file.load_params_files``):
   duplicate keys, a wrong root (no ``/**`` or node section), an empty or truncated file and
   **missing keys** stop the node: the files must together set every parameter (``-p`` overrides
   on top); without any ``--params-file`` the node runs on the dataclass defaults;
@@ -48,11 +48,11 @@ from excavator_control.core.config import (
     convert_value,
     describe_type,
     from_mapping,
-    load_params_files,
     read_regular_file,
     validation_key,
 )
 from excavator_control.core.errors import ConfigError
+from excavator_control.core.params_file import load_params_files
 
 __all__ = [
     "ParameterError",

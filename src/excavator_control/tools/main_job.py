@@ -28,9 +28,9 @@ import time
 from pathlib import Path
 
 from excavator_control.core.cacher import CacheSpec, controller_description
-from excavator_control.core.config import load_params_files
 from excavator_control.core.errors import ExcavatorError
 from excavator_control.core.model import load_model_params
+from excavator_control.core.params_file import load_params_files
 from excavator_control.core.paths import config_dir, resolve_config_path
 from excavator_control.core.table import TableLibrary, dict_hash
 from excavator_control.core.trajectory import load_trajectory
