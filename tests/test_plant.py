@@ -398,7 +398,7 @@ def test_sensor_read_matches_its_reference_form_bit_for_bit(pp, arm) -> None:
         u = np.clip(rng.normal(0.0, 0.6, 3), -1, 1) if k % 50 < 40 else np.zeros(3)
         s = plant.step(s, u, 0.002)
         a, b = fast.read(s), ref.read_reference(s)
-        for x, y in zip(a, b):
+        for x, y in zip(a, b, strict=True):
             assert x.dtype == y.dtype and np.array_equal(x, y), (k, x, y)
         force = s.tau_h / np.asarray(h.moment_arm_m)
         pushed |= bool((force >= thr).any())

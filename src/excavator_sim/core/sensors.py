@@ -29,11 +29,11 @@ class SensorModel:
         # overhead is most of the cost on arrays this small)
         h = plant.params.hydraulics
         self._enc = [(float(sg), float(c), int(o)) for sg, c, o in
-                     zip(self.sign, self.counts_per_rad, self.offset)]
+                     zip(self.sign, self.counts_per_rad, self.offset, strict=True)]
         pr = float(h.return_pressure_pa)
         self._hyd = [(float(r), float(a), float(b), pr, pr * float(b), pr * float(a),
                       pr * (float(a) - float(b)))
-                     for r, a, b in zip(h.moment_arm_m, h.cap_area_m2, h.rod_area_m2)]
+                     for r, a, b in zip(h.moment_arm_m, h.cap_area_m2, h.rod_area_m2, strict=True)]
 
     def read(self, s: PlantState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(encoder_counts int32 (3,), p_a Pa (3,), p_b Pa (3,))``.
@@ -41,11 +41,12 @@ class SensorModel:
         The arithmetic of :meth:`read_reference` joint by joint on Python floats (the same
         IEEE operations in the same order, and the same noise draws: the results are
         identical; tests/test_plant.py checks it)."""
-        counts = [int(round(sg * q * c)) + o for (sg, c, o), q in zip(self._enc, s.q.tolist())]
+        counts = [int(round(sg * q * c)) + o
+                  for (sg, c, o), q in zip(self._enc, s.q.tolist(), strict=True)]
         if max(abs(c) for c in counts) > 2**31 - 1:  # a diverged plant: int32 wraps as before
             return self.read_reference(s)
         p_a, p_b = [], []
-        for (r, a, b, pr, prb, pra, thr), tau in zip(self._hyd, s.tau_h.tolist()):
+        for (r, a, b, pr, prb, pra, thr), tau in zip(self._hyd, s.tau_h.tolist(), strict=True):
             f = tau / r
             if f >= thr:
                 p_a.append((f + prb) / a)
@@ -55,8 +56,8 @@ class SensorModel:
                 p_b.append((pra - f) / b)
         if self.noise > 0:
             n = self.rng.normal(0.0, self.noise, 6).tolist()  # = two draws of 3, in order
-            p_a = [x + e for x, e in zip(p_a, n[:3])]
-            p_b = [x + e for x, e in zip(p_b, n[3:])]
+            p_a = [x + e for x, e in zip(p_a, n[:3], strict=True)]
+            p_b = [x + e for x, e in zip(p_b, n[3:], strict=True)]
         return (np.array(counts, dtype=np.int32), np.array([max(x, 0.0) for x in p_a]),
                 np.array([max(x, 0.0) for x in p_b]))
 

@@ -257,7 +257,7 @@ class SimDriver:
         neutral where it would drive that joint further the same way (counted)."""
         qd = self.state.qd.tolist()
         if not any(abs(v) > lim and x * v > 0
-                   for v, lim, x in zip(qd, self._speed_limit_l, u.tolist())):
+                   for v, lim, x in zip(qd, self._speed_limit_l, u.tolist(), strict=True)):
             return u
         over = (np.abs(self.state.qd) > self.speed_limit) & (u * self.state.qd > 0)
         self.counters["overspeed"] += 1
