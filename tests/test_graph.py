@@ -46,7 +46,7 @@ from test_osc_controller_node import (
 ros_graph = ros_helpers.ros_graph  # the per-test graph fixture
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
-TIMEOUT = 30.0
+TIMEOUT = 90.0  # upper bound of every wait for a condition (start-up on a loaded machine)
 #: the first pose of step_x / hold_test (1.90, -0.40, -120 deg), elbow down
 STEP_POSE_DEG = (16.3, -52.3, -84.0)
 

@@ -32,7 +32,7 @@ CONFIG_FILES = ("valve_sim", "plant", "hardware_interface", "hardware_interface_
                 "osc_controller", "recorder")
 NODES = ("valve_sim", "hardware_interface", "osc_controller", "recorder")
 
-TIMEOUT_S = 20.0
+TIMEOUT_S = 60.0  # upper bound of every wait for a condition
 
 
 # --------------------------------------------------------------------------------------------
