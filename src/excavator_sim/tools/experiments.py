@@ -2,6 +2,7 @@
 
     excavator_experiments [--out out/experiments] [--config-dir DIR] [--no-gain-limit]
                           [--mass-scale 1.5] [--only E1,E4] [--trajectory NAME]
+    excavator_experiments --map [--out docs] [--config-dir DIR]
 
 ``--config-dir`` (default: the package's config directory) supplies everything the offline
 chain runs with: ``plant.yaml`` (the simulated machine), ``model.yaml`` (the controller's
@@ -21,6 +22,12 @@ verdict per case, rise/settling times and steady-state error of the steps, the E
 and the figures ``e1_online.png`` (Fig. 3), ``e2_open_loop.png`` (Fig. 7),
 ``e3_cached_feedback.png`` (Fig. 9), ``e4_excavation.png`` (Fig. 10a/b), ``e5_step.png``
 (Fig. 11). Deterministic: the same configs give the same numbers.
+
+``--map`` runs no experiment: it writes ``stability_map.md`` and ``stability_map.png`` (default
+into ``docs/``), the growth rate of the online loop linearised at the excavation start pose
+(``excavator_sim.core.linear_loop``, ~1 ms per point) over model friction scale 0.8-1.3 x
+compliance f_n scale 0.6-1.6 x masses 1.0/1.25/1.5 (plant and model), with the stability
+boundary s* per row (docs/stability_map.md explains it).
 """
 
 from __future__ import annotations
@@ -398,9 +405,33 @@ def configured_setup(cdir: Path, trajectory: str | None = None, say=print):
     return setup
 
 
+def _map(cdir: Path, a, out: Path) -> int:
+    """``--map``: write the stability map of the configured machine (core/stability_map.py)."""
+    from excavator_sim.core.stability_map import write_map
+
+    try:
+        if not cdir.is_dir():
+            raise ConfigError("--config-dir: not a directory", file=str(cdir))
+        setup = configured_setup(cdir, a.trajectory)
+        if a.mass_scale != 1.0:
+            setup = replace(setup, plant_arm=setup.plant_arm.scaled(a.mass_scale))
+    except (ValueError, OSError) as exc:
+        print(f"excavator_experiments: {exc}", file=sys.stderr)
+        return 1
+    t0 = time.perf_counter()
+    png, md = write_map(setup, out, label=f"configuration {cdir}")
+    print(md.read_text())
+    print(f"wrote {png} and {md} ({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="excavator_experiments", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default="out/experiments", help="output directory (created)")
+    ap.add_argument(
+        "--out",
+        default=None,
+        help="output directory (created; default out/experiments, with --map docs)",
+    )
     ap.add_argument(
         "--config-dir",
         default=None,
@@ -426,9 +457,17 @@ def main(argv: list[str] | None = None) -> int:
         "(default excavation)",
     )
     ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument(
+        "--map",
+        action="store_true",
+        help="instead of E1-E5: the stability map of the online loop (linearised growth rate "
+        "over model friction x compliance f_n x masses; stability_map.md and .png in --out)",
+    )
     a = ap.parse_args(argv)
     cdir = Path(a.config_dir) if a.config_dir else config_dir()
-    out = Path(a.out)
+    out = Path(a.out or ("docs" if a.map else "out/experiments"))
+    if a.map:
+        return _map(cdir, a, out)
     try:
         if not cdir.is_dir():
             raise ConfigError("--config-dir: not a directory", file=str(cdir))
