@@ -407,7 +407,7 @@ def configured_setup(cdir: Path, trajectory: str | None = None, say=print):
 
 def _map(cdir: Path, a, out: Path) -> int:
     """``--map``: write the stability map of the configured machine (core/stability_map.py)."""
-    from excavator_sim.core.stability_map import write_map
+    from excavator_sim.core.stability_map import write_map, write_one_joint_figure
 
     try:
         if not cdir.is_dir():
@@ -419,9 +419,11 @@ def _map(cdir: Path, a, out: Path) -> int:
         print(f"excavator_experiments: {exc}", file=sys.stderr)
         return 1
     t0 = time.perf_counter()
-    png, md = write_map(setup, out, label=f"configuration {cdir}")
+    label = "the shipped configuration" if cdir == config_dir() else f"configuration {cdir}"
+    png, md = write_map(setup, out, label=label)
+    one = write_one_joint_figure(out)
     print(md.read_text())
-    print(f"wrote {png} and {md} ({time.perf_counter() - t0:.1f} s)")
+    print(f"wrote {png}, {md} and {one} ({time.perf_counter() - t0:.1f} s)")
     return 0
 
 
