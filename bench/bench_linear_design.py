@@ -106,7 +106,7 @@ def search(base) -> None:
     ):
         grid.append(dict(obs=obs, kts=kts, bscale=bscale, iascale=iascale))
     print("| estimator | k_t x | b x | I_a x | " + " | ".join(MACHINES) + " | E1 conditions | hold over 8 valves (max) |")
-    print("|---" * (8 + len(MACHINES)) + "|")
+    print("|---" * (6 + len(MACHINES)) + "|")
     for d in grid:
         s = design(base, **d)
         g = {}

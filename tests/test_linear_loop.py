@@ -85,3 +85,30 @@ def test_write_map_small_grid(setup, tmp_path):
     text = md.read_text()
     assert "| 0.8 |" in text and "s*" in text
     assert np.all(np.isfinite(g))
+
+
+def test_one_joint_model_band():
+    """The one-joint model of docs/model.md: the E1 band on the link velocity is a thin strip
+    (39-41 M_jj at 2.5 Hz), the friction term on the actuator velocity cancels the plant's
+    friction (matched rate independent of b)."""
+    from excavator_sim.core.stability_map import one_joint_growth as g
+
+    assert g(40.0, 2.5) <= -0.2 and g(40.0, 2.5, friction_scale=1.1) >= 0.2
+    for b in (34.0, 45.0):  # a few per cent off and the band is left
+        assert not (g(b, 2.5) <= -0.2 and g(b, 2.5, friction_scale=1.1) >= 0.2)
+    a = [g(b, 2.5, friction_on="actuator") for b in (20.0, 50.0, 100.0)]
+    assert max(a) - min(a) < 1e-6 and a[0] < -1.0
+    assert g(100.0, 2.5, friction_scale=1.1, friction_on="actuator") > 0.2
+
+
+def test_measured_actuator_velocity_option(setup):
+    r = linearise_loop(setup, POSE, 1.0, friction_velocity="actuator_measured")
+    assert r.growth_per_s < -0.5  # the matched friction term cancels the plant's
+
+
+def test_map_command_missing_config_dir(tmp_path, capsys):
+    from excavator_sim.tools import experiments as tool
+
+    rc = tool.main(["--map", "--config-dir", str(tmp_path / "absent"), "--out", str(tmp_path)])
+    assert rc == 1
+    assert "not a directory" in capsys.readouterr().err

@@ -33,9 +33,11 @@ quantisation and pressure noise (the probe makes them negligible too), the spool
 and saturation, the relief valve, the tip-pose dependence of ``M`` over the 2 mm probe, the
 transparent plant spool behind a valve variant (16 us).
 
-``friction_velocity="actuator"`` is a design option that does not exist in the chain: the
-controller's friction term evaluated on the actuator velocity the feedforward observer
-estimates, the task-space PD still on the published (link) velocity (docs/stability_map.md).
+``friction_velocity="actuator"`` / ``"actuator_measured"`` are design options that do not
+exist in the chain: the controller's friction term evaluated on the actuator velocity the
+feedforward observer estimates / on the true actuator velocity sampled like the encoders (an
+ideal piston-velocity sensor), the task-space PD still on the published (link) velocity
+(docs/model.md, "The stability map and the design search").
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ from excavator_control.core.model import compliance_gains
 
 __all__ = ["LinearResult", "linear_growth", "linearise_loop", "FRICTION_VELOCITIES"]
 
-FRICTION_VELOCITIES = ("published", "actuator")
+FRICTION_VELOCITIES = ("published", "actuator", "actuator_measured")
 
 
 @dataclass(frozen=True)
@@ -153,8 +155,9 @@ def linearise_loop(
 
     ``mode``: ``online`` (model compensation from measured state), ``none`` or ``cached`` (the
     PD alone: a cache is open loop and does not enter the small-signal dynamics).
-    ``friction_velocity``: ``published`` (the chain as it is) or ``actuator`` (design option:
-    the friction term on the feedforward observer's velocity; needs ``flow_observer``).
+    ``friction_velocity``: ``published`` (the chain as it is), ``actuator`` (design option:
+    the friction term on the feedforward observer's velocity; needs ``flow_observer``) or
+    ``actuator_measured`` (on the true actuator velocity at the sample).
     """
     if mode not in ("online", "none", "cached", "hold"):
         raise ValueError(f"mode: one of online, none, cached, hold; got {mode!r}")
@@ -328,7 +331,12 @@ def linearise_loop(
             new[ie: ie + 3], new[ie + 3: ie + 6], new[ie + 6: ie + 9] = xf, vf, yq
             v_pub = v_ff = vf
         if k in ctrl_at:
-            v_fric = v_ff if friction_velocity == "actuator" else v_pub
+            if friction_velocity == "actuator":
+                v_fric = v_ff
+            elif friction_velocity == "actuator_measured":
+                v_fric = S[iom]
+            else:
+                v_fric = v_pub
             td = Jq @ yq + Jv_pd @ v_pub + b_hat[:, None] * v_fric
             new[itd: itd + 3] = td
         else:
