@@ -13,7 +13,8 @@ single process, deterministic). Two tables for docs/stability_map.md:
   the hold loop (PD + gravity, the arm standing still) and of the cached loop (PD alone), and
   of the matched online loop.
 
-Usage (repo root, venv active): ``python bench/bench_linear_design.py --search|--valves``
+Usage (repo root, venv active): ``python bench/bench_linear_design.py --search|--valves
+[--png docs/stability_valves.png]``
 ("another dig path" is the excavation start pose again: the linearisation is at the pose).
 """
 
@@ -122,8 +123,9 @@ def search(base) -> None:
               flush=True)
 
 
-def valves(base) -> None:
+def valves(base, png: str | None = None) -> None:
     vc = valve_class()
+    rows = []
     print(f"valve class: {len(vc)} valves ({', '.join(v.label() for v in vc)})")
     print("| estimator | k_t x | torque-loop f_t (boom) | hold: max growth (worst valve) | cached: max growth | online 1.0x: max | valves with hold <= -0.2 |")
     print("|---|---|---|---|---|---|---|")
@@ -140,19 +142,41 @@ def valves(base) -> None:
                 onl.append(linearise_loop(sv, P, 1.0).growth_per_s)
             i = int(np.argmax(hold))
             est = "observers" if obs else "filter 80 Hz"
+            rows.append((f"{est}, k_t x{kts} ({ft:.0f} Hz)", hold))
             print(f"| {est} | {kts} | {ft:.0f} Hz | {max(hold):+.2f} ({vc[i].label()}) | {max(none):+.2f} | {max(onl):+.2f} | "
                   f"{sum(h <= -0.2 for h in hold)}/{len(vc)} |", flush=True)
+    if png:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        g = np.array([r[1] for r in rows])
+        fig, ax = plt.subplots(figsize=(12, 4.8))
+        im = ax.imshow(np.clip(g, -2, 2), cmap="RdBu_r", vmin=-2, vmax=2, aspect="auto")
+        for (r, c), val in np.ndenumerate(g):
+            ax.text(c, r, f"{val:+.0f}" if abs(val) >= 10 else f"{val:+.1f}", ha="center",
+                    va="center", fontsize=5.5)
+        ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=7)
+        ax.set_xticks(range(len(vc)), [v.label() for v in vc], rotation=70, fontsize=6)
+        fig.colorbar(im, ax=ax, label="growth rate of the hold loop, 1/s (colour clipped at +-2)")
+        ax.set_title("Hold loop (PD + gravity) linearised at the excavation start pose: inner loop x valve", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(png, dpi=110)
+        plt.close(fig)
+        print(f"wrote {png}")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--search", action="store_true")
     ap.add_argument("--valves", action="store_true")
+    ap.add_argument("--png", default=None, help="--valves: also write this heat map (PNG)")
     a = ap.parse_args(argv)
     base = load_setup(config_dir())
     t0 = time.perf_counter()
     if a.valves:
-        valves(base)
+        valves(base, a.png)
     if a.search:
         search(base)
     print(f"({time.perf_counter() - t0:.0f} s)")
