@@ -38,9 +38,12 @@ from excavator_sim.core.variants import machine_variant
 
 P = MAP_POSE
 VALVES_SHORT = [
-    ValveVariant("first_order", 30.0), ValveVariant("first_order", 100.0),
-    ValveVariant("second_order", 40.0, 0.5), ValveVariant("second_order", 60.0, 0.7),
-    ValveVariant("second_order", 100.0, 0.9), ValveVariant("first_order", 45.0, latency_s=0.002),
+    ValveVariant("first_order", 30.0),
+    ValveVariant("first_order", 100.0),
+    ValveVariant("second_order", 40.0, 0.5),
+    ValveVariant("second_order", 60.0, 0.7),
+    ValveVariant("second_order", 100.0, 0.9),
+    ValveVariant("first_order", 45.0, latency_s=0.002),
     ValveVariant("first_order", 45.0, latency_s=0.004),
     ValveVariant("second_order", 40.0, 0.5, latency_s=0.004),
 ]
@@ -66,15 +69,22 @@ def design(base, bscale=1.0, iascale=1.0, obs=False, kts=1.0, ffbw=2.0, pubbw=10
         flow_observer=obs,
         feedforward_observer_bandwidth_hz=(ffbw,) * 3,
         observer_bandwidth_hz=(pubbw,) * 3,
-        torque_loop_gain_rad_s_per_nm=tuple(kts * k for k in s.hardware.torque_loop_gain_rad_s_per_nm),
+        torque_loop_gain_rad_s_per_nm=tuple(
+            kts * k for k in s.hardware.torque_loop_gain_rad_s_per_nm
+        ),
     )
     Ia = tuple(iascale * x for x in p.actuator_inertia_kgm2)
     return replace(
         s,
         hardware=hw,
-        plant=replace(p, actuator_inertia_kgm2=Ia,
-                      friction=replace(f, viscous_nm_s_rad=tuple(bscale * v for v in f.viscous_nm_s_rad))),
-        model=m.with_(actuator_inertia_kgm2=Ia, viscous_nm_s_rad=tuple(bscale * v for v in m.viscous_nm_s_rad)),
+        plant=replace(
+            p,
+            actuator_inertia_kgm2=Ia,
+            friction=replace(f, viscous_nm_s_rad=tuple(bscale * v for v in f.viscous_nm_s_rad)),
+        ),
+        model=m.with_(
+            actuator_inertia_kgm2=Ia, viscous_nm_s_rad=tuple(bscale * v for v in m.viscous_nm_s_rad)
+        ),
     )
 
 
@@ -85,8 +95,11 @@ def mass_fixed_springs(s, k: float = 1.5):
     def damp(c):
         return replace(c, damping_ratio=tuple(z / math.sqrt(k) for z in c.damping_ratio))
 
-    return replace(v, plant=replace(v.plant, compliance=damp(v.plant.compliance)),
-                   model=v.model.with_(compliance=damp(v.model.compliance)))
+    return replace(
+        v,
+        plant=replace(v.plant, compliance=damp(v.plant.compliance)),
+        model=v.model.with_(compliance=damp(v.model.compliance)),
+    )
 
 
 MACHINES = {
@@ -106,28 +119,44 @@ def search(base) -> None:
         (False, True), (1.0, 0.5, 0.25), (0.7, 1.0, 1.3, 1.6, 2.0), (0.5, 1.0, 2.0)
     ):
         grid.append(dict(obs=obs, kts=kts, bscale=bscale, iascale=iascale))
-    print("| estimator | k_t x | b x | I_a x | " + " | ".join(MACHINES) + " | E1 conditions | hold over 8 valves (max) |")
+    print(
+        "| estimator | k_t x | b x | I_a x | "
+        + " | ".join(MACHINES)
+        + " | E1 conditions | hold over 8 valves (max) |"
+    )
     print("|---" * (6 + len(MACHINES)) + "|")
     for d in grid:
         s = design(base, **d)
         g = {}
         for name, fv in MACHINES.items():
             v = fv(s)
-            g[name] = (linearise_loop(v, P, 1.0).growth_per_s, linearise_loop(v, P, 1.1).growth_per_s)
+            g[name] = (
+                linearise_loop(v, P, 1.0).growth_per_s,
+                linearise_loop(v, P, 1.1).growth_per_s,
+            )
         ok = sum((g[k][0] <= -0.2) + (g[k][1] >= 0.2) for k in DONE_WHEN)
-        hold = [linearise_loop(replace(s, valve=vv), P, 1.0, mode="hold").growth_per_s for vv in VALVES_SHORT]
+        hold = [
+            linearise_loop(replace(s, valve=vv), P, 1.0, mode="hold").growth_per_s
+            for vv in VALVES_SHORT
+        ]
         nh = sum(h <= -0.2 for h in hold)
         est = "observers" if d["obs"] else "filter 80 Hz"
         cells = " | ".join(f"{a:+.2f} / {b:+.2f}" for a, b in g.values())
-        print(f"| {est} | {d['kts']} | {d['bscale']} | {d['iascale']} | {cells} | {ok}/10 | {nh}/8 ({max(hold):+.1f}) |",
-              flush=True)
+        print(
+            f"| {est} | {d['kts']} | {d['bscale']} | {d['iascale']} | {cells} | {ok}/10 "
+            f"| {nh}/8 ({max(hold):+.1f}) |",
+            flush=True,
+        )
 
 
 def valves(base, png: str | None = None) -> None:
     vc = valve_class()
     rows = []
     print(f"valve class: {len(vc)} valves ({', '.join(v.label() for v in vc)})")
-    print("| estimator | k_t x | torque-loop f_t (boom) | hold: max growth (worst valve) | cached: max growth | online 1.0x: max | valves with hold <= -0.2 |")
+    print(
+        "| estimator | k_t x | torque-loop f_t (boom) | hold: max growth (worst valve) "
+        "| cached: max growth | online 1.0x: max | valves with hold <= -0.2 |"
+    )
     print("|---|---|---|---|---|---|---|")
     kh = np.asarray(base.hardware.oil_stiffness_nm_rad)
     for obs in (False, True):
@@ -143,8 +172,12 @@ def valves(base, png: str | None = None) -> None:
             i = int(np.argmax(hold))
             est = "observers" if obs else "filter 80 Hz"
             rows.append((f"{est}, k_t x{kts} ({ft:.0f} Hz)", hold))
-            print(f"| {est} | {kts} | {ft:.0f} Hz | {max(hold):+.2f} ({vc[i].label()}) | {max(none):+.2f} | {max(onl):+.2f} | "
-                  f"{sum(h <= -0.2 for h in hold)}/{len(vc)} |", flush=True)
+            print(
+                f"| {est} | {kts} | {ft:.0f} Hz | {max(hold):+.2f} ({vc[i].label()}) "
+                f"| {max(none):+.2f} | {max(onl):+.2f} | "
+                f"{sum(h <= -0.2 for h in hold)}/{len(vc)} |",
+                flush=True,
+            )
     if png:
         import matplotlib
 
@@ -155,12 +188,21 @@ def valves(base, png: str | None = None) -> None:
         fig, ax = plt.subplots(figsize=(12, 4.8))
         im = ax.imshow(np.clip(g, -2, 2), cmap="RdBu_r", vmin=-2, vmax=2, aspect="auto")
         for (r, c), val in np.ndenumerate(g):
-            ax.text(c, r, f"{val:+.0f}" if abs(val) >= 10 else f"{val:+.1f}", ha="center",
-                    va="center", fontsize=5.5)
+            ax.text(
+                c,
+                r,
+                f"{val:+.0f}" if abs(val) >= 10 else f"{val:+.1f}",
+                ha="center",
+                va="center",
+                fontsize=5.5,
+            )
         ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=7)
         ax.set_xticks(range(len(vc)), [v.label() for v in vc], rotation=70, fontsize=6)
         fig.colorbar(im, ax=ax, label="growth rate of the hold loop, 1/s (colour clipped at +-2)")
-        ax.set_title("Hold loop (PD + gravity) linearised at the excavation start pose: inner loop x valve", fontsize=9)
+        ax.set_title(
+            "Hold loop (PD + gravity) linearised at the excavation start pose: inner loop x valve",
+            fontsize=9,
+        )
         fig.tight_layout()
         fig.savefig(png, dpi=110)
         plt.close(fig)

@@ -47,7 +47,7 @@ def test_linear_matches_nonlinear_flow_observer_chain(setup):
 
 def test_growth_rises_with_model_friction(setup):
     g = [linearise_loop(setup, POSE, s).growth_per_s for s in (0.9, 1.0, 1.1, 1.2)]
-    assert all(b > a for a, b in zip(g, g[1:])), g
+    assert all(b > a for a, b in zip(g, g[1:], strict=False)), g
     s_star = boundary((0.9, 1.0, 1.1, 1.2), g)
     assert 1.0 < s_star < 1.1
 
@@ -65,7 +65,9 @@ def test_valve_variants_and_latency_are_linearised(setup):
     same = linearise_loop(replace(setup, valve=ValveVariant("first_order", 45.0)), POSE, 1.0)
     assert same.growth_per_s == pytest.approx(base, abs=1e-6)
     # the shipped 100 Hz torque loop does not survive 4 ms of latency (issue 13)
-    lat = linearise_loop(replace(setup, valve=ValveVariant("first_order", 45.0, latency_s=0.004)), POSE, 1.0)
+    lat = linearise_loop(
+        replace(setup, valve=ValveVariant("first_order", 45.0, latency_s=0.004)), POSE, 1.0
+    )
     assert lat.growth_per_s > 0
 
 

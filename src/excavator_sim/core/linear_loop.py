@@ -162,7 +162,9 @@ def linearise_loop(
     if mode not in ("online", "none", "cached", "hold"):
         raise ValueError(f"mode: one of online, none, cached, hold; got {mode!r}")
     if friction_velocity not in FRICTION_VELOCITIES:
-        raise ValueError(f"friction_velocity: one of {list(FRICTION_VELOCITIES)}, got {friction_velocity!r}")
+        raise ValueError(
+            f"friction_velocity: one of {list(FRICTION_VELOCITIES)}, got {friction_velocity!r}"
+        )
     hw: HardwareParams = setup.hardware
     if friction_velocity == "actuator" and not hw.flow_observer:
         raise ValueError("friction_velocity='actuator' needs hardware.flow_observer = True")
@@ -267,8 +269,12 @@ def linearise_loop(
             ro = lat_o - mo * T
             back = 1 + mo + (1 if ro > 1e-9 else 0)
             obs.append(
-                dict(K1=K1, K2=K2, Tv=1.0 / (2 * math.pi * np.asarray(hw.valve_bandwidth_hz)),
-                     back=back)
+                dict(
+                    K1=K1,
+                    K2=K2,
+                    Tv=1.0 / (2 * math.pi * np.asarray(hw.valve_bandwidth_hz)),
+                    back=back,
+                )
             )
         n_est = 4 * 3 * 2
     else:
@@ -283,7 +289,13 @@ def linearise_loop(
     Jv_pd = Jv - np.diag(b_hat)
     # schedule: control steps within the block
     N = 1
-    while abs(N * setup.control_rate_hz / setup.sensor_rate_hz - round(N * setup.control_rate_hz / setup.sensor_rate_hz)) > 1e-9:
+    while (
+        abs(
+            N * setup.control_rate_hz / setup.sensor_rate_hz
+            - round(N * setup.control_rate_hz / setup.sensor_rate_hz)
+        )
+        > 1e-9
+    ):
         N += 1
         if N > 100:
             raise ValueError("control and sensor rates have no common period <= 100 samples")
@@ -295,7 +307,7 @@ def linearise_loop(
             ctrl_at.append(k)
             nxt += 1.0 / setup.control_rate_hz
     S = np.eye(n)
-    ubuf = lambda i: S[ib + 3 * (i - 1): ib + 3 * i]  # noqa: E731  u_{k-i}, i >= 1
+    ubuf = lambda i: S[ib + 3 * (i - 1) : ib + 3 * i]  # noqa: E731  u_{k-i}, i >= 1
     for k in range(N):
         yq = S[iq]
         ytau = S[ith]
@@ -304,7 +316,7 @@ def linearise_loop(
             vel = []
             for o_i, o in enumerate(obs):
                 base = ie + 12 * o_i
-                s_, be, xm, tp = (S[base + 3 * c: base + 3 * c + 3] for c in range(4))
+                s_, be, xm, tp = (S[base + 3 * c : base + 3 * c + 3] for c in range(4))
                 u_o = ubuf(o["back"])
                 a = np.exp(-T / o["Tv"])[:, None]
                 cmx = (o["Tv"] / T)[:, None] * (1 - a)
@@ -317,10 +329,10 @@ def linearise_loop(
                 be_n = be + o["K2"][:, None] * nu
                 vel.append(dp / T + be_n)
                 for c, val in enumerate((s_n, be_n, xm_n, ytau)):
-                    new[base + 3 * c: base + 3 * c + 3] = val
+                    new[base + 3 * c : base + 3 * c + 3] = val
             v_pub, v_ff = vel
         else:
-            xf, vf, qp = (S[ie + 3 * c: ie + 3 * c + 3] for c in range(3))
+            xf, vf, qp = (S[ie + 3 * c : ie + 3 * c + 3] for c in range(3))
             w, zf = 2 * math.pi * hw.velocity_filter_hz, hw.velocity_filter_damping
             nsub = max(1, int(math.ceil(T * w / 0.2)))
             hh = T / nsub
@@ -328,7 +340,7 @@ def linearise_loop(
                 qi = qp + (i + 1) / nsub * (yq - qp)
                 vf = (vf + hh * w * w * (qi - xf)) / (1.0 + 2.0 * zf * w * hh)
                 xf = xf + hh * vf
-            new[ie: ie + 3], new[ie + 3: ie + 6], new[ie + 6: ie + 9] = xf, vf, yq
+            new[ie : ie + 3], new[ie + 3 : ie + 6], new[ie + 6 : ie + 9] = xf, vf, yq
             v_pub = v_ff = vf
         if k in ctrl_at:
             if friction_velocity == "actuator":
@@ -338,9 +350,9 @@ def linearise_loop(
             else:
                 v_fric = v_pub
             td = Jq @ yq + Jv_pd @ v_pub + b_hat[:, None] * v_fric
-            new[itd: itd + 3] = td
+            new[itd : itd + 3] = td
         else:
-            td = S[itd: itd + 3]
+            td = S[itd : itd + 3]
         u_k = (v_ff + kt[:, None] * (td - ytau)) / kq_hi[:, None]
         # plant over the period, the (delayed) command per segment
         xp = S[:npl]
@@ -350,8 +362,8 @@ def linearise_loop(
         new[:npl] = xp
         # shift the buffer
         for i in range(nbuf, 1, -1):
-            new[ib + 3 * (i - 1): ib + 3 * i] = S[ib + 3 * (i - 2): ib + 3 * (i - 1)]
-        new[ib: ib + 3] = u_k
+            new[ib + 3 * (i - 1) : ib + 3 * i] = S[ib + 3 * (i - 2) : ib + 3 * (i - 1)]
+        new[ib : ib + 3] = u_k
         S = new
     lam = np.linalg.eigvals(S)
     mag = np.maximum(np.abs(lam), 1e-300)
