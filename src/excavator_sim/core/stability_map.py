@@ -98,6 +98,20 @@ def boundary(friction_scales, rates) -> float:
     return math.inf
 
 
+_PARAGRAPH = (
+    "Growth rate (1/s, > 0 grows) of the slowest mode of the closed loop in mode "
+    "`online`, {label}, linearised at the excavation start pose {pose} "
+    "(excavator_sim.core.linear_loop: exact sampled-data model of plant, hardware "
+    "interface and 200 Hz controller). Rows: compliance natural frequencies x f_n scale "
+    "(plant and model, damping ratios kept); columns: the model's viscous friction over "
+    "the plant's (s_m); one table per mass scale (link masses and inertias of plant and "
+    "model; the springs follow the masses). s*: the friction scale where the rate crosses"
+    " 0 (the online stability boundary; E1 needs 1.0 < s* < 1.1, with the rate <= -0.2 at"
+    " 1.0 and >= +0.2 at 1.1). Figure: `{stem}.png` (black: 0; dashed: -0.2 blue, +0.2 "
+    "red)."
+)
+
+
 def _fmt_s(x: float) -> str:
     if x == math.inf:
         return "> 1.3"
@@ -167,15 +181,7 @@ def write_map(
         "for a configuration directory; do not edit by hand: the analysis is in docs/model.md, "
         '"The stability map and the design search").',
         "",
-        f"Growth rate (1/s, > 0 grows) of the slowest mode of the closed loop in mode `online`, "
-        f"{label}, linearised at the excavation start pose {MAP_POSE} "
-        "(excavator_sim.core.linear_loop: exact sampled-data model of plant, hardware interface "
-        "and 200 Hz controller). Rows: compliance natural frequencies x f_n scale (plant and model, "
-        "damping ratios kept); columns: the model's viscous friction over the plant's (s_m); one "
-        "table per mass scale (link masses and inertias of plant and model; the springs follow "
-        "the masses). s*: the friction scale where the rate crosses 0 (the online stability "
-        "boundary; E1 needs 1.0 < s* < 1.1, with the rate <= -0.2 at 1.0 and >= +0.2 at 1.1). "
-        f"Figure: `{stem}.png` (black: 0; dashed: -0.2 blue, +0.2 red).",
+        _PARAGRAPH.format(label=label, pose=MAP_POSE, stem=stem),
         "",
         f"![stability map]({stem}.png)",
         "",
