@@ -43,7 +43,8 @@ ideal piston-velocity sensor), the task-space PD still on the published (link) v
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import expm
@@ -52,6 +53,11 @@ from excavator_control.core.arm import ArmModel
 from excavator_control.core.controller import ControllerCore
 from excavator_control.core.hardware import FlowObserver, HardwareParams
 from excavator_control.core.model import compliance_gains
+
+from .valves import ValveVariant
+
+if TYPE_CHECKING:
+    from .experiments import Setup
 
 __all__ = ["LinearResult", "linear_growth", "linearise_loop", "FRICTION_VELOCITIES"]
 
@@ -104,18 +110,10 @@ def _steady_kalman(R: np.ndarray, q: np.ndarray, dt: float, n: int = 20000) -> t
     return K1, K2
 
 
-class _Lin:
-    """Linear maps as row blocks over the lifted state at the block start (helper)."""
-
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self.S = np.eye(n)  # current lifted state as a function of the block-start state
-
-
-def _controller_jacobians(setup, q0: np.ndarray, mode: str, friction_scale: float):
+def _controller_jacobians(
+    setup: Setup, q0: np.ndarray, mode: str, friction_scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(dtau/dq, dtau/dqd, b̂) of the controller's law at rest at ``q0``, x_d = tip(q0)."""
-    from excavator_control.core.osc import TaskGains  # noqa: F401  (gains come from setup)
-
     model = setup.model.with_(friction_scale=setup.model.friction_scale * friction_scale)
     ctrl = ControllerCore(
         setup.model_arm,
@@ -144,7 +142,7 @@ def _controller_jacobians(setup, q0: np.ndarray, mode: str, friction_scale: floa
 
 
 def linearise_loop(
-    setup,
+    setup: Setup,
     pose: tuple[float, float, float],
     friction_scale: float = 1.0,
     mode: str = "online",
@@ -188,6 +186,8 @@ def linearise_loop(
     kq = np.asarray(p.valve.flow_gain_rad_s, dtype=float)
     kh = np.asarray(p.hydraulics.oil_stiffness_nm_rad, dtype=float)
     v = setup.valve
+    if v is not None and not isinstance(v, ValveVariant):
+        raise TypeError(f"setup.valve: a ValveVariant or None, got {type(v).__name__}")
     if v is None:
         vmodel, vbw, vz, lat = "first_order", np.asarray(p.valve.bandwidth_hz, float), 0.7, 0.0
     else:
@@ -384,11 +384,12 @@ def kh_hi(hw: HardwareParams) -> np.ndarray:
     return np.asarray(hw.oil_stiffness_nm_rad, dtype=float)
 
 
-def linear_growth(setup, pose, friction_scale: float = 1.0, mode: str = "online", **kw) -> float:
+def linear_growth(
+    setup: Setup,
+    pose: tuple[float, float, float],
+    friction_scale: float = 1.0,
+    mode: str = "online",
+    **kw: str,
+) -> float:
     """Growth rate (1/s) of the linearised loop (:func:`linearise_loop`)."""
     return linearise_loop(setup, pose, friction_scale, mode, **kw).growth_per_s
-
-
-def with_valve(setup, valve):
-    """``setup`` with a :class:`~excavator_sim.core.valves.ValveVariant` (None = the plant's)."""
-    return replace(setup, valve=valve)

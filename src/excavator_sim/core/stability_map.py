@@ -19,13 +19,18 @@ markdown table (``excavator_experiments --map``).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .linear_loop import linearise_loop
 from .variants import _scale_fn
+
+if TYPE_CHECKING:
+    from .experiments import Setup
 
 __all__ = [
     "FRICTION_SCALES",
@@ -48,7 +53,7 @@ MASS_SCALES = (1.0, 1.25, 1.5)
 MAP_POSE = (2.20, -0.30, -90.0)
 
 
-def variant(setup, fn_scale: float = 1.0, mass_scale: float = 1.0):
+def variant(setup: Setup, fn_scale: float = 1.0, mass_scale: float = 1.0) -> Setup:
     """``setup`` with compliance frequencies x ``fn_scale`` and masses x ``mass_scale``
     (plant and model alike)."""
     s = setup
@@ -68,13 +73,13 @@ def variant(setup, fn_scale: float = 1.0, mass_scale: float = 1.0):
 
 
 def growth_grid(
-    setup,
-    friction_scales=FRICTION_SCALES,
-    fn_scales=FN_SCALES,
-    mass_scales=MASS_SCALES,
-    pose=MAP_POSE,
-    **kw,
-) -> np.ndarray:
+    setup: Setup,
+    friction_scales: Sequence[float] = FRICTION_SCALES,
+    fn_scales: Sequence[float] = FN_SCALES,
+    mass_scales: Sequence[float] = MASS_SCALES,
+    pose: tuple[float, float, float] = MAP_POSE,
+    **kw: str,
+) -> np.ndarray:  # kw: linearise_loop's mode / friction_velocity
     """Growth rates (1/s), shape (len(mass_scales), len(fn_scales), len(friction_scales))."""
     out = np.zeros((len(mass_scales), len(fn_scales), len(friction_scales)))
     for i, m in enumerate(mass_scales):
@@ -85,7 +90,9 @@ def growth_grid(
     return out
 
 
-def boundary(friction_scales, rates) -> float:
+def boundary(
+    friction_scales: Sequence[float] | np.ndarray, rates: Sequence[float] | np.ndarray
+) -> float:
     """First friction scale where ``rates`` (1-D, over ``friction_scales``) crosses 0 from
     below, linearly interpolated; -inf if unstable everywhere, inf if stable everywhere."""
     r = np.asarray(rates, dtype=float)
@@ -121,16 +128,16 @@ def _fmt_s(x: float) -> str:
 
 
 def write_map(
-    setup,
+    setup: Setup,
     out_dir: str | Path,
     label: str = "default machine",
     stem: str = "stability_map",
     grid: np.ndarray | None = None,
     extra_md: str = "",
-    friction_scales=FRICTION_SCALES,
-    fn_scales=FN_SCALES,
-    mass_scales=MASS_SCALES,
-    **kw,
+    friction_scales: Sequence[float] = FRICTION_SCALES,
+    fn_scales: Sequence[float] = FN_SCALES,
+    mass_scales: Sequence[float] = MASS_SCALES,
+    **kw: str,
 ) -> tuple[Path, Path]:
     """Compute (or take) the grid over the given axes, write ``<stem>.png`` and ``<stem>.md``
     in ``out_dir``; ``kw`` go to :func:`~excavator_sim.core.linear_loop.linearise_loop`."""
@@ -142,7 +149,7 @@ def write_map(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if grid is None:
-        grid = growth_grid(setup, friction_scales, fn_scales, mass_scales, **kw)
+        grid = growth_grid(setup, friction_scales, fn_scales, mass_scales, MAP_POSE, **kw)
     g = grid
     fs, fn, ms = np.array(friction_scales), np.array(fn_scales), tuple(mass_scales)
     fig, axes = plt.subplots(1, len(ms), figsize=(4.6 * len(ms), 4.2), sharey=True)
