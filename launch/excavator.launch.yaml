@@ -19,6 +19,9 @@ launch:
   - arg:
       name: lockstep
       default: 'false'
+      choice:
+        - value: 'false'
+        - value: 'true'
       description: >-
         false - real time: valve_sim integrates against the wall clock (like the machine);
         true - lockstep: valve_sim owns /clock and advances one step only when the loop has
@@ -33,10 +36,14 @@ launch:
         sim - start valve_sim (the simulated machine); external - start everything but
         valve_sim: a valve driver started separately (docs/driver_contract.md) publishes
         /valve/sensors, and driver_wait reports until its readings arrive. With lockstep:=true
-        the external driver must be a lockstep simulator (it owns /clock).
+        the external driver must be a lockstep simulator (it owns /clock). An external driver
+        gets the valve-robust inner loop (config/hardware_interface_realtime.yaml) in both modes.
   - arg:
       name: one_process
       default: 'false'
+      choice:
+        - value: 'false'
+        - value: 'true'
       description: >-
         With driver:=sim - true: valve_sim and hardware_interface in one process and one
         executor (driver_side; the same topics), the deployment beside the valve driver;
@@ -209,7 +216,7 @@ launch:
             on_exit: shutdown
             param:
               - from: $(var config_dir)/hardware_interface.yaml
-              # real time: the softer inner loop (see that file)
+              # real time: the valve-robust inner loop (see that file)
               - from: $(var config_dir)/hardware_interface_realtime.yaml
               - name: lockstep
                 value: $(var lockstep)
@@ -223,8 +230,11 @@ launch:
               - name: lock_memory
                 value: $(var lock_memory)
                 type: bool
+        # lockstep with valve_sim: the stiff inner loop tuned to valve_sim's valve (the paper's
+        # experiments need it); with an external driver: the valve-robust loop of the real-time
+        # file (its header), the driver's valve being unknown
         - node:
-            if: $(var lockstep)
+            if: $(equals $(var driver)$(var lockstep) simtrue)
             pkg: excavator_osc
             exec: hardware_interface
             name: hardware_interface
@@ -232,6 +242,28 @@ launch:
             on_exit: shutdown
             param:
               - from: $(var config_dir)/hardware_interface.yaml
+              - name: lockstep
+                value: $(var lockstep)
+                type: bool
+              - name: use_sim_time
+                value: $(var lockstep)
+                type: bool
+              - name: thread_priority
+                value: $(var thread_priority)
+                type: int
+              - name: lock_memory
+                value: $(var lock_memory)
+                type: bool
+        - node:
+            if: $(equals $(var driver)$(var lockstep) externaltrue)
+            pkg: excavator_osc
+            exec: hardware_interface
+            name: hardware_interface
+            output: screen
+            on_exit: shutdown
+            param:
+              - from: $(var config_dir)/hardware_interface.yaml
+              - from: $(var config_dir)/hardware_interface_realtime.yaml
               - name: lockstep
                 value: $(var lockstep)
                 type: bool

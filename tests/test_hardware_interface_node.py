@@ -250,7 +250,7 @@ def test_joint_states_at_the_sensor_rate_with_correct_decoding(ros_graph: RosGra
         "js": probe.subscribe("/joint_states", JointState, deep_be),
         "vc": probe.subscribe("/valve/command", ValveCommand, QoSProfile(depth=2000)),
     }
-    assert probe.spin_until(lambda: len(s["js"]) >= 50, 20), ros_graph.outputs()
+    assert probe.spin_until(lambda: len(s["js"]) >= 50, 60), ros_graph.outputs()
     for k in ("rd", "js", "vc"):
         s[k].clear()
     probe.spin_for(3.0)

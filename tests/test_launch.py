@@ -866,8 +866,16 @@ def test_shipped_launch_file_options(shipped_env):
     assert all(
         "use_sim_time:=true" in n.cmd and "lockstep:=true" in n.cmd for n in result.nodes[1:]
     )
-    with pytest.raises(L.LaunchFileError, match=r"lockstep.*evaluates to 'on\?'"):
+    # lockstep with valve_sim: the stiff inner loop alone (the real-time file is not applied)
+    hi = result.nodes[1].cmd
+    assert str(config / "hardware_interface.yaml") in hi
+    assert str(config / "hardware_interface_realtime.yaml") not in hi
+    with pytest.raises(L.LaunchFileError, match=r"'lockstep' = 'on\?' is not one of the valid"):
         L.evaluate(desc, {"config_dir": str(config), "lockstep": "on?"}, ament=index)
+    # the conditions compare the flags' text: a boolean spelled otherwise is refused, not
+    # silently matched by neither hardware_interface entry
+    with pytest.raises(L.LaunchFileError, match=r"'lockstep' = 'True' is not one of the valid"):
+        L.evaluate(desc, {"config_dir": str(config), "lockstep": "True"}, ament=index)
 
 
 @pytest.mark.parametrize("lockstep", ["false", "true"])
@@ -882,6 +890,8 @@ def test_shipped_launch_file_driver_external(shipped_env, lockstep):
     wait = result.nodes[0]
     assert wait.cmd[:2] == [str(prefix / "lib" / PKG / "excavator_driver_wait"), "--follow"]
     assert all(f"use_sim_time:={lockstep}" in n.cmd for n in result.nodes[1:])
+    # an external driver's valve is unknown: the valve-robust inner loop in both modes
+    assert str(config / "hardware_interface_realtime.yaml") in result.nodes[1].cmd
     sim = L.evaluate(desc, {**args, "driver": "sim"}, environ={"PATH": ""}, ament=index)
     assert [n.label for n in sim.nodes][0] == "valve_sim"
     assert f"time_mode:={'lockstep' if lockstep == 'true' else 'realtime'}" in sim.nodes[0].cmd
