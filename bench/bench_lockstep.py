@@ -98,15 +98,16 @@ def run_floor(work: Path, duration: float, executor: str) -> dict:
     return dict(steps_per_s=rate, rtf=rate * STEP_S, cpu=cpu)
 
 
-def run_graph(work: Path, duration: float, goal: bool, launch_args: list[str]) -> dict:
+def run_graph(work: Path, duration: float, goal: bool, launch_args: list[str],
+              launch_file: str | None = None) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
 
     from excavator_control.nodes.qos import STATUS
 
     g = RosGraph(work / ("graph_lockstep" + "_".join(launch_args)), cwd=ROOT)
     try:
-        launch = g.start(["excavator_launch", "lockstep:=true", "record:=false", *launch_args],
-                         name="launch")
+        launch = g.start(["excavator_launch", *([launch_file] if launch_file else []),
+                          "lockstep:=true", "record:=false", *launch_args], name="launch")
         probe = g.probe("bench_probe")
         diags = probe.subscribe("/diagnostics", DiagnosticArray, STATUS, maxlen=None)
 
@@ -160,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", nargs="+", default=["separate", "one_process"],
                     help="graph variants: separate (three processes), one_process (valve_sim "
                          "and hardware_interface in one, launch one_process:=true)")
+    ap.add_argument("--launch-file", default=None,
+                    help="another launch file for the graph (default: the package's)")
     args = ap.parse_args(argv)
     import tempfile
 
@@ -168,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         load0 = os.getloadavg()[0]
         floor = run_floor(work, args.duration, args.executor)
         graphs = {v: run_graph(work, args.duration, args.goal,
-                               ["one_process:=true"] if v == "one_process" else [])
+                               ["one_process:=true"] if v == "one_process" else [],
+                               args.launch_file)
                   for v in args.variants}
         load1 = os.getloadavg()[0]
     print(f"load average {load0:.2f} -> {load1:.2f}")
