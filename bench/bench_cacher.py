@@ -38,7 +38,8 @@ def main() -> int:
     compiled = fastdyn.AVAILABLE
     print(f"compiled path: {'numba' if compiled else 'NOT AVAILABLE (reference only)'}")
     print(
-        f"{'trajectory':12s} {'cache':22s} {'sim s':>6s} {'wall s (median)':>16s} {'x real time':>12s}"
+        f"{'trajectory':12s} {'cache':22s} {'sim s':>6s} {'wall s (median)':>16s} "
+        f"{'x real time':>12s}"
         f" {'ref x real time':>16s} {'speed-up':>9s} {'max |diff| N m':>15s}"
     )
     for name in ("excavation", "step_x"):
@@ -63,7 +64,8 @@ def main() -> int:
                 fastdyn.AVAILABLE = compiled
             diff = float(abs(table.effort_nm - ref.effort_nm).max())
             print(
-                f"{name:12s} {label:22s} {table.end_time_s:6.1f} {w:16.3f} {table.end_time_s / w:12.1f}"
+                f"{name:12s} {label:22s} {table.end_time_s:6.1f} {w:16.3f} "
+                f"{table.end_time_s / w:12.1f}"
                 f" {ref.end_time_s / wr:16.1f} {wr / w:8.1f}x {diff:15.2e}"
             )
     if not a.skip_experiments:

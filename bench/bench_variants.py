@@ -160,7 +160,8 @@ def main(argv=None) -> int:
             s = replace(machine_variant(base, mname), valve=VALVES[vname])
             r = row(s, args.quick, args.growth_only)
             vals = " ".join(f"{r.get(c, math.nan):7.2f}" for c in cols)
-            print(f"{mname:12s} {vname:14s} {vals}  {verdict(r):5s}  {time.perf_counter() - t0:.0f}",
+            print(f"{mname:12s} {vname:14s} {vals}  {verdict(r):5s}  "
+                  f"{time.perf_counter() - t0:.0f}",
                   flush=True)
     return 0
 

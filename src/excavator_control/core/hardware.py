@@ -131,10 +131,11 @@ class HardwareParams:
         _v3("encoder_offset_counts", self.encoder_offset_counts)
         if any(s not in (-1, 1) for s in self.encoder_sign):
             raise ValueError(f"encoder_sign: each must be 1 or -1, got {list(self.encoder_sign)}")
-        for lo, hi in zip(self.joint_lower_deg, self.joint_upper_deg):
+        for lo, hi in zip(self.joint_lower_deg, self.joint_upper_deg, strict=True):
             if not lo < hi:
                 raise ValueError(
-                    f"joint limits: lower {list(self.joint_lower_deg)} must be < upper {list(self.joint_upper_deg)}"
+                    f"joint limits: lower {list(self.joint_lower_deg)} must be < upper "
+                    f"{list(self.joint_upper_deg)}"
                 )
         checks = {
             "valve_latency_s": 0 <= self.valve_latency_s <= 0.1,
@@ -192,7 +193,8 @@ class FlowObserver:
         self._kh = np.asarray(p.oil_stiffness_nm_rad, dtype=float)
         self._Tv = 1.0 / (2.0 * math.pi * np.asarray(p.valve_bandwidth_hz, dtype=float))
         self._lat = float(p.valve_latency_s)
-        A, B, r = (np.asarray(x, dtype=float) for x in (p.cap_area_m2, p.rod_area_m2, p.moment_arm_m))
+        A, B, r = (np.asarray(x, dtype=float)
+                   for x in (p.cap_area_m2, p.rod_area_m2, p.moment_arm_m))
         sig_tau = p.pressure_noise_std_pa * r * np.hypot(A, B)
         delta = 1.0 / np.asarray(p.encoder_counts_per_rad, dtype=float)
         #: measurement variance per sample, rad^2
@@ -342,7 +344,8 @@ class HardwareCore:
         p_b = np.asarray(p_b, dtype=float)
         if counts.shape != (3,) or p_a.shape != (3,) or p_b.shape != (3,):
             raise ValueError(
-                f"sensor reading: expected 3 values per field, got {counts.shape}, {p_a.shape}, {p_b.shape}"
+                f"sensor reading: expected 3 values per field, got {counts.shape}, "
+                f"{p_a.shape}, {p_b.shape}"
             )
         if not (np.all(np.isfinite(p_a)) and np.all(np.isfinite(p_b))):
             raise ValueError("sensor reading: non-finite pressure")
@@ -438,7 +441,7 @@ class HardwareCore:
             self.counters["rejected"] += 1
             self.last_reject_reason = str(exc)
             raise
-        if any(abs(e) > m for e, m in zip(vals, self._emax_l)):
+        if any(abs(e) > m for e, m in zip(vals, self._emax_l, strict=True)):
             self.counters["saturated"] += 1
             effort = np.clip(effort, -self._emax, self._emax)
         self._tau_d = effort
@@ -468,7 +471,8 @@ class HardwareCore:
             and self._t_cmd is not None
             and t - self._t_cmd > self.p.watchdog_timeout_s
         ):
-            self.fault = f"watchdog: no valid torque command for {t - self._t_cmd:.3f} s (timeout {self.p.watchdog_timeout_s:.3f} s)"
+            self.fault = (f"watchdog: no valid torque command for {t - self._t_cmd:.3f} s "
+                          f"(timeout {self.p.watchdog_timeout_s:.3f} s)")
             self.counters["watchdog_trips"] += 1
 
     def sensors_stale(self, t: float) -> bool:

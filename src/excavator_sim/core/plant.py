@@ -83,16 +83,18 @@ class HydraulicParams:
     def __post_init__(self) -> None:
         if not self.supply_pressure_pa > self.return_pressure_pa >= 0:
             raise ValueError(
-                f"need supply_pressure_pa > return_pressure_pa >= 0, got {self.supply_pressure_pa}, {self.return_pressure_pa}"
+                "need supply_pressure_pa > return_pressure_pa >= 0, got "
+                f"{self.supply_pressure_pa}, {self.return_pressure_pa}"
             )
         _v3("cap_area_m2", self.cap_area_m2, positive=True)
         _v3("rod_area_m2", self.rod_area_m2, positive=True)
         _v3("moment_arm_m", self.moment_arm_m, positive=True)
         _v3("oil_stiffness_nm_rad", self.oil_stiffness_nm_rad, positive=True)
-        for a, b in zip(self.cap_area_m2, self.rod_area_m2):
+        for a, b in zip(self.cap_area_m2, self.rod_area_m2, strict=True):
             if b >= a:
                 raise ValueError(
-                    f"rod_area_m2 {list(self.rod_area_m2)} must be < cap_area_m2 {list(self.cap_area_m2)}"
+                    f"rod_area_m2 {list(self.rod_area_m2)} must be < cap_area_m2 "
+                    f"{list(self.cap_area_m2)}"
                 )
 
     def torque_limits_nm(self) -> tuple[np.ndarray, np.ndarray]:
