@@ -53,6 +53,15 @@ def _msg(ns: int) -> TimeMsg:
     return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def _fill_reading(msg: SensorReading, t_ns: int, seq: int) -> None:
+    """A plausible reading stamped ``t_ns`` (the floor's content: fixed, counts dithered)."""
+    msg.header.stamp = _msg(t_ns)
+    msg.sequence = seq
+    msg.encoder_counts = [100 + seq % 3, -300, -480]
+    msg.pressure_a_pa = [5.0e6, 3.0e6, 1.0e6]
+    msg.pressure_b_pa = [1.0e5, 1.0e5, 1.0e5]
+
+
 def role_sim(node, args, stop: threading.Event) -> None:
     pub = node.create_publisher(SensorReading, "/valve/sensors", SENSOR)
     rep = node.create_publisher(DiagnosticArray, "/floor/report", STATUS)
@@ -78,11 +87,7 @@ def role_sim(node, args, stop: threading.Event) -> None:
             delay = (t + 100_000 - time.clock_gettime_ns(time.CLOCK_REALTIME)) * 1e-9
             if delay > 0 and stop.wait(delay):
                 break
-            msg.header.stamp = _msg(t)
-            msg.sequence = seq
-            msg.encoder_counts = [100 + seq % 3, -300, -480]
-            msg.pressure_a_pa = [5.0e6, 3.0e6, 1.0e6]
-            msg.pressure_b_pa = [1.0e5, 1.0e5, 1.0e5]
+            _fill_reading(msg, t, seq)
             pub.publish(msg)
             seq += 1
             if t >= next_report:
@@ -119,11 +124,7 @@ def role_sim_lockstep(node, args, stop: threading.Event) -> None:
         while not stop.is_set():
             want[0] = t
             answered.clear()
-            msg.header.stamp = _msg(t)
-            msg.sequence = seq
-            msg.encoder_counts = [100 + seq % 3, -300, -480]
-            msg.pressure_a_pa = [5.0e6, 3.0e6, 1.0e6]
-            msg.pressure_b_pa = [1.0e5, 1.0e5, 1.0e5]
+            _fill_reading(msg, t, seq)
             pub.publish(msg)
             while not answered.wait(0.5):  # a peer not up yet: send the reading again
                 if stop.is_set():

@@ -418,10 +418,9 @@ def configured_setup(cdir: Path, trajectory: str | None = None, say=print):
     return setup
 
 
-def _map(cdir: Path, a, out: Path) -> int:
-    """``--map``: write the stability map of the configured machine (core/stability_map.py)."""
-    from excavator_sim.core.stability_map import write_map, write_one_joint_figure
-
+def _setup_of(cdir: Path, a):
+    """The experiments' setup from ``--config-dir`` / ``--trajectory`` / ``--mass-scale``, or
+    None after printing why it cannot be loaded."""
     try:
         if not cdir.is_dir():
             raise ConfigError("--config-dir: not a directory", file=str(cdir))
@@ -430,6 +429,16 @@ def _map(cdir: Path, a, out: Path) -> int:
             setup = replace(setup, plant_arm=setup.plant_arm.scaled(a.mass_scale))
     except (ValueError, OSError) as exc:
         print(f"excavator_experiments: {exc}", file=sys.stderr)
+        return None
+    return setup
+
+
+def _map(cdir: Path, a, out: Path) -> int:
+    """``--map``: write the stability map of the configured machine (core/stability_map.py)."""
+    from excavator_sim.core.stability_map import write_map, write_one_joint_figure
+
+    setup = _setup_of(cdir, a)
+    if setup is None:
         return 1
     t0 = time.perf_counter()
     label = "the shipped configuration" if cdir == config_dir() else f"configuration {cdir}"
@@ -483,14 +492,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out or ("docs" if a.map else "out/experiments"))
     if a.map:
         return _map(cdir, a, out)
-    try:
-        if not cdir.is_dir():
-            raise ConfigError("--config-dir: not a directory", file=str(cdir))
-        setup = configured_setup(cdir, a.trajectory)
-        if a.mass_scale != 1.0:
-            setup = replace(setup, plant_arm=setup.plant_arm.scaled(a.mass_scale))
-    except (ValueError, OSError) as exc:
-        print(f"excavator_experiments: {exc}", file=sys.stderr)
+    setup = _setup_of(cdir, a)
+    if setup is None:
         return 1
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
