@@ -130,7 +130,7 @@ def main() -> int:
     try:
         p = start_nodes(g, plant=plant_at(tmp, STEP_POSE_DEG), nice=ns.nice)
         probe = g.probe("bench_probe")
-        w = _watch(probe)
+        w = _watch(probe, commands=False)
         assert _rearm(probe, w), g.outputs()[-3000:]
         if "gaps" in ns.only:
             _gaps(probe, w, ns.gap_s)

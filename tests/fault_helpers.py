@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ros_helpers import RosProbe, stamp_ns
-from test_graph import Watch, _spool_zero
+from test_graph import Watch
 from test_osc_controller_node import diag_values
 
 #: machine.yaml joint_velocity_limit_rad_s (boom, arm, bucket)
@@ -32,29 +32,38 @@ SPEED_LIMIT = np.array([1.4, 1.85, 4.7])
 MAX_TIP_MOTION_M = 0.02
 
 
+def _has(arr, name: str) -> bool:
+    return any(st.name == name for st in arr.status)
+
+
 def newest_diag(w: Watch, name: str, after_ns: int = 0):
     """(array stamp ns, values) of the newest /diagnostics status ``name`` stamped after
-    ``after_ns``, or None."""
+    ``after_ns``, or None. (A status name comes from one node, whose stamps increase: the
+    scan from the newest array stops at the first one of that name stamped before.)"""
     for arr in reversed(list(w.diags)):
-        if stamp_ns(arr.header.stamp) <= after_ns:
+        if not _has(arr, name):
             continue
-        d = diag_values(arr, name)
-        if d is not None:
-            return stamp_ns(arr.header.stamp), d
+        if stamp_ns(arr.header.stamp) <= after_ns:
+            return None
+        return stamp_ns(arr.header.stamp), diag_values(arr, name)
     return None
 
 
 def wait_diag(w: Watch, name: str, cond, timeout: float, after_ns: int = 0):
     """Spin until a status ``name`` stamped after ``after_ns`` satisfies ``cond(values)``;
-    (stamp ns, values) or None."""
+    (stamp ns, values) or None. Each array is looked at once (a probe that re-scanned its
+    whole diagnostics log after every callback would fall behind the nodes)."""
     found: list = []
+    seen = [w.diags.received - len(w.diags)]  # arrays received before those looked at
 
     def check() -> bool:
-        for arr in list(w.diags):
-            if stamp_ns(arr.header.stamp) <= after_ns:
+        new = w.diags.since(seen[0])
+        seen[0] = w.diags.received
+        for arr in new:
+            if not _has(arr, name) or stamp_ns(arr.header.stamp) <= after_ns:
                 continue
             d = diag_values(arr, name)
-            if d is not None and cond(d):
+            if cond(d):
                 found.append((stamp_ns(arr.header.stamp), d))
                 return True
         return False
@@ -66,6 +75,28 @@ def wait_diag(w: Watch, name: str, cond, timeout: float, after_ns: int = 0):
 def sim_moving(d: dict) -> bool:
     """valve_sim's applied spool is open (a ``valve_sim: driver`` status)."""
     return d.get("applied_neutral_since_s") == "-1"
+
+
+def armed(w: Watch, after_ns: int) -> bool:
+    """The HI is un-faulted with fresh torque commands and valve_sim's applied spool is open,
+    both by statuses stamped after ``after_ns`` (the nodes' own records: the probe's copy of
+    the 500 Hz command stream lags behind the nodes on a loaded machine)."""
+    hi = newest_diag(w, "hardware_interface: watchdog", after_ns)
+    sim = newest_diag(w, "valve_sim: driver", after_ns)
+    return (hi is not None and hi[1]["_level"] == 0 and float(hi[1]["command_age_s"]) >= 0
+            and sim is not None and sim_moving(sim[1]))
+
+
+def sim_neutral_throughout(w: Watch, since_ns: int, until_ns: int,
+                           timeout: float = 10.0) -> tuple[bool, dict | None]:
+    """valve_sim's applied spool was neutral from before ``since_ns`` to at least
+    ``until_ns`` (a driver status stamped after ``until_ns`` whose neutral stretch began
+    before ``since_ns``): (that, the status)."""
+    r = wait_diag(w, "valve_sim: driver", lambda d: True, timeout, after_ns=until_ns)
+    if r is None:
+        return False, None
+    d = r[1]
+    return (not sim_moving(d) and float(d["applied_neutral_since_s"]) * 1e9 <= since_ns), d
 
 
 def hi_fault(w: Watch, after_ns: int = 0) -> str:
@@ -104,10 +135,12 @@ def motion(states) -> Motion:
                   (stamp_ns(states[-1]) - stamp_ns(states[0])) * 1e-9)
 
 
-def physical_neutral_ns(w: Watch, after_ns: int, tol: float = 0.01) -> int | None:
+def physical_neutral_ns(w: Watch, after_ns: int, tol: float = 0.01,
+                        until_ns: int | None = None) -> int | None:
     """Stamp of the first /sim/true_state after ``after_ns`` with every physical spool within
-    ``tol`` of neutral and staying so, or None."""
-    st = [s for s in list(w.true) if stamp_ns(s) > after_ns]
+    ``tol`` of neutral and staying so (up to ``until_ns`` if given), or None."""
+    st = [s for s in list(w.true) if stamp_ns(s) > after_ns
+          and (until_ns is None or stamp_ns(s) <= until_ns)]
     ok = [bool(np.all(np.abs(s.spool) < tol)) for s in st]
     for i in range(len(st)):
         if all(ok[i:]):
@@ -131,9 +164,10 @@ class KillFigures:
 
 
 def controller_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
-                            timeout: float = 30.0) -> KillFigures:
-    """After a SIGKILL of the controller: the HI's watchdog fault, its first neutral valve
-    command and valve_sim's applied neutral, all from their own stamps."""
+                            timeout: float = 30.0, stays_s: float = 0.3) -> KillFigures:
+    """After a SIGKILL of the controller: the HI's watchdog fault (its neutral output comes
+    from the same check) and valve_sim's applied neutral, all from their own stamps; a note
+    if valve_sim's applied spool reopened within ``stays_s`` (its clock) of the neutral."""
     r = wait_diag(w, "hardware_interface: watchdog", lambda d: d["_level"] == 2, timeout,
                   after_ns=t_kill_ns)
     assert r is not None, "no watchdog fault reported after the controller's SIGKILL"
@@ -146,23 +180,19 @@ def controller_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
     sim = wait_diag(w, "valve_sim: driver",
                     lambda d: not sim_moving(d) and float(d["applied_neutral_since_s"]) * 1e9
                     > t_rx - 1e6, 10.0, after_ns=t_rep)
-    # (the probe's queues lag behind the nodes on a loaded machine: wait for what they sent)
-    w.probe.spin_until(lambda: any(stamp_ns(v) > t_rx and _spool_zero(v)
-                                   for v in list(w.valve)[-2000:]), 10.0)
-    w.probe.spin_for(0.1)
-    after = [v for v in list(w.valve) if stamp_ns(v) > t_rx]
-    neutral = [v for v in after if _spool_zero(v)]
     # the HI's own figure: the fault and its neutral output come from one check, which names
-    # the command's age on the HI's clock (the probe's copy of /valve/command can miss
-    # samples: a reliable keep-last-1 writer replaces what a slow reader has not taken)
+    # the command's age on the HI's clock
     m = re.search(r"no valid torque command for ([0-9.]+) s", fig.fault)
     if m:
         fig.hi_neutral_after_cmd_s = float(m.group(1))
-    late = [v for v in after if not _spool_zero(v) and neutral
-            and stamp_ns(v) > stamp_ns(neutral[0])]
-    if late:
-        fig.notes.append(f"{len(late)} moving valve commands after the first neutral one")
     if sim is not None:
+        # no reopening after the neutral: valve_sim's neutral stretch later is the same one
+        t_n = sim[1]["applied_neutral_since_s"]
+        later = wait_diag(w, "valve_sim: driver", lambda d: True, timeout,
+                          after_ns=int(float(t_n) * 1e9 + stays_s * 1e9))
+        if later is None or later[1]["applied_neutral_since_s"] != t_n:
+            fig.notes.append(f"valve_sim's applied spool reopened within {stays_s:g} s of the "
+                             f"neutral: {later[1] if later else 'no status'}")
         t_sim = float(sim[1]["applied_neutral_since_s"])
         fig.sim_neutral_after_torque_s = t_sim - t_rx * 1e-9
         fig.sim_neutral_after_cmd_s = float(sim[1]["last_neutral_after_command_s"])
@@ -196,6 +226,31 @@ def hi_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
     if t_phys is not None:
         fig.physical_after_s = (t_phys - t_rx) * 1e-9
     return fig
+
+
+def hi_kill_motion(w: Watch, n_true: int, t_kill_ns: int, fig: KillFigures,
+                   window_s: float = 0.5, timeout: float = 10.0) -> tuple[KillFigures, Motion]:
+    """Ground truth (valve_sim's stamps) over ``window_s`` from the kill: the tip's motion
+    (into ``fig.tip_m``) and the physical spool's neutral (``fig.physical_after_s``, from
+    valve_sim's receipt of the last command). ``n_true``: ``w.true.received`` at the kill
+    (the probe's copies lag: they are selected by stamp)."""
+    t_end = t_kill_ns + int(window_s * 1e9)
+    w.probe.spin_until(lambda: w.true.last is not None and stamp_ns(w.true.last) > t_end,
+                       timeout)
+    states = [s for s in w.true.since(max(0, n_true - 200))
+              if t_kill_ns <= stamp_ns(s) <= t_end]
+    m = motion(states)
+    fig.tip_m = m.tip_m
+    if math.isfinite(fig.sim_neutral_after_cmd_s) and fig.by_timeout:
+        t_rx = t_kill_ns  # fallback
+        sim = newest_diag(w, "valve_sim: driver", t_kill_ns)
+        if sim is not None and not sim_moving(sim[1]):
+            t_rx = int((float(sim[1]["applied_neutral_since_s"])
+                        - fig.sim_neutral_after_cmd_s) * 1e9)
+        t_phys = physical_neutral_ns(w, t_rx, until_ns=t_end)
+        if t_phys is not None:
+            fig.physical_after_s = (t_phys - t_rx) * 1e-9
+    return fig, m
 
 
 def kill(proc) -> None:

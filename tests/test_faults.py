@@ -38,14 +38,17 @@ from fault_helpers import (
     MAX_TIP_MOTION_M,
     SPEED_LIMIT,
     KillFigures,
+    armed,
     controller_kill_figures,
     hi_fault,
     hi_kill_figures,
+    hi_kill_motion,
     kill,
     motion,
     newest_diag,
     percentiles,
     reset_hi,
+    sim_neutral_throughout,
     wait_diag,
 )
 from ros_helpers import RosGraph, stamp_ns
@@ -65,6 +68,12 @@ TIMEOUT = 60.0
 START = (1.90, -0.40, math.radians(-120.0))
 CONTROL_PERIOD_S = 1.0 / 200.0  # osc_controller.yaml rate_hz
 N_HI_KILLS = 3
+#: the goal after the recovery move: a short one from START (1 cm in x over 0.5 s, held 0.1
+#: s), as (t s, x m, y m, theta deg)
+SHORT_GOAL = ((0.0, START[0], START[1], -120.0), (0.5, START[0] + 0.01, START[1], -120.0),
+              (0.6, START[0] + 0.01, START[1], -120.0))
+#: the kill comes this far into the goal (s, its feedback), the HI moving the valves
+KILL_AFTER_S = 0.3
 #: niceness of the real-time graph's sessions (test_graph.RT_NICE is -5): a real machine runs
 #: its control nodes at real-time priority; here it keeps the other sessions' jobs on the
 #: shared 2 cores (load 8-10 while this was written) from starving the nodes into watchdog
@@ -72,19 +81,40 @@ N_HI_KILLS = 3
 RT_NICE = -10
 
 
-def _watch(probe) -> Watch:
-    """Status, diagnostics, ground truth, tracking; torque and valve commands reliable with
-    deep reader queues (a depth-1 reader loses what a busy probe has not taken yet)."""
+def _watch(probe, commands: bool) -> Watch:
+    """Status, diagnostics, ground truth, tracking; with ``commands`` also the valve and
+    torque commands, reliable with deep reader queues (a depth-1 reader loses what a busy
+    probe has not taken yet). Real time goes without them: a Python probe taking the 500 Hz
+    valve and 200 Hz torque streams lags behind the nodes by up to seconds on the loaded
+    machine (and a reliable reader costs their writers CPU); the real-time tests judge on the
+    nodes' own records (/diagnostics) instead."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from excavator_msgs.msg import ValveCommand
 
     w = Watch(probe, "true", "track", maxlen=20000)
-    deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    w.valve = probe.subscribe("/valve/command", ValveCommand, deep, maxlen=20000)
-    w.cmds = probe.subscribe("/joint_torque_command", msgs()["JointTorqueCommand"], deep,
-                             maxlen=5000)
+    if commands:
+        deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        w.valve = probe.subscribe("/valve/command", ValveCommand, deep, maxlen=20000)
+        w.cmds = probe.subscribe("/joint_torque_command", msgs()["JointTorqueCommand"], deep,
+                                 maxlen=5000)
     return w
+
+
+_T0 = [0.0]
+
+
+def _phase() -> str:
+    """'[t s] ': wall time since the last call with reset (the tests print their phases)."""
+    import time
+
+    return f"[{time.monotonic() - _T0[0]:5.1f} s] "
+
+
+def _phase_reset() -> None:
+    import time
+
+    _T0[0] = time.monotonic()
 
 
 def _hold(probe, w, timeout: float = TIMEOUT) -> None:
@@ -101,7 +131,11 @@ def _now_ns(probe, w, lockstep: bool) -> int:
 
 
 def _hi_moving(w, after_ns: int, n: int = 10) -> bool:
-    """The HI's last ``n`` valve commands are stamped after ``after_ns`` and open."""
+    """The HI moves the valves after ``after_ns``: lockstep, its last ``n`` valve commands are
+    stamped after it and open; real time (no command streams), the HI's and valve_sim's
+    statuses stamped after it (fault_helpers.armed)."""
+    if not hasattr(w, "valve"):
+        return armed(w, after_ns)
     vs = list(w.valve)[-n:]
     return len(vs) == n and stamp_ns(vs[0]) > after_ns and not any(_spool_zero(v) for v in vs)
 
@@ -119,11 +153,15 @@ def _recover_and_run(g: RosGraph, probe, w, p: dict, lockstep: bool,
     goals = GoalClient(probe)
     why = goals.rejected(make_goal("hold_test", mode="none"))
     assert "hardware fault latched" in why, why
-    # still latched: the HI's valve commands stay neutral with a live controller
+    # still latched: the valves stay neutral with a live controller
     t0 = _now_ns(probe, w, lockstep)
-    assert probe.spin_until(lambda: stamp_ns(w.valve.last) > t0 + 100_000_000, timeout)
-    assert all(_spool_zero(v) for v in w.valve if stamp_ns(v) > t0), "moved before a reset"
-    print(f"  reset: {reset_hi(probe)}")
+    if lockstep:
+        assert probe.spin_until(lambda: stamp_ns(w.valve.last) > t0 + 100_000_000, timeout)
+        assert all(_spool_zero(v) for v in w.valve if stamp_ns(v) > t0), "moved before a reset"
+    else:
+        ok, d = sim_neutral_throughout(w, t0, t0 + 300_000_000)
+        assert ok, f"valve_sim's applied spool opened before a reset: {d}"
+    print(f"  {_phase()}reset: {reset_hi(probe)}")
     t_reset = _now_ns(probe, w, lockstep)
     if lockstep:
         assert probe.spin_until(lambda: _hi_moving(w, t_reset), timeout), g.outputs()[-3000:]
@@ -138,11 +176,11 @@ def _recover_and_run(g: RosGraph, probe, w, p: dict, lockstep: bool,
         goal = make_goal(waypoints=[(t, x, y, math.degrees(th)) for t, x, y, th in wps])
         status, res, _ = goals.run(goal, timeout=timeout)
         d = math.hypot(*(x_now[:2] - np.array(START[:2])))
-        print(f"  approach from {d * 1e3:.0f} mm away ({wps[1][0]:.1f} s): {status}: "
+        print(f"  {_phase()}approach from {d * 1e3:.0f} mm away ({wps[1][0]:.1f} s): {status}: "
               f"{res.message}")
         if status == "succeeded":
-            status, res, _ = goals.run(make_goal("hold_test", mode="none"), timeout=timeout)
-            print(f"  hold_test after recovery: {status}: {res.message}, RMS "
+            status, res, _ = goals.run(make_goal(waypoints=SHORT_GOAL), timeout=timeout)
+            print(f"  {_phase()}short goal after recovery: {status}: {res.message}, RMS "
                   f"{res.rms_tip_error_m * 1e3:.1f} mm")
             if status == "succeeded":
                 assert res.success, res.message
@@ -155,7 +193,7 @@ def _recover_and_run(g: RosGraph, probe, w, p: dict, lockstep: bool,
 
 
 def _kill_controller_mid_goal(g, probe, w, p, lockstep: bool, timeout: float) -> KillFigures:
-    """hold_test (mode none) running for > 0.8 s, the HI moving the valves: SIGKILL of the
+    """hold_test (mode none) running for > KILL_AFTER_S, the HI moving the valves: SIGKILL of the
     controller. Figures from the nodes' stamps."""
     goals = GoalClient(probe)
     for attempt in range(1 if lockstep else 4):
@@ -164,7 +202,7 @@ def _kill_controller_mid_goal(g, probe, w, p, lockstep: bool, timeout: float) ->
         handle, fb = goals.send(make_goal("hold_test", mode="none"))
         result = handle.get_result_async()
         assert probe.spin_until(
-            lambda fb=fb, result=result: (fb and fb[-1].time_from_start_s > 0.8
+            lambda fb=fb, result=result: (fb and fb[-1].time_from_start_s > KILL_AFTER_S
                                           and _hi_moving(w, 0)) or result.done(),
             timeout), g.outputs()[-3000:]
         if not result.done():
@@ -175,7 +213,7 @@ def _kill_controller_mid_goal(g, probe, w, p, lockstep: bool, timeout: float) ->
         # a stall of the loaded machine latched the watchdog or staled the joint states
         print(f"\nnote: attempt {attempt + 1}: the goal ended before the kill: {why}")
     else:
-        pytest.skip(f"no goal kept running for 0.8 s in 4 attempts "
+        pytest.skip(f"no goal kept running for {KILL_AFTER_S} s in 4 attempts "
                     f"({ros_helpers.machine_overloaded()[1]})")
     # after_ns for the nodes' stamps: sim time in lockstep, the system clock in real time
     t_kill = _now_ns(probe, w, lockstep) - 10_000_000
@@ -209,7 +247,7 @@ def ls_faults(tmp_path_factory):
         # HI waits this long (wall) for its answer to each reading until it is gone
         p = start_nodes(g, lockstep=True, plant=plant, hi={"lockstep_wait_s": 0.1})
         probe = g.probe("fault_probe")
-        w = _watch(probe)
+        w = _watch(probe, commands=True)
         _hold(probe, w)
         yield g, p, probe, w
     finally:
@@ -244,7 +282,7 @@ def rt_faults(tmp_path_factory):
         plant = plant_at(tmp, STEP_POSE_DEG)
         p = start_nodes(g, plant=plant, nice=RT_NICE)
         probe = g.probe("fault_probe")
-        w = _watch(probe)
+        w = _watch(probe, commands=False)
         _hold(probe, w)
         note = clear_startup_trip(probe, w)
         if note:
@@ -293,52 +331,11 @@ class TestRealtimeFaults:
         assert not fig.notes, fig.notes
         _recover_and_run(g, probe, w, p, lockstep=False, timeout=60.0)
 
-    def test_hi_sigkill_valve_sim_neutral_within_50ms(self, rt_faults) -> None:
-        g, p, probe, w = rt_faults
-        figs = []
-        hi = p["hi"]
-        for _ in range(3 * N_HI_KILLS):
-            if len(figs) == N_HI_KILLS:
-                break
-            _ensure_holding(g, probe, w, procs=p)
-            # (on a loaded machine a watchdog trip can come between the check and the kill,
-            # and the probe lags behind the nodes: valve_sim's record tells whether the
-            # valves were still open at the kill; if not, the episode is retried)
-            n_true = w.true.received
-            t_kill = probe.now_ns()
-            kill(hi)
-            fig = hi_kill_figures(w, t_kill, KillFigures("hi"))
-            probe.spin_for(0.5)
-            m = motion(w.true.since(n_true))
-            fig.tip_m = m.tip_m
-            if fig.by_timeout:
-                figs.append((fig, m))
-            else:
-                print(f"\nnote: episode not counted (the HI was neutral already): {fig}")
-            hi = start_nodes(g, order=("hi",), nice=RT_NICE)["hi"]
-            p["hi"] = hi
-            assert hi.wait_for_output(r"realtime: joints", TIMEOUT), hi.output()
-        assert len(figs) == N_HI_KILLS, f"{len(figs)} timeout episodes in {3 * N_HI_KILLS}"
-        print(f"\nreal time: SIGKILL of hardware_interface x{N_HI_KILLS} on the held arm: "
-              f"valve_sim applied spool neutral after its last valve command "
-              f"{percentiles([f.sim_neutral_after_cmd_s for f, _ in figs])} (its stamps; "
-              f"command_timeout_s 0.05); physical spool < 0.01 "
-              f"{percentiles([f.physical_after_s for f, _ in figs])}; tip moved up to "
-              f"{max(m.tip_m for _, m in figs) * 1e3:.1f} mm within 0.5 s")
-        for fig, m in figs:
-            assert fig.by_timeout, fig
-            assert fig.sim_neutral_after_cmd_s <= 0.050, fig
-            assert not m.overspeed, m
-        assert p["sim"].running and p["ctl"].running
-        worst = max(m.tip_m for _, m in figs)
-        if worst > MAX_TIP_MOTION_M:
-            # KNOWN DEFECT (docs/faults.md): the HI's last valve command, held by valve_sim
-            # until its 50 ms timeout, is the inner loop's chatter (up to +-1 spool while
-            # holding): the bucket runs at up to its full-spool speed for 50 ms
-            pytest.xfail(f"tip moved {worst * 1e3:.0f} mm after the HI's SIGKILL (> 20 mm): "
-                         "the last (chattering) spool command is held for command_timeout_s")
-
     def test_controller_sigstop_latches_and_stays_latched_after_sigcont(self, rt_faults):
+        """Judged on the nodes' records: the HI's watchdog status (latched while stopped and
+        still 1 s after SIGCONT), its torque-command count (the controller commands again),
+        valve_sim's applied spool (neutral from before SIGCONT to 1 s after it), ground truth
+        over the stamps [SIGSTOP, SIGCONT + 1 s]."""
         import signal
 
         g, p, probe, w = rt_faults
@@ -350,30 +347,42 @@ class TestRealtimeFaults:
         try:
             r = wait_diag(w, "hardware_interface: watchdog", lambda d: d["_level"] == 2, 5.0,
                           after_ns=t0)
-            probe.spin_for(1.0)
+            if r is not None:  # stopped for 1 s after the fault (HI's stamps)
+                wait_diag(w, "hardware_interface: watchdog", lambda d: True, 5.0,
+                          after_ns=r[0] + 1_000_000_000)
         finally:
             ctl.send_signal(signal.SIGCONT)
         t_cont = probe.now_ns()
         assert r is not None, "no watchdog fault while the controller was stopped"
-        n_cmd = w.cmds.received
-        assert probe.spin_until(lambda: w.cmds.received > n_cmd + 200, 20.0), ctl.output()
-        probe.spin_for(1.0)  # commands flow again for >= 1 s: still latched
-        # (the probe lags behind the nodes: wait for the HI's commands of that second)
-        probe.spin_until(lambda: sum(stamp_ns(v) > t_cont for v in list(w.valve)[-1000:])
-                         > 200, 10.0)
-        still = newest_diag(w, "hardware_interface: watchdog", t_cont)
-        after = [v for v in w.valve if stamp_ns(v) > t_cont]
-        m = motion(w.true.since(n_true))
-        print(f"\nreal time: SIGSTOP of osc_controller for 1 s while holding: {r[1]['_message']};"
-              f" {m}; after SIGCONT: {len(after)} valve commands, all neutral: "
-              f"{all(_spool_zero(v) for v in after)}")
+        c0 = wait_diag(w, "hardware_interface: commands", lambda d: True, 5.0, after_ns=t0)
+        assert c0 is not None
+        # the controller commands again (the HI's count of torque commands: >= 100 more, half
+        # a second at 200 Hz), and >= 1 s after SIGCONT the HI's and valve_sim's records
+        t_late = t_cont + 1_000_000_000
+        c1 = wait_diag(w, "hardware_interface: commands",
+                       lambda d: int(d["torque_commands"]) > int(c0[1]["torque_commands"]) + 100,
+                       20.0, after_ns=t_late)
+        assert c1 is not None, f"the controller does not command after SIGCONT: {ctl.output()}"
+        still = newest_diag(w, "hardware_interface: watchdog", t_late)
+        if still is None:
+            still = wait_diag(w, "hardware_interface: watchdog", lambda d: True, 5.0, t_late)
+        neutral, sim = sim_neutral_throughout(w, t_cont, t_late)
+        probe.spin_until(lambda: w.true.last is not None and stamp_ns(w.true.last) > t_late,
+                         20.0)
+        m = motion(s for s in w.true.since(n_true) if t0 <= stamp_ns(s) <= t_late)
+        more = int(c1[1]["torque_commands"]) - int(c0[1]["torque_commands"])
+        print(f"\nreal time: SIGSTOP of osc_controller for 1 s while holding: "
+              f"{r[1]['_message']}; {m}; after SIGCONT: {more} more torque commands, HI still "
+              f"latched: {still[1]['_level'] == 2 if still else '?'}, valve_sim applied spool "
+              f"neutral throughout: {neutral}")
         assert "watchdog" in r[1]["_message"]
         assert still is not None and still[1]["_level"] == 2, still
-        moving = [(stamp_ns(v) - t_cont) * 1e-6 for v in after if not _spool_zero(v)]
-        assert after and not moving, (
-            f"moved after SIGCONT without reset: {len(moving)} of {len(after)} commands, at "
-            f"{moving[:5]} ms after it; fault reported {(r[0] - t0) * 1e-6:.0f} ms after "
-            f"the SIGSTOP: {r[1]}; HI log: {p['hi'].output()[-2000:]}")
+        assert neutral, (f"the valves moved after SIGCONT without reset: valve_sim {sim}; fault "
+                         f"reported {(r[0] - t0) * 1e-6:.0f} ms after the SIGSTOP: {r[1]}; HI "
+                         f"log: {p['hi'].output()[-2000:]}")
+        held = (f"{stamp_ns(w.true[0])}..{stamp_ns(w.true.last)}" if len(w.true) else "-")
+        assert m.n > 0, (f"no ground truth in the window: {w.true.received} received, held "
+                         f"{len(w.true)} stamped {held}, window {t0}..{t_late}")
         assert not m.overspeed and m.tip_m <= MAX_TIP_MOTION_M, m
         reset_hi(probe)
         t_reset = probe.now_ns()
@@ -410,6 +419,50 @@ class TestRealtimeFaults:
         assert all(pr.running for pr in p.values()), g.outputs()[-3000:]
         if fault:
             reset_hi(probe)
+
+    def test_hi_sigkill_valve_sim_neutral_within_50ms(self, rt_faults) -> None:
+        """The class's last test: the HI is not started again after the last episode."""
+        g, p, probe, w = rt_faults
+        figs = []
+        hi = p["hi"]
+        for _ in range(3 * N_HI_KILLS):
+            _ensure_holding(g, probe, w, procs=p)
+            # (on a loaded machine a watchdog trip can come between the check and the kill,
+            # and the probe lags behind the nodes: valve_sim's record tells whether the
+            # valves were still open at the kill; if not, the episode is retried)
+            n_true = w.true.received
+            t_kill = probe.now_ns()
+            kill(hi)
+            fig = hi_kill_figures(w, t_kill, KillFigures("hi"))
+            fig, m = hi_kill_motion(w, n_true, t_kill, fig)
+            if fig.by_timeout:
+                figs.append((fig, m))
+            else:
+                print(f"\nnote: episode not counted (the HI was neutral already): {fig}")
+            if len(figs) == N_HI_KILLS:
+                break
+            hi = start_nodes(g, order=("hi",), nice=RT_NICE)["hi"]
+            p["hi"] = hi
+            assert hi.wait_for_output(r"realtime: joints", TIMEOUT), hi.output()
+        assert len(figs) == N_HI_KILLS, f"{len(figs)} timeout episodes in {3 * N_HI_KILLS}"
+        print(f"\nreal time: SIGKILL of hardware_interface x{N_HI_KILLS} on the held arm: "
+              f"valve_sim applied spool neutral after its last valve command "
+              f"{percentiles([f.sim_neutral_after_cmd_s for f, _ in figs])} (its stamps; "
+              f"command_timeout_s 0.05); physical spool < 0.01 "
+              f"{percentiles([f.physical_after_s for f, _ in figs])}; tip moved up to "
+              f"{max(m.tip_m for _, m in figs) * 1e3:.1f} mm within 0.5 s of the kill")
+        for fig, m in figs:
+            assert fig.by_timeout, fig
+            assert fig.sim_neutral_after_cmd_s <= 0.050, fig
+            assert not m.overspeed, m
+        assert p["sim"].running and p["ctl"].running
+        worst = max(m.tip_m for _, m in figs)
+        if worst > MAX_TIP_MOTION_M:
+            # KNOWN DEFECT (docs/faults.md): the HI's last valve command, held by valve_sim
+            # until its 50 ms timeout, is the inner loop's chatter (up to +-1 spool while
+            # holding): the bucket runs at up to its full-spool speed for 50 ms
+            pytest.xfail(f"tip moved {worst * 1e3:.0f} mm after the HI's SIGKILL (> 20 mm): "
+                         "the last (chattering) spool command is held for command_timeout_s")
 
 
 def test_speed_limits_are_machine_yamls() -> None:
