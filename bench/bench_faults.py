@@ -40,9 +40,11 @@ sys.path.insert(0, str(ROOT / "tests"))
 import ros_helpers  # noqa: E402
 from fault_helpers import (  # noqa: E402
     KillFigures,
+    armed,
     controller_kill_figures,
     hi_fault,
     hi_kill_figures,
+    hi_kill_motion,
     kill,
     motion,
     newest_diag,
@@ -53,14 +55,20 @@ from fault_helpers import (  # noqa: E402
 from ros_helpers import RosGraph, stamp_ns  # noqa: E402
 
 
-def _moving(w, after_ns: int, n: int = 10) -> bool:
-    from test_graph import _spool_zero
+def _pct(xs, unit: str, fmt: str = ".1f") -> str:
+    import numpy as np
 
-    vs = list(w.valve)[-n:]
-    return len(vs) == n and stamp_ns(vs[0]) > after_ns and not any(_spool_zero(v) for v in vs)
+    a = np.array([x for x in xs if math.isfinite(x)])
+    if not len(a):
+        return "n/a"
+    return (f"p50 {np.percentile(a, 50):{fmt}} / p99 {np.percentile(a, 99):{fmt}} / max "
+            f"{a.max():{fmt}} {unit} (n={len(a)})")
 
 
 def _rearm(probe, w, attempts: int = 8) -> bool:
+    """Reset a latched HI fault until the HI is armed and valve_sim's applied spool open, on
+    their own statuses stamped after the attempt began (fault_helpers.armed; the probe's copy
+    of the command streams lags behind the nodes, and the bench does not take them)."""
     for _ in range(attempts):
         t0 = probe.now_ns()
         if hi_fault(w):
@@ -68,7 +76,7 @@ def _rearm(probe, w, attempts: int = 8) -> bool:
                 reset_hi(probe)
             except AssertionError:
                 continue
-        if probe.spin_until(lambda t=t0: _moving(w, t), 5.0):
+        if probe.spin_until(lambda t=t0: armed(w, t), 5.0):
             return True
         wait_diag(w, "hardware_interface: watchdog", lambda d: True, 3.0, after_ns=t0)
     return False
@@ -135,7 +143,7 @@ def main() -> int:
         if "gaps" in ns.only:
             _gaps(probe, w, ns.gap_s)
         if "hi" in ns.only:
-            figs, skipped = [], 0
+            figs, skipped, spools = [], 0, []
             while len(figs) < ns.episodes and skipped < 3 * ns.episodes:
                 if not _rearm(probe, w):
                     skipped += 1
@@ -144,10 +152,23 @@ def main() -> int:
                 t_kill = probe.now_ns()
                 kill(p["hi"])
                 fig = hi_kill_figures(w, t_kill, KillFigures("hi"))
-                probe.spin_for(0.5)
-                fig.tip_m = motion(w.true.since(n_true)).tip_m
+                fig, _m = hi_kill_motion(w, n_true, t_kill, fig)
+                # the physical spool (ground truth, valve_sim's stamps) in the 0.5 s before
+                # the kill (holding) and after it (the held last command, then neutral)
+                st = [s for s in w.true.since(max(0, n_true - 200))]
+                pre = [max(abs(x) for x in s.spool) for s in st
+                       if t_kill - 500_000_000 <= stamp_ns(s) < t_kill]
+                post = [max(abs(x) for x in s.spool) for s in st
+                        if t_kill <= stamp_ns(s) <= t_kill + 100_000_000]
                 if fig.by_timeout:
                     figs.append(fig)
+                    spools.append((max(pre, default=math.nan), max(post, default=math.nan),
+                                   sum(pre) / max(len(pre), 1)))
+                    print(f"    episode {len(figs)}: neutral "
+                          f"{fig.sim_neutral_after_cmd_s * 1e3:.1f} ms after the last command; "
+                          f"tip {fig.tip_m * 1e3:.1f} mm; physical "
+                          f"|spool| holding max {spools[-1][0]:.2f} mean {spools[-1][2]:.2f}, "
+                          f"after the kill max {spools[-1][1]:.2f}", flush=True)
                 else:
                     skipped += 1
                 p["hi"] = start_nodes(g, order=("hi",), nice=ns.nice)["hi"]
@@ -156,8 +177,11 @@ def main() -> int:
                   f"valve_sim applied neutral after its last valve command "
                   f"{percentiles([f.sim_neutral_after_cmd_s for f in figs])} (its stamps); "
                   f"physical spool < 0.01 {percentiles([f.physical_after_s for f in figs])}; "
-                  f"tip motion within 0.5 s max "
-                  f"{max((f.tip_m for f in figs), default=math.nan) * 1e3:.1f} mm", flush=True)
+                  f"tip motion within 0.5 s {_pct([f.tip_m * 1e3 for f in figs], 'mm')}; "
+                  f"physical |spool| in the 0.5 s before the kill (holding): max "
+                  f"{_pct([x[0] for x in spools], '', '.2f')}, mean "
+                  f"{_pct([x[2] for x in spools], '', '.2f')}; in the 0.1 s after it: max "
+                  f"{_pct([x[1] for x in spools], '', '.2f')}", flush=True)
         if "ctl" in ns.only:
             figs, skipped = [], 0
             while len(figs) < ns.episodes and skipped < 3 * ns.episodes:
@@ -168,8 +192,8 @@ def main() -> int:
                 t_kill = probe.now_ns()
                 kill(p["ctl"])
                 fig = controller_kill_figures(w, t_kill - 10_000_000, KillFigures("ctl"))
-                probe.spin_for(0.3)
-                fig.tip_m = motion(w.true.since(n_true)).tip_m
+                fig.tip_m = motion(s for s in w.true.since(max(0, n_true - 200))
+                                   if t_kill <= stamp_ns(s) <= t_kill + 300_000_000).tip_m
                 if fig.notes:
                     skipped += 1
                     print(f"    not counted: {fig.notes}")
