@@ -175,7 +175,9 @@ def main() -> int:
                 p["hi"].wait_for_output(r"realtime: joints", 60.0)
             print(f"  SIGKILL hardware_interface x{len(figs)} ({skipped} not counted): "
                   f"valve_sim applied neutral after its last valve command "
-                  f"{percentiles([f.sim_neutral_after_cmd_s for f in figs])} (its stamps); "
+                  f"{percentiles([f.sim_neutral_after_cmd_s for f in figs])} (its stamps), its "
+                  f"last open step ended {percentiles([f.sim_open_after_cmd_s for f in figs])} "
+                  f"after it; stalls: {[n for f in figs for n in f.notes]}; "
                   f"physical spool < 0.01 {percentiles([f.physical_after_s for f in figs])}; "
                   f"tip motion within 0.5 s {_pct([f.tip_m * 1e3 for f in figs], 'mm')}; "
                   f"physical |spool| in the 0.5 s before the kill (holding): max "

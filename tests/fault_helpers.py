@@ -155,11 +155,17 @@ class KillFigures:
     node: str
     hi_neutral_after_cmd_s: float = math.nan   # HI: first neutral valve cmd - its last cmd rx
     sim_neutral_after_cmd_s: float = math.nan  # sim applied neutral - its last valve cmd rx
+    #: the end of valve_sim's last step integrated with an open spool - its last valve cmd rx
+    #: (the plant-side figure: = the above unless valve_sim's thread stalled across the
+    #: timeout, e.g. a publish blocked by the dead peer: steps it then skips are not
+    #: integrated at all)
+    sim_open_after_cmd_s: float = math.nan
     sim_neutral_after_torque_s: float = math.nan  # sim applied neutral - HI's last torque rx
     physical_after_s: float = math.nan         # true spool < 0.01 - (HI's / sim's) last rx
     by_timeout: bool = False
     fault: str = ""
     tip_m: float = math.nan
+    spool_at_kill: float = math.nan  # largest physical |spool| within 20 ms of the kill
     notes: list[str] = field(default_factory=list)
 
 
@@ -222,6 +228,12 @@ def hi_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
         fig.notes.append(f"neutral since {(t_kill_ns - t_sim * 1e9) * 1e-6:.0f} ms before the "
                          "kill")
     t_rx = int((t_sim - fig.sim_neutral_after_cmd_s) * 1e9)
+    if d.get("applied_open_until_s", "-1") != "-1":
+        fig.sim_open_after_cmd_s = float(d["applied_open_until_s"]) - t_rx * 1e-9
+        stall = t_sim - float(d["applied_open_until_s"])
+        if stall > 0.0021:  # more than a step between the last open step and the neutral one
+            fig.notes.append(f"valve_sim did not integrate for {stall * 1e3:.0f} ms across the "
+                             "timeout (its thread stalled)")
     t_phys = physical_neutral_ns(w, t_rx)
     if t_phys is not None:
         fig.physical_after_s = (t_phys - t_rx) * 1e-9
@@ -241,6 +253,8 @@ def hi_kill_motion(w: Watch, n_true: int, t_kill_ns: int, fig: KillFigures,
               if t_kill_ns <= stamp_ns(s) <= t_end]
     m = motion(states)
     fig.tip_m = m.tip_m
+    fig.spool_at_kill = max((max(abs(x) for x in s.spool) for s in states
+                             if stamp_ns(s) <= t_kill_ns + 20_000_000), default=math.nan)
     if math.isfinite(fig.sim_neutral_after_cmd_s) and fig.by_timeout:
         t_rx = t_kill_ns  # fallback
         sim = newest_diag(w, "valve_sim: driver", t_kill_ns)

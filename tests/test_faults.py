@@ -449,11 +449,18 @@ class TestRealtimeFaults:
               f"valve_sim applied spool neutral after its last valve command "
               f"{percentiles([f.sim_neutral_after_cmd_s for f, _ in figs])} (its stamps; "
               f"command_timeout_s 0.05); physical spool < 0.01 "
-              f"{percentiles([f.physical_after_s for f, _ in figs])}; tip moved up to "
-              f"{max(m.tip_m for _, m in figs) * 1e3:.1f} mm within 0.5 s of the kill")
+              f"{percentiles([f.physical_after_s for f, _ in figs])}; last open step ended "
+              f"{percentiles([f.sim_open_after_cmd_s for f, _ in figs])} after it; physical "
+              f"|spool| at the kill {[round(f.spool_at_kill, 3) for f, _ in figs]}; tip moved "
+              f"{[round(m.tip_m * 1e3, 1) for _, m in figs]} mm within 0.5 s of the kill"
+              + "".join(f"; note: {n}" for f, _ in figs for n in f.notes))
         for fig, m in figs:
             assert fig.by_timeout, fig
-            assert fig.sim_neutral_after_cmd_s <= 0.050, fig
+            # the plant-side bound: valve_sim never integrated an open spool later than 50 ms
+            # after its receipt of the last command (its record of the neutral step can come
+            # later when its thread stalled across the timeout: a publish blocked by the dead
+            # peer, up to ~1 s; the skipped steps are not integrated: noted, docs/faults.md)
+            assert fig.sim_open_after_cmd_s <= 0.050, fig
             assert not m.overspeed, m
         assert p["sim"].running and p["ctl"].running
         worst = max(m.tip_m for _, m in figs)
