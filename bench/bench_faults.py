@@ -194,6 +194,8 @@ def main() -> int:
                 t_kill = probe.now_ns()
                 kill(p["ctl"])
                 fig = controller_kill_figures(w, t_kill - 10_000_000, KillFigures("ctl"))
+                probe.spin_until(lambda t=t_kill: w.true.last is not None
+                                 and stamp_ns(w.true.last) > t + 300_000_000, 10.0)
                 fig.tip_m = motion(s for s in w.true.since(max(0, n_true - 200))
                                    if t_kill <= stamp_ns(s) <= t_kill + 300_000_000).tip_m
                 if fig.notes:
