@@ -409,8 +409,13 @@ class TestRealtimeFaults:
             for lp in loops:
                 lp.kill()
                 lp.wait(10)
-        probe.spin_for(0.5)
-        m = motion(w.true.since(n_true))
+        # ground truth by valve_sim's stamps over [start, end + 0.5 s] (the probe's copies lag:
+        # what it receives next can be from before the loops, e.g. the arm coming back from
+        # its sag after a reset)
+        t_end = probe.now_ns() + 500_000_000
+        probe.spin_until(lambda: w.true.last is not None and stamp_ns(w.true.last) > t_end,
+                         20.0)
+        m = motion(s for s in w.true.since(max(0, n_true - 200)) if t0 <= stamp_ns(s) <= t_end)
         fault = hi_fault(w, t0)
         sim = newest_diag(w, "valve_sim: driver", t0)
         skipped = int(sim[1]["skipped_steps"]) if sim else -1
