@@ -218,7 +218,10 @@ def _kill_controller_mid_goal(g, probe, w, p, lockstep: bool, timeout: float) ->
     # after_ns for the nodes' stamps: sim time in lockstep, the system clock in real time
     t_kill = _now_ns(probe, w, lockstep) - 10_000_000
     kill(p["ctl"])
-    fig = controller_kill_figures(w, t_kill, KillFigures("osc_controller"), timeout)
+    # (lockstep: after the kill each sim step waits lockstep_wait_s of wall time for the dead
+    # controller's answer while DDS still lists it: look 20 ms of sim time past the neutral)
+    fig = controller_kill_figures(w, t_kill, KillFigures("osc_controller"), timeout,
+                                  stays_s=0.02 if lockstep else 0.3)
     return fig
 
 
@@ -292,6 +295,28 @@ def rt_faults(tmp_path_factory):
         g.close()
 
 
+def _settled(probe, w, timeout: float, speed: float = 0.02, span_s: float = 0.3) -> bool:
+    """Wait until the arm is at rest: every joint slower than ``speed`` rad/s over the last
+    ``span_s`` s of ground truth (valve_sim's stamps), stamped after now. After a goal (the
+    arm lags its trajectory by cm) or a reset (it comes back from its sag) a "holding" arm
+    still moves; a fault started then would be charged with that motion. False (printed) when
+    it did not settle within ``timeout``."""
+    t0 = probe.now_ns()
+    span = int(span_s * 1e9)
+
+    def rest() -> bool:
+        st = list(w.true)[-int(span_s * 150):]
+        if not st or stamp_ns(st[-1]) < t0 + span:
+            return False
+        recent = [s for s in st if stamp_ns(s) >= stamp_ns(st[-1]) - span]
+        return all(abs(v) < speed for s in recent for v in s.velocity_rad_s)
+
+    if probe.spin_until(rest, timeout):
+        return True
+    print(f"\nnote: the arm did not come to rest (< {speed} rad/s) within {timeout:.0f} s")
+    return False
+
+
 def _ensure_holding(g, probe, w, timeout: float = 30.0, attempts: int = 5,
                     procs: dict | None = None) -> None:
     """An un-faulted HI moving the valves: reset a trip that a stall of the loaded machine
@@ -309,6 +334,7 @@ def _ensure_holding(g, probe, w, timeout: float = 30.0, attempts: int = 5,
             reset_hi(probe)
         if probe.spin_until(lambda t=t0: _hi_moving(w, t), 5.0):
             _hold(probe, w, timeout)
+            _settled(probe, w, timeout)
             return
         # (a fault latched since: the next round resets it)
         wait_diag(w, "hardware_interface: watchdog", lambda d: True, 3.0, after_ns=t0)
