@@ -128,6 +128,11 @@ def main() -> int:
     ap.add_argument("--gap-s", type=float, default=20.0)
     ap.add_argument("--only", nargs="*", default=["gaps", "hi", "ctl"])
     ap.add_argument("--nice", type=int, default=-10)
+    ap.add_argument("--hi-mid-goal", action="store_true",
+                    help="kill the HI 0.3 s into a hold_test goal (an open spool) instead of "
+                    "on the held arm")
+    ap.add_argument("--sim", nargs="*", default=[], metavar="NAME:=VALUE",
+                    help="valve_sim parameter overrides, e.g. command_decay_tau_s:=0.005")
     ns = ap.parse_args()
     from test_faults import _watch
     from test_graph import STEP_POSE_DEG, plant_at, start_nodes
@@ -136,18 +141,38 @@ def main() -> int:
     g = RosGraph(tmp, cwd=ROOT)
     print(f"bench_faults: {ros_helpers.machine_overloaded()[1]}, nice {ns.nice}, logs {tmp}")
     try:
-        p = start_nodes(g, plant=plant_at(tmp, STEP_POSE_DEG), nice=ns.nice)
+        import yaml
+
+        sim_over = {k: yaml.safe_load(v) for k, v in (a.split(":=", 1) for a in ns.sim)}
+        print(f"  valve_sim overrides: {sim_over}")
+        p = start_nodes(g, plant=plant_at(tmp, STEP_POSE_DEG), nice=ns.nice, sim=sim_over)
         probe = g.probe("bench_probe")
         w = _watch(probe, commands=False)
         assert _rearm(probe, w), g.outputs()[-3000:]
         if "gaps" in ns.only:
             _gaps(probe, w, ns.gap_s)
         if "hi" in ns.only:
-            figs, skipped, spools = [], 0, []
+            figs, skipped, spools, goals = [], 0, [], None
             while len(figs) < ns.episodes and skipped < 3 * ns.episodes:
                 if not _rearm(probe, w):
                     skipped += 1
                     continue
+                if ns.hi_mid_goal:
+                    from test_faults import KILL_AFTER_S
+                    from test_osc_controller_node import GoalClient, make_goal
+
+                    if goals is None:
+                        goals = GoalClient(probe)
+                    try:
+                        _h, fb = goals.send(make_goal("hold_test", mode="none"))
+                    except AssertionError as exc:  # refused (e.g. too far from its start)
+                        print(f"    goal not accepted: {exc}")
+                        skipped += 1
+                        continue
+                    if not probe.spin_until(lambda fb=fb: fb and fb[-1].time_from_start_s
+                                            > KILL_AFTER_S, 10.0):
+                        skipped += 1
+                        continue
                 n_true = w.true.received
                 t_kill = probe.now_ns()
                 kill(p["hi"])

@@ -20,6 +20,11 @@
     # time) -> spool command neutral. s. 25 sensor periods; the hardware_interface normally
     # commands at every reading (2 ms).
     command_timeout_s: 0.05
+    # realtime only: a command older than command_decay_after_s (s; 3 sensor periods) decays
+    # toward neutral with time constant command_decay_tau_s (s; 0 = no decay: the last command
+    # is held in full until command_timeout_s). Neutral by command_timeout_s either way.
+    command_decay_after_s: 0.006
+    command_decay_tau_s: 0.0
     # lockstep only (wall clock, s): wait this long for the answer to a reading, then step
     # with the spool neutral and count a lockstep timeout. Before the first answer ever the
     # sim waits indefinitely.

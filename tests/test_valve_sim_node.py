@@ -380,3 +380,35 @@ def test_bad_commands_are_rejected_with_a_reason(ros_graph: RosGraph) -> None:
     n0 = len(rd)
     probe.spin_for(0.5)
     assert len(rd) - n0 >= 5 and sim.running, "the driver must keep publishing"
+
+
+def test_driver_command_decay(plant: Plant) -> None:
+    """A stale command decays toward neutral after decay_after_s (exp, tau) and is neutral at
+    the timeout either way; fresh commands are in force in full; each decayed command counted
+    once, and once more below 10 %. Off by default (held in full until the timeout)."""
+    d = SimDriver(plant, tuple(NAMES), 0.05)
+    d.set_command(10.0, NAMES, [0.8, 0.0, -0.4])
+    assert d.commanded_spool(10.049).tolist() == [0.8, 0.0, -0.4]  # default: no decay
+    d.configure_decay(0.006, 0.005)
+    assert d.commanded_spool(10.0059).tolist() == [0.8, 0.0, -0.4]
+    u = d.commanded_spool(10.011)  # 5 ms into the decay: e^-1
+    assert np.allclose(u, np.array([0.8, 0.0, -0.4]) * math.exp(-1.0))
+    assert d.counters["decayed"] == 1 and d.counters["decayed_below_10pct"] == 0
+    u = d.commanded_spool(10.030)  # 24 ms: < 1 %
+    assert np.all(np.abs(u) < 0.01 * 0.8) and np.all(u * [0.8, 0.0, -0.4] >= 0)  # same sign
+    assert d.counters["decayed"] == 1 and d.counters["decayed_below_10pct"] == 1
+    assert d.commanded_spool(10.051).tolist() == [0, 0, 0]  # the timeout: neutral
+    d.set_command(10.060, NAMES, [0.1, 0.2, 0.3])  # a fresh one: in full
+    assert d.commanded_spool(10.062).tolist() == [0.1, 0.2, 0.3]
+    d.commanded_spool(10.070)
+    assert d.counters["decayed"] == 2
+    # never larger than the held command, and monotone toward neutral
+    xs = [float(d.commanded_spool(10.060 + k * 1e-3)[2]) for k in range(51)]
+    assert all(0 <= b <= a <= 0.3 for a, b in zip(xs, xs[1:], strict=False))
+
+
+def test_params_decay_validation() -> None:
+    with pytest.raises(ValueError, match="command_decay_after_s"):
+        ValveSimParams(command_decay_after_s=0.06)
+    with pytest.raises(ValueError, match="command_decay_tau_s"):
+        ValveSimParams(command_decay_tau_s=-1.0)

@@ -84,6 +84,11 @@ class ValveSimParams:
         command_timeout_s: no valid ValveCommand for this long (receive time, node clock) ->
             spool command neutral (the driver contract). Realtime only; in lockstep every
             step is answered or timed out.
+        command_decay_after_s: realtime: a command older than this (receive time) decays
+            toward neutral (``command_decay_tau_s``) until ``command_timeout_s`` makes it
+            neutral; s.
+        command_decay_tau_s: time constant of that decay, s; 0 = no decay (the last command
+            is held in full until the timeout).
         lockstep_timeout_s: lockstep: wall time to wait for the answer to a reading, s.
         lockstep_resend_s: lockstep: re-send the unanswered reading every this long (wall), s.
         lockstep_start_time_s: lockstep: sim time of the first reading, s (0 would read as
@@ -103,6 +108,8 @@ class ValveSimParams:
     sensor_rate_hz: float = 500.0
     true_state_rate_hz: float = 100.0
     command_timeout_s: float = 0.05
+    command_decay_after_s: float = 0.006
+    command_decay_tau_s: float = 0.0
     lockstep_timeout_s: float = 1.0
     lockstep_resend_s: float = 0.1
     lockstep_start_time_s: float = 1.0
@@ -125,6 +132,12 @@ class ValveSimParams:
                      "diagnostics_rate_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.command_decay_after_s <= self.command_timeout_s:
+            raise ValueError(f"command_decay_after_s: must be in [0, command_timeout_s = "
+                             f"{self.command_timeout_s}], got {self.command_decay_after_s}")
+        if not 0 <= self.command_decay_tau_s <= 1.0:
+            raise ValueError(
+                f"command_decay_tau_s: must be in [0, 1] s, got {self.command_decay_tau_s}")
         if self.command_timeout_s > 1.0:  # the driver's own safety stop: not "never"
             raise ValueError(f"command_timeout_s: must be <= 1 s, got {self.command_timeout_s}")
         if self.lockstep_start_time_s < 0:
@@ -160,7 +173,12 @@ class SimDriver:
         self.u = np.zeros(len(self.names))  # last valid command, saturated, plant order
         self.t_cmd: float | None = None  # receive time of the last valid command, s
         self.reading = self.sensors.read(self.state)
-        self.counters = {"accepted": 0, "rejected": 0, "saturated": 0, "overspeed": 0}
+        self.counters = {"accepted": 0, "rejected": 0, "saturated": 0, "overspeed": 0,
+                         "decayed": 0, "decayed_below_10pct": 0}
+        #: command decay (:meth:`configure_decay`): off by default
+        self.decay_after_s = self.timeout_s
+        self.decay_tau_s = 0.0
+        self._decay_counted: tuple[float | None, float | None] = (None, None)
         self.overspeed_per_joint = [0] * len(self.names)
         #: joint speed limits of the simulated machine (machine.yaml), rad/s: a spool command
         #: that would drive a joint further in the direction it already overspeeds is held
@@ -245,12 +263,34 @@ class SimDriver:
     def command_fresh(self, t: float) -> bool:
         return self.t_cmd is not None and t - self.t_cmd <= self.timeout_s
 
+    def configure_decay(self, after_s: float, tau_s: float) -> None:
+        """A stale command decays: older than ``after_s`` it is scaled by
+        ``exp(-(age - after_s) / tau_s)`` until the timeout makes it neutral (``tau_s`` 0:
+        held in full until the timeout)."""
+        self.decay_after_s = float(after_s)
+        self.decay_tau_s = float(tau_s)
+
     def commanded_spool(self, t: float) -> np.ndarray:
-        """The spool command in force at time ``t``: the last valid one, or neutral when it is
-        older than ``command_timeout_s`` (or there was none). The driver's own safety."""
-        if self.command_fresh(t):
+        """The spool command in force at time ``t``: the last valid one (decayed toward
+        neutral once older than ``decay_after_s``, if configured), or neutral when it is
+        older than ``command_timeout_s`` (or there was none). The driver's own safety. Each
+        decayed command is counted once (``decayed``), and once more when below 10 % of
+        itself (``decayed_below_10pct``: in effect a neutral stretch)."""
+        if not self.command_fresh(t):
+            return np.zeros(len(self.names))
+        age = t - self.t_cmd
+        if self.decay_tau_s <= 0 or age <= self.decay_after_s:
             return self.u
-        return np.zeros(len(self.names))
+        f = math.exp(-(age - self.decay_after_s) / self.decay_tau_s)
+        first, low = self._decay_counted
+        if first != self.t_cmd:
+            self.counters["decayed"] += 1
+            first = self.t_cmd
+        if f < 0.1 and low != self.t_cmd:
+            self.counters["decayed_below_10pct"] += 1
+            low = self.t_cmd
+        self._decay_counted = (first, low)
+        return self.u * f
 
     def protect(self, u: np.ndarray) -> np.ndarray:
         """``u`` with the spool of every joint that moves faster than its speed limit held
@@ -304,6 +344,8 @@ class ValveSim(Node):
         # core objects
         self.driver = self.make_driver(Plant(plant_params, arm_params), arm_params.joint_names,
                                        p.command_timeout_s)
+        if not self.lockstep:
+            self.driver.configure_decay(p.command_decay_after_s, p.command_decay_tau_s)
         self.names = list(self.driver.names)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._throttle = ThrottledLog(self.get_logger(), period_s=2.0)
@@ -578,6 +620,9 @@ class ValveSim(Node):
             "commands_saturated": d.counters["saturated"],
             "saturated_per_joint": d.saturated_per_joint,
             "overspeed_steps": d.counters["overspeed"],
+            # stale commands decayed (command_decay_tau_s), and decayed below 10 % (counts)
+            "commands_decayed": d.counters["decayed"],
+            "commands_decayed_below_10pct": d.counters["decayed_below_10pct"],
             # the applied spool on this driver's stamps (docs/faults.md): neutral since (s;
             # -1 while a spool is open), the end of the last open step (s; -1: none yet), and
             # the last change to neutral: its delay after the receipt of the last valid
