@@ -88,8 +88,11 @@ def _gaps(probe, w, seconds: float) -> dict:
     out = {}
     _rearm(probe, w)
     for phase in ("idle", "goals"):
+        t_phase = probe.now_ns()
         d0 = wait_diag(w, "hardware_interface: commands", lambda d: True, 10.0,
-                       after_ns=probe.now_ns())
+                       after_ns=t_phase)
+        s0 = wait_diag(w, "valve_sim: driver", lambda d: True, 10.0, after_ns=t_phase)
+        n_true = w.true.received
         t_end = time.monotonic() + seconds
         goals = GoalClient(probe) if phase == "goals" else None
         n_goals = n_ok = 0
@@ -105,6 +108,11 @@ def _gaps(probe, w, seconds: float) -> dict:
         d1 = wait_diag(w, "hardware_interface: commands", lambda d: True, 10.0,
                        after_ns=probe.now_ns())
         trips1 = newest_diag(w, "hardware_interface: watchdog")
+        s1 = wait_diag(w, "valve_sim: driver", lambda d: True, 10.0, after_ns=probe.now_ns())
+        dec = {k: int(s1[1].get(k, 0)) - int(s0[1].get(k, 0))
+               for k in ("commands_decayed", "commands_decayed_below_10pct", "skipped_steps")}
+        t_a = s0[0]
+        m = motion(x for x in w.true.since(max(0, n_true - 200)) if t_a <= stamp_ns(x) <= s1[0])
         v0, v1 = d0[1], d1[1]
         counts = {ms: int(v1[f"command_gaps_over_{ms}ms"]) - int(v0[f"command_gaps_over_{ms}ms"])
                   for ms in (10, 20, 50)}
@@ -119,6 +127,9 @@ def _gaps(probe, w, seconds: float) -> dict:
               f"{counts[10]}/{counts[20]}/{counts[50]}; watchdog trips (50 ms) "
               f"{out[phase]['trips']}" + (f"; goals succeeded {n_ok}/{n_goals}"
                                           if phase == "goals" else ""), flush=True)
+        print(f"    valve_sim: stale commands decayed {dec['commands_decayed']}, below 10 % "
+              f"{dec['commands_decayed_below_10pct']}, skipped steps {dec['skipped_steps']}; "
+              f"ground truth: {m}", flush=True)
     return out
 
 

@@ -22,9 +22,12 @@
     command_timeout_s: 0.05
     # realtime only: a command older than command_decay_after_s (s; 3 sensor periods) decays
     # toward neutral with time constant command_decay_tau_s (s; 0 = no decay: the last command
-    # is held in full until command_timeout_s). Neutral by command_timeout_s either way.
+    # is held in full until command_timeout_s). Neutral by command_timeout_s either way. Why
+    # (docs/faults.md): holding the last command in full for 50 ms after the HI died mid-goal
+    # moved the tip up to 37 mm; decayed, up to 12.7 mm (10 episodes each), and the hold under
+    # load was unchanged (0.2 vs 0.3 mm over 15 s; ~10 decays/s, 0.3/s below 10 %).
     command_decay_after_s: 0.006
-    command_decay_tau_s: 0.0
+    command_decay_tau_s: 0.005
     # lockstep only (wall clock, s): wait this long for the answer to a reading, then step
     # with the spool neutral and count a lockstep timeout. Before the first answer ever the
     # sim waits indefinitely.

@@ -182,7 +182,9 @@ def test_realtime_command_timeout_takes_the_spool_to_neutral(ros_graph: RosGraph
     from excavator_msgs.msg import TrueState, ValveCommand
 
     timeout_s = ValveSimParams().command_timeout_s  # 0.05 s (config/valve_sim.yaml)
-    sim = ros_graph.start("valve_sim", params_files=[CONFIG])
+    # the timeout alone: the command decay (on by default, test_driver_command_decay) off, so
+    # that the last command is held in full until the timeout
+    sim = ros_graph.start("valve_sim", params_files=[CONFIG], params={"command_decay_tau_s": 0.0})
     probe = ros_graph.probe()
     ts = probe.subscribe("/sim/true_state", TrueState, SENSOR)
     dg = probe.subscribe("/diagnostics", DiagnosticArray, STATUS)
@@ -385,10 +387,11 @@ def test_bad_commands_are_rejected_with_a_reason(ros_graph: RosGraph) -> None:
 def test_driver_command_decay(plant: Plant) -> None:
     """A stale command decays toward neutral after decay_after_s (exp, tau) and is neutral at
     the timeout either way; fresh commands are in force in full; each decayed command counted
-    once, and once more below 10 %. Off by default (held in full until the timeout)."""
+    once, and once more below 10 %."""
     d = SimDriver(plant, tuple(NAMES), 0.05)
     d.set_command(10.0, NAMES, [0.8, 0.0, -0.4])
-    assert d.commanded_spool(10.049).tolist() == [0.8, 0.0, -0.4]  # default: no decay
+    # the driver class's default: no decay (the node configures it from its parameters)
+    assert d.commanded_spool(10.049).tolist() == [0.8, 0.0, -0.4]
     d.configure_decay(0.006, 0.005)
     assert d.commanded_spool(10.0059).tolist() == [0.8, 0.0, -0.4]
     u = d.commanded_spool(10.011)  # 5 ms into the decay: e^-1

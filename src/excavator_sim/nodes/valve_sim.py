@@ -109,7 +109,7 @@ class ValveSimParams:
     true_state_rate_hz: float = 100.0
     command_timeout_s: float = 0.05
     command_decay_after_s: float = 0.006
-    command_decay_tau_s: float = 0.0
+    command_decay_tau_s: float = 0.005
     lockstep_timeout_s: float = 1.0
     lockstep_resend_s: float = 0.1
     lockstep_start_time_s: float = 1.0
