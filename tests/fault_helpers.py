@@ -281,10 +281,25 @@ def percentiles(xs) -> str:
             f"max {a.max() * 1e3:.1f} ms (n={len(a)})")
 
 
-def reset_hi(probe: RosProbe) -> str:
+def reset_hi(probe: RosProbe, timeout: float = 30.0) -> str:
+    """Call ``/hardware_interface/reset`` through one client per probe, kept for the probe's
+    life: a client created per call is matched by a HI started shortly before only after a
+    discovery round, and a request sent before that is lost (the call then times out; seen
+    after a restart of the HI), while ``service_is_ready`` is already true from the killed
+    HI's lingering server entry."""
+    import time
+
     from std_srvs.srv import Trigger
 
-    res = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request(),
-                             timeout=30.0)
-    assert res is not None and res.success, res
+    client = getattr(probe, "_reset_client", None)
+    if client is None:
+        client = probe._reset_client = probe.node.create_client(
+            Trigger, "/hardware_interface/reset")
+    assert probe.spin_until(client.service_is_ready, timeout), "no reset service"
+    t0 = time.monotonic()
+    future = client.call_async(Trigger.Request())
+    probe.spin_until(future.done, timeout)
+    res = future.result() if future.done() else None
+    assert res is not None and res.success, (
+        f"reset: {res} after {time.monotonic() - t0:.1f} s")
     return res.message

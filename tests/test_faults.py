@@ -166,8 +166,8 @@ def _recover_and_run(g: RosGraph, probe, w, p: dict, lockstep: bool,
     if lockstep:
         assert probe.spin_until(lambda: _hi_moving(w, t_reset), timeout), g.outputs()[-3000:]
     for attempt in range(1 if lockstep else 3):
-        if not lockstep:
-            _ensure_holding(g, probe, w)
+        if not lockstep:  # (the recovery moves from wherever the arm is: no settling)
+            _ensure_holding(g, probe, w, settle=False)
         _hold(probe, w, timeout)
         n = w.track.received
         assert probe.spin_until(lambda n=n: w.track.received > n, timeout)
@@ -318,7 +318,7 @@ def _settled(probe, w, timeout: float, speed: float = 0.02, span_s: float = 0.3)
 
 
 def _ensure_holding(g, probe, w, timeout: float = 30.0, attempts: int = 5,
-                    procs: dict | None = None) -> None:
+                    procs: dict | None = None, settle: bool = True) -> None:
     """An un-faulted HI moving the valves: reset a trip that a stall of the loaded machine
     latched (the watchdog of a HI just started, or while holding), a few times. A node an
     earlier test left dead (``procs``) is started again first."""
@@ -328,14 +328,25 @@ def _ensure_holding(g, probe, w, timeout: float = 30.0, attempts: int = 5,
             procs[key] = start_nodes(g, order=(key,), nice=RT_NICE)[key]
     for _ in range(attempts):
         t0 = probe.now_ns()
-        fault = hi_fault(w)
+        # the HI's current state: its status of the last second (the log also holds the
+        # statuses of a HI killed before: a fault there is not this HI's)
+        cur = wait_diag(w, "hardware_interface: watchdog", lambda d: True, 5.0,
+                        after_ns=t0 - 1_000_000_000)
+        fault = cur[1]["_message"] if cur is not None and cur[1]["_level"] == 2 else ""
         if fault:
             print(f"\nnote: fault latched before the test ({fault}): reset")
             reset_hi(probe)
         if probe.spin_until(lambda t=t0: _hi_moving(w, t), 5.0):
             _hold(probe, w, timeout)
+            if not settle:
+                return
             _settled(probe, w, timeout)
-            return
+            # (a stall can latch a fault while the arm settles: armed again, on statuses
+            # stamped after the settling)
+            t1 = probe.now_ns()
+            if probe.spin_until(lambda t=t1: _hi_moving(w, t), 5.0):
+                return
+            continue
         # (a fault latched since: the next round resets it)
         wait_diag(w, "hardware_interface: watchdog", lambda d: True, 3.0, after_ns=t0)
     # each reset was followed by a stall fault of the HI's own (watchdog, sensor timeout,
