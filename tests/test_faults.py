@@ -295,7 +295,8 @@ def rt_faults(tmp_path_factory):
         g.close()
 
 
-def _settled(probe, w, timeout: float, speed: float = 0.02, span_s: float = 0.3) -> bool:
+def _settled(probe, w, timeout: float = 10.0, speed: float = 0.05,
+             span_s: float = 0.2) -> bool:
     """Wait until the arm is at rest: every joint slower than ``speed`` rad/s over the last
     ``span_s`` s of ground truth (valve_sim's stamps), stamped after now. After a goal (the
     arm lags its trajectory by cm) or a reset (it comes back from its sag) a "holding" arm
@@ -340,7 +341,7 @@ def _ensure_holding(g, probe, w, timeout: float = 30.0, attempts: int = 5,
             _hold(probe, w, timeout)
             if not settle:
                 return
-            _settled(probe, w, timeout)
+            _settled(probe, w)
             # (a stall can latch a fault while the arm settles: armed again, on statuses
             # stamped after the settling)
             t1 = probe.now_ns()
@@ -476,7 +477,10 @@ class TestRealtimeFaults:
         figs = []
         hi = p["hi"]
         for _ in range(3 * N_HI_KILLS):
-            _ensure_holding(g, probe, w, procs=p)
+            # no settling: the kill comes as the restarted HI brings the arm back from its
+            # sag (an open spool: what valve_sim's command decay is for), and the test is
+            # shorter for it
+            _ensure_holding(g, probe, w, procs=p, settle=False)
             # (on a loaded machine a watchdog trip can come between the check and the kill,
             # and the probe lags behind the nodes: valve_sim's record tells whether the
             # valves were still open at the kill; if not, the episode is retried)
