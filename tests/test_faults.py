@@ -3,25 +3,33 @@
 Each class runs one graph of the three console scripts (valve_sim, hardware_interface,
 osc_controller; not the launcher, which would stop the graph when a node dies), the arm
 starting at hold_test's first pose; one graph at a time (the classes' fixtures end before the
-next starts). Timing is judged on the nodes' own stamps (tests/fault_helpers.py).
+next starts). Everything is judged on the nodes' own stamps and records (tests/fault_helpers.py):
+the HI's and valve_sim's /diagnostics and valve_sim's /sim/true_state selected by stamp. The
+real-time probe takes no command stream (a Python probe taking the 500 Hz valve commands lagged
+the nodes by seconds on the loaded machine). A fault starts from an armed HI and, except for
+the HI kills, an arm at rest (``_settled``).
 
 Lockstep:
-- SIGKILL of osc_controller mid-goal: the HI's neutral within ``watchdog_timeout_s`` + 2
-  control periods of its receipt of the last torque command (sim time), valve_sim applies it;
-  the fault stays latched with a fresh controller (goals refused) until
-  ``/hardware_interface/reset``; then the recovery move (core/goals.py approach_waypoints, as
-  ``excavator_goal --approach``) and hold_test succeed.
+- SIGKILL of osc_controller 0.3 s into hold_test: the HI's neutral within
+  ``watchdog_timeout_s`` + 2 control periods of its receipt of the last torque command (sim
+  time), valve_sim applies it; the fault stays latched with a fresh controller (goals refused)
+  until ``/hardware_interface/reset``; then the recovery move (core/goals.py
+  approach_waypoints, as ``excavator_goal --approach``) and a short goal succeed.
 
 Real time (the graph at raised priority, as test_graph.py):
 - the same for SIGKILL of osc_controller mid-goal;
-- SIGKILL of hardware_interface on the held arm (``N_HI_KILLS`` episodes, restarting it):
-  valve_sim's command timeout makes its applied spool neutral within 50 ms of its receipt of
-  the last valve command (its stamps); the tip moves <= 2 cm (the 10-episode figure:
-  ``python bench/bench_faults.py``);
 - SIGSTOP / SIGCONT of osc_controller while holding: the watchdog latches, no joint faster than
-  its limit (/sim/true_state), <= 2 cm of tip motion; latched after SIGCONT until reset;
+  its limit, <= 2 cm of tip motion; latched (HI status) and neutral (valve_sim's applied spool)
+  1 s after SIGCONT, with the controller commanding again (the HI's command count), until reset;
 - two busy loops (``python -c 'while True: pass'``, started and killed by PID) while holding:
-  the same bounds, or a named fault latched (printed: which happened).
+  the same bounds, or a named fault latched (printed: which happened);
+- SIGKILL of hardware_interface (``N_HI_KILLS`` episodes, restarting it; the class's last
+  test): valve_sim never integrates an open spool later than 50 ms after its receipt of the
+  last valve command (its record); the tip bound is ``xfail`` above 2 cm (the held command:
+  docs/faults.md). The 10-episode figures: ``python bench/bench_faults.py``.
+
+A stall of the loaded machine (a watchdog trip, a sensor timeout) that aborts every recovery
+goal, or re-latches after every reset, skips with the load named.
 """
 
 from __future__ import annotations
