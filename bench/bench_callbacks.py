@@ -36,8 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     from excavator_msgs.msg import JointTorqueCommand, SensorReading
 
     ctx = rclpy.Context()
+    # the commanding path (not the neutral one of a latched fault): this loop feeds the node
+    # slower than 500 Hz, so the watchdog and the sensor-rate check are widened
     rclpy.init(context=ctx, args=["bench", "--ros-args", "--params-file",
-                                  str(ROOT / "config" / "hardware_interface.yaml")])
+                                  str(ROOT / "config" / "hardware_interface.yaml"),
+                                  "-p", "watchdog_timeout_s:=10.0", "-p",
+                                  "expected_sensor_rate_hz:=0.0"])
     hi = HardwareInterface(context=ctx)
     q0 = np.radians([16.3, -52.3, -84.0])
     counts = np.round(q0 * 572.96).astype(int).tolist()
@@ -58,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
         times.append(time.thread_time() - w0)
     a = np.array(times[100:]) * 1e6
     print(f"hardware_interface reading -> valve command + joint state: p50 {np.median(a):.1f} us, "
-          f"p99 {np.percentile(a, 99):.1f} us (n = {len(a)})")
+          f"p99 {np.percentile(a, 99):.1f} us (n = {len(a)}"
+          + (f"; FAULT latched: {hi.core.fault}" if hi.core.fault else "; commanding") + ")")
     hi.destroy_node()
     rclpy.shutdown(context=ctx)
 

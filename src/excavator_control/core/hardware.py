@@ -293,6 +293,9 @@ class HardwareCore:
         self._hi = np.radians(p.joint_upper_deg) - math.radians(p.soft_limit_margin_deg)
         self._emax = np.asarray(p.effort_limit_nm)
         self._emax_l = [float(e) for e in p.effort_limit_nm]
+        # the same as Python floats for the per-sample paths
+        self._kt_l, self._kq_l = self._kt.tolist(), self._kq.tolist()
+        self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self._orders: dict[tuple[str, ...], np.ndarray] = {}  # joint order -> index array
         self._w = 2.0 * math.pi * p.velocity_filter_hz
         self._z = p.velocity_filter_damping
@@ -492,19 +495,28 @@ class HardwareCore:
         ):
             return self._output(t, np.zeros(3))
         v_ff = est.velocity if self._ff_observer is None else self.feedforward_velocity
-        u = (v_ff + self._kt * (self._tau_d - est.effort)) / self._kq
+        # joint by joint on Python floats (three joints: numpy's per-call overhead was most of
+        # the cost), the same IEEE operations as the array form
+        u = [(v + kt * (td - e)) / kq for v, kt, td, e, kq in zip(
+            v_ff.tolist(), self._kt_l, self._tau_d.tolist(), est.effort.tolist(), self._kq_l,
+            strict=True)]
         # rate limit, then saturation
         if self._t_u is not None:
             du = max(t - self._t_u, 0.0) * self.p.spool_rate_limit_per_s
-            u = np.clip(u, self._u - du, self._u + du)
-        u = np.clip(u, -self.p.spool_limit, self.p.spool_limit)
+            u = [min(max(x, p - du), p + du)
+                 for x, p in zip(u, self._u.tolist(), strict=True)]
+        lim = self.p.spool_limit
+        u = [min(max(x, -lim), lim) for x in u]
         # soft limits last, so nothing can undo them: never push further past a limit
-        q = est.position
-        push_out = ((q >= self._hi) & (u > 0)) | ((q <= self._lo) & (u < 0))
-        if np.any(push_out):
+        pushed = False
+        for i, (q, lo, hi) in enumerate(zip(est.position.tolist(), self._lo_l, self._hi_l,
+                                            strict=True)):
+            if (q >= hi and u[i] > 0) or (q <= lo and u[i] < 0):
+                u[i] = 0.0
+                pushed = True
+        if pushed:
             self.counters["soft_limited"] += 1
-            u = np.where(push_out, 0.0, u)
-        return self._output(t, u)
+        return self._output(t, np.array(u))
 
     def _output(self, t: float, u: np.ndarray) -> np.ndarray:
         self._u = u

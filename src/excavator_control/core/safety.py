@@ -214,7 +214,9 @@ class LoopMonitor:
                         f"{w:g} s, below {p.min_sensor_rate_fraction:g} x the expected "
                         f"{p.expected_sensor_rate_hz:g} Hz"
                     )
-            if p.max_answer_latency_s > 0 and len(self._lat) >= 5:
+            # the median every 8th reading (16 ms at 500 Hz against a 0.5 s window): it is
+            # the costliest part of this per-reading call
+            if p.max_answer_latency_s > 0 and len(self._lat) >= 5 and self._n % 8 == 0:
                 med = float(np.median(self._lat))
                 if med > p.max_answer_latency_s:
                     return self._fault(
