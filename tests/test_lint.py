@@ -36,3 +36,10 @@ def test_ruff_check_is_clean():
 def test_packages_are_marked_typed():
     for pkg in ("excavator_control", "excavator_sim"):
         assert (ROOT / "src" / pkg / "py.typed").is_file(), pkg
+
+
+def test_mypy_is_clean():
+    # Configured in pyproject.toml ([tool.mypy]: files, per-module strictness, the cache in
+    # .venv/mypy_cache): ~20 s cold on a quiet 2-core machine, ~1 s warm.
+    r = _run("mypy", timeout=300)
+    assert r.returncode == 0, f"mypy found problems:\n{r.stdout}{r.stderr}"

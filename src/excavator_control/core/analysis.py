@@ -510,9 +510,10 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
         gm["start_recorded"] = not start["missing"]
         if start["missing"]:
             gm["complete"] = False
-    metrics = {
+    name = label or Path(path).name
+    metrics: dict[str, Any] = {
         "path": str(path),
-        "label": label or Path(path).name,
+        "label": name,
         "topics": dict(sorted(bt.topics.items())),
         "custom_data": bt.custom_data,
         "t0_stamp_ns": tr.t0_ns,
@@ -528,7 +529,7 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
             e for e in events if e["name"].endswith("watchdog") and e["level"] == "ERROR"
         ],
     }
-    return BagAnalysis(str(path), metrics["label"], tr, goals, metrics)
+    return BagAnalysis(str(path), name, tr, goals, metrics)
 
 
 # the goal start check lives in its own module (it uses the types above)

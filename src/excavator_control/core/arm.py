@@ -17,11 +17,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .config import check_joint_vector as _vec3
 from .config import load_dataclass
+from .kinematics import PlanarArmKinematics
+from .shapes import triple
 
 __all__ = [
     "ArmParams",
@@ -94,6 +97,15 @@ class ArmParams:
         """Upper joint limits, rad, shape (3,)."""
         return np.radians(self.joint_upper_deg)
 
+    def kinematics(self) -> PlanarArmKinematics:
+        """The arm's closed-form kinematics: link lengths, joint limits (rad) and names."""
+        return PlanarArmKinematics(
+            self.link_length_m,
+            triple(float(v) for v in self.lower_rad),
+            triple(float(v) for v in self.upper_rad),
+            joint_names=self.joint_names,
+        )
+
     def scaled(self, mass_scale: float) -> ArmParams:
         """Copy with ``mass_scale`` multiplied (masses and inertias)."""
         return replace(self, mass_scale=self.mass_scale * mass_scale)
@@ -133,7 +145,7 @@ def with_payload(p: ArmParams, mass_kg: float, com_m: tuple[float, float]) -> Ar
     mass, inertia = list(p.link_mass_kg), list(p.link_inertia_com_kgm2)
     mass[k], inertia[k] = mt / s, it / s
     return replace(
-        p, link_mass_kg=tuple(mass), link_com_m=tuple(com), link_inertia_com_kgm2=tuple(inertia)
+        p, link_mass_kg=triple(mass), link_com_m=triple(com), link_inertia_com_kgm2=triple(inertia)
     )
 
 
@@ -142,12 +154,12 @@ def load_arm_params(path: str | Path) -> ArmParams:
     return load_dataclass(ArmParams, path, section="arm")
 
 
-def load_with_machine(cls: type, path: str | Path, section: str) -> tuple:
+def load_with_machine(cls: type[Any], path: str | Path, section: str) -> tuple[Any, ArmParams]:
     """Load dataclass ``cls`` from the single top-level ``section`` of ``path``, and the
     machine file its ``machine_file`` names (relative to ``path``'s directory, or absolute)
     with its ``mass_scale`` applied: ``(params, ArmParams)``. Used by plant.yaml and model.yaml."""
     path = Path(path)
-    params = load_dataclass(cls, path, section=section)
+    params: Any = load_dataclass(cls, path, section=section)  # any class with machine_file
     mf = Path(params.machine_file)
     if not mf.is_absolute():
         mf = path.parent / mf

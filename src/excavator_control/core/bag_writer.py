@@ -95,7 +95,7 @@ class McapFileWriter:
         except FileExistsError:
             raise BagError(f"{path}: exists already, not overwriting") from None
         self._w = Writer(
-            self._f,  # type: ignore[arg-type]
+            self._f,
             chunk_size=chunk_size_bytes,
             compression=CompressionType.NONE,
             enable_data_crcs=True,

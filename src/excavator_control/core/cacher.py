@@ -15,20 +15,24 @@ Deterministic: same inputs, same table contents (only ``created_utc`` differs).
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .arm import ArmParams
 from .config import to_mapping
 from .controller import ControllerCore
-from .kinematics import PlanarArmKinematics
+from .kinematics import as_elbow
 from .model import ModelParams, ModelSim
 from .osc import TaskGains
 from .table import FeedforwardTable
+from .trajectory_motion import PoseSample, TaskTrajectory
 
 __all__ = [
     "CACHER_VERSION",
@@ -180,7 +184,7 @@ class _Presampled:
     ``sample`` is ``sample_many`` of one time, element-wise arithmetic), any other time asks the
     trajectory. Saves ~20 us of numpy overhead per control step."""
 
-    def __init__(self, trajectory, times: np.ndarray) -> None:
+    def __init__(self, trajectory: TaskTrajectory, times: np.ndarray) -> None:
         self._traj = trajectory
         self.end_time_s = trajectory.end_time_s
         self.name = trajectory.name
@@ -188,20 +192,20 @@ class _Presampled:
         pose, vel, acc = trajectory.sample_many(times)
         self._rows = {float(t): (pose[i], vel[i], acc[i]) for i, t in enumerate(times)}
 
-    def sample(self, t_s: float):
+    def sample(self, t_s: float) -> PoseSample:
         r = self._rows.get(t_s)
         return r if r is not None else self._traj.sample(t_s)
 
-    def sample_many(self, ts_s):
+    def sample_many(self, ts_s: ArrayLike) -> PoseSample:
         return self._traj.sample_many(ts_s)
 
 
 def cache_trajectory(
     model: ModelParams,
     arm: ArmParams,
-    trajectory,
+    trajectory: TaskTrajectory,
     spec: CacheSpec,
-    progress=None,
+    progress: Callable[[float], object] | None = None,
 ) -> FeedforwardTable:
     """Forward-simulate and return the feedforward table (not yet saved).
 
@@ -212,9 +216,9 @@ def cache_trajectory(
         spec: the simulated controller.
         progress: optional callable ``progress(fraction)`` called about every 1 % of the run.
     """
-    kin = PlanarArmKinematics(tuple(arm.link_length_m), tuple(arm.lower_rad), tuple(arm.upper_rad))
+    kin = arm.kinematics()
     x0 = np.asarray(trajectory.sample(0.0)[0], dtype=float)
-    q0 = kin.ik(x0, elbow=spec.elbow)
+    q0 = kin.ik(x0, elbow=as_elbow(spec.elbow))
     sim = ModelSim(
         model, arm, step_s=spec.step_s, compliant=spec.compliant and model.compliance.enabled
     )
@@ -316,7 +320,6 @@ class CacherParams:
 
 def trajectory_files(params: CacherParams) -> list:
     """The trajectory files a job covers (names resolved, folder listed), sorted for a batch."""
-    from pathlib import Path
 
     from .errors import ConfigError
     from .paths import trajectory_dir
@@ -346,7 +349,11 @@ def trajectory_files(params: CacherParams) -> list:
     return out
 
 
-def run_batch(params: CacherParams, progress=None, log=print) -> list:
+def run_batch(
+    params: CacherParams,
+    progress: Callable[[str, float], object] | None = None,
+    log: Callable[[str], object] = print,
+) -> list[Path]:
     """Cache every trajectory of the job into the table library; returns the written paths.
 
     ``progress(name, fraction)`` is called during each forward simulation. Every trajectory
@@ -354,7 +361,6 @@ def run_batch(params: CacherParams, progress=None, log=print) -> list:
     stops the job with its error (nothing half-written: each table is written atomically).
     """
     import time
-    from pathlib import Path
 
     from .model import load_model_params
     from .paths import resolve_config_path
@@ -363,21 +369,21 @@ def run_batch(params: CacherParams, progress=None, log=print) -> list:
 
     model, arm = load_model_params(resolve_config_path(params.model_file, key="model_file"))
     model = model.with_(friction_scale=model.friction_scale * params.friction_scale)
-    kin = PlanarArmKinematics(tuple(arm.link_length_m), tuple(arm.lower_rad), tuple(arm.upper_rad))
+    kin = arm.kinematics()
     limits = [v * params.joint_speed_margin for v in arm.joint_velocity_limit_rad_s]
     spec = params.spec()
     lib = TableLibrary(Path(params.table_dir))
     written = []
     for f in trajectory_files(params):
         traj = load_trajectory(f)
-        validate_trajectory(traj, kin, limits, elbow=params.elbow)
+        validate_trajectory(traj, kin, limits, elbow=as_elbow(params.elbow))
         t0 = time.perf_counter()
         table = cache_trajectory(
             model,
             arm,
             traj,
             spec,
-            progress=(lambda x, n=traj.name: progress(n, x)) if progress else None,
+            progress=functools.partial(progress, traj.name) if progress else None,
         )
         wall = time.perf_counter() - t0
         path = lib.save(table)

@@ -13,10 +13,10 @@ import numpy as np
 
 from .arm import ArmModel
 from .config import check_joint_vector as _v3
+from .shapes import Vec3
 
 __all__ = ["ComplianceParams", "compliance_gains"]
 
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)

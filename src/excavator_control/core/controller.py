@@ -15,12 +15,30 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from .arm import ArmModel, ArmParams
 from .model import ModelParams
 from .osc import MODES, OscLaw, OscOutput, TaskGains
+from .trajectory_motion import PoseSample
+
+if TYPE_CHECKING:
+    from .table import FeedforwardTable
+
+
+class Reference(Protocol):
+    """What the controller needs of a trajectory (any core.trajectory object qualifies)."""
+
+    @property
+    def end_time_s(self) -> float:
+        """Time after which the reference holds its final pose, s."""
+        ...
+
+    def sample(self, t_s: float) -> PoseSample:
+        """Pose, velocity and acceleration ``(3,)`` each at ``t_s`` s from the start."""
+        ...
 
 __all__ = ["ControllerCore", "GoalResult", "ControlStep", "TrackingMetrics"]
 
@@ -116,8 +134,8 @@ class ControllerCore:
         )
         self.settle_s = settle_s
         self.hold_pose: np.ndarray | None = None
-        self.trajectory = None
-        self.table = None
+        self.trajectory: Reference | None = None
+        self.table: FeedforwardTable | None = None
         self.mode = "hold"
         self.t_start = 0.0
         self.metrics = TrackingMetrics()
@@ -129,7 +147,13 @@ class ControllerCore:
     def active(self) -> bool:
         return self.trajectory is not None
 
-    def start_goal(self, trajectory, mode: str, t_now: float, table=None) -> None:
+    def start_goal(
+        self,
+        trajectory: Reference,
+        mode: str,
+        t_now: float,
+        table: FeedforwardTable | None = None,
+    ) -> None:
         """Follow ``trajectory`` (a core.trajectory object) from ``t_now`` in ``mode``.
 
         ``table`` (a FeedforwardTable) is required in mode ``cached``.

@@ -143,7 +143,7 @@ class OscControllerParams:
 
     @property
     def gains(self) -> TaskGains:
-        return TaskGains(tuple(self.natural_frequency_hz), tuple(self.damping_ratio))
+        return TaskGains(self.natural_frequency_hz, self.damping_ratio)
 
     @property
     def cache_spec(self) -> CacheSpec:

@@ -25,6 +25,7 @@ every "bad input file" with one ``except ConfigError``.
 from __future__ import annotations
 
 import os
+from typing import Any
 
 __all__ = [
     "ExcavatorError",
@@ -65,11 +66,14 @@ class ConfigError(ExcavatorError):
         self.key = key
         super().__init__(f"{self.file}: {message}" if self.file is not None else message)
 
-    def __reduce__(self):  # keep pickling (multiprocessing) working with keyword-only args
+    def __reduce__(self) -> tuple[Any, ...]:
+        # keep pickling (multiprocessing) working with keyword-only args
         return (_rebuild, (type(self), self.message, self.file, self.key))
 
 
-def _rebuild(cls: type[ConfigError], message: str, file: str | None, key: str | None):
+def _rebuild(
+    cls: type[ConfigError], message: str, file: str | None, key: str | None
+) -> ConfigError:
     return cls(message, file=file, key=key)
 
 

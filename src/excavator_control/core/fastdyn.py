@@ -27,8 +27,13 @@ from __future__ import annotations
 
 import math
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from .arm import ArmParams
 
 try:  # pragma: no cover - exercised by the import itself
     if os.environ.get("EXCAVATOR_NO_NUMBA", "") not in ("", "0"):
@@ -39,7 +44,7 @@ try:  # pragma: no cover - exercised by the import itself
 except ImportError:  # pragma: no cover - only without numba
     AVAILABLE = False
 
-    def njit(*args, **kwargs):  # type: ignore[no-redef]
+    def njit(*args, **kwargs):
         def deco(f):
             return f
 
@@ -63,7 +68,7 @@ __all__ = [
 MODE_CODES = {"hold": 0, "none": 1, "online": 2, "cached": 3}
 
 
-def as_f64(x) -> np.ndarray:
+def as_f64(x: ArrayLike) -> np.ndarray:
     """``x`` as a writeable C-contiguous float64 array (copied only when it is not one): the
     one array type the kernels are compiled for (a read-only or strided input would make numba
     compile another specialisation at run time)."""
@@ -77,7 +82,7 @@ def as_f64(x) -> np.ndarray:
     return np.array(x, dtype=np.float64, order="C")
 
 
-def arm_consts(params) -> tuple[np.ndarray, np.ndarray, float]:
+def arm_consts(params: ArmParams) -> tuple[np.ndarray, np.ndarray, float]:
     """``(consts (4,3), inertia (3,), g0)`` from an :class:`ArmParams` (``mass_scale`` applied
     exactly as :func:`arm.urdf_from_params` applies it)."""
     s = params.mass_scale

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import check_joint_vector as _check
+from .shapes import Vec3, triple
 
 __all__ = [
     "FrictionParams",
@@ -37,7 +38,6 @@ __all__ = [
 
 FRICTION_MODELS = ("viscous", "stribeck", "lugre", "cylinder")
 
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -132,7 +132,7 @@ class FrictionParams:
         from dataclasses import replace
 
         return replace(
-            self, viscous_nm_s_rad=tuple(float(b) * factor for b in self.viscous_nm_s_rad)
+            self, viscous_nm_s_rad=triple(float(b) * factor for b in self.viscous_nm_s_rad)
         )
 
 

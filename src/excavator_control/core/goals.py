@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from .errors import TableError, TrajectoryError
-from .kinematics import PlanarArmKinematics, wrap_angle
+from .kinematics import PlanarArmKinematics, as_elbow, wrap_angle
 from .osc import MODES
 from .table import TableLibrary, load_table
 from .trajectory import from_waypoints, load_trajectory, validate_trajectory
@@ -79,7 +79,7 @@ class GoalPlanner:
                  start_tolerance_m: float, start_tolerance_deg: float) -> None:
         self.kin = kin
         self.speed_limits = np.asarray(speed_limits, dtype=float)
-        self.elbow = elbow
+        self.elbow = as_elbow(elbow)
         self.traj_dir = Path(trajectory_dir)
         self.library = library
         self.names = list(joint_names)

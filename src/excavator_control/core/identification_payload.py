@@ -112,7 +112,7 @@ def fit_payload(
     prior = PayloadFit(
         False,
         m0,
-        tuple(float(v) for v in mp.payload_com_m),
+        (float(mp.payload_com_m[0]), float(mp.payload_com_m[1])),
         prior_mass_scale=float(mp.mass_scale),
         payload_fitted=cfg.payload,
     )

@@ -48,11 +48,25 @@ __all__ = [
     "PlanarArmKinematics",
     "UnreachableError",
     "angle_difference",
+    "as_elbow",
     "task_error",
     "wrap_angle",
 ]
 
 Elbow = Literal["down", "up"]
+
+
+def as_elbow(value: str) -> Elbow:
+    """``value`` as an IK branch (configuration fields hold it as a plain ``str``).
+
+    Raises:
+        ValueError: ``value`` is neither ``"down"`` nor ``"up"``.
+    """
+    if value == "down":
+        return "down"
+    if value == "up":
+        return "up"
+    raise ValueError(f"elbow must be 'down' or 'up', got {value!r}")
 
 #: Link lengths (boom pin -> arm pin, arm pin -> bucket pin, bucket pin -> tip), m.
 DEFAULT_LENGTHS_M: tuple[float, float, float] = (1.5375, 0.7875, 0.4252)
@@ -142,7 +156,7 @@ def _as_triple(name: str, values: Sequence[float]) -> tuple[float, float, float]
         raise ValueError(f"PlanarArmKinematics.{name}: expected 3 values, got {len(vals)}")
     if not all(math.isfinite(v) for v in vals):
         raise ValueError(f"PlanarArmKinematics.{name}: values must be finite, got {vals}")
-    return vals  # type: ignore[return-value]
+    return vals[0], vals[1], vals[2]
 
 
 @dataclass(frozen=True)
@@ -406,7 +420,7 @@ class PlanarArmKinematics:
         """
         jac = self._checked_jacobian(q)
         xda = _as_q(xd, "xd")
-        return np.linalg.solve(jac, xda[..., None])[..., 0]
+        return np.asarray(np.linalg.solve(jac, xda[..., None])[..., 0], dtype=np.float64)
 
     def joint_acceleration(
         self, q: ArrayLike, qd: ArrayLike, xdd: ArrayLike
@@ -426,7 +440,7 @@ class PlanarArmKinematics:
         """
         jac = self._checked_jacobian(q)
         rhs = _as_q(xdd, "xdd") - self.jacobian_dot_qdot(q, qd)
-        return np.linalg.solve(jac, rhs[..., None])[..., 0]
+        return np.asarray(np.linalg.solve(jac, rhs[..., None])[..., 0], dtype=np.float64)
 
     def _checked_jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
         qa = _as_q(q, "q")

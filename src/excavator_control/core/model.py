@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,6 +20,7 @@ from .arm import ArmModel, ArmParams, load_with_machine, with_payload
 from .compliance import ComplianceParams, compliance_gains
 from .config import check_joint_vector as _v3
 from .config import to_mapping
+from .shapes import Vec3
 
 __all__ = [
     "ComplianceParams",
@@ -29,7 +31,6 @@ __all__ = [
     "compliance_gains",
 ]
 
-Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,7 @@ class ModelParams:
         """Effective viscous friction (scaled), N m s/rad, (3,)."""
         return np.asarray(self.viscous_nm_s_rad, dtype=float) * self.friction_scale
 
-    def with_(self, **changes) -> ModelParams:
+    def with_(self, **changes: Any) -> ModelParams:
         """Copy with fields replaced; ``compliance_enabled=`` toggles the springs."""
         if "compliance_enabled" in changes:
             changes["compliance"] = replace(
@@ -153,17 +154,18 @@ class ModelSim:
 
         Compiled sub-steps (:func:`fastdyn.model_substeps`, closed-form rigid body) when numba
         is available and ``use_kernel``; otherwise :meth:`_step_reference` (pinocchio)."""
-        if not self.use_kernel:
+        fast = self._fast
+        if not self.use_kernel or fast is None:
             return self._step_reference(s, tau, dt)
         n = max(1, int(math.ceil(dt / self.step_s - 1e-9)))
         h = dt / n
         q, qd, th, om = s.q.copy(), s.qd.copy(), s.theta_a.copy(), s.omega_a.copy()
-        self._fast.model_substeps(
+        fast.model_substeps(
             q,
             qd,
             th,
             om,
-            self._fast.as_f64(tau),
+            fast.as_f64(tau),
             n,
             h,
             self.I,

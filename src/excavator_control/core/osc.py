@@ -145,7 +145,8 @@ class OscLaw:
 
         Compiled (:func:`fastdyn.osc_law`) when numba is available; :meth:`compute_reference`
         is the same law on pinocchio's terms (they agree to rounding)."""
-        if not self.use_kernel:
+        fast = self._fast
+        if not self.use_kernel or fast is None:
             return self.compute_reference(mode, q, qd, x_d, xd_d, xdd_d, effort_ff)
         code = _MODE_CODES.get(mode)
         if code is None:
@@ -155,15 +156,15 @@ class OscLaw:
         if code == 3:
             if effort_ff is None:
                 raise ValueError("mode 'cached' needs effort_ff")
-            ff_in = self._fast.as_f64(effort_ff)
+            ff_in = fast.as_f64(effort_ff)
         else:
             ff_in = self._zero3
-        f = self._fast.as_f64
+        f = fast.as_f64
         q = f(q)
         qd = f(qd)
         out = np.empty((6, 3))
         try:
-            clipped = self._fast.osc_law(
+            clipped = fast.osc_law(
                 code,
                 q,
                 qd,

@@ -141,8 +141,8 @@ def load_node_params(
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
-    paths = [os.fspath(p) for p in paths]
-    values = load_params_files(paths, node_fqn)
+    files = [os.fspath(p) for p in paths]
+    values = load_params_files(files, node_fqn)
     classes = list(classes)
     known: set[str] = set()
     for cls in classes:
@@ -155,7 +155,7 @@ def load_node_params(
                 src, name, f"unknown parameter (expected one of: {', '.join(sorted(known))})"
             )
     out = []
-    last = paths[-1] if paths else ""
+    last = files[-1] if files else ""
     for cls in classes:
         hints = typing.get_type_hints(cls)
         kwargs: dict[str, Any] = {}
@@ -166,7 +166,7 @@ def load_node_params(
             if f.name not in values:
                 if _required(f, True):
                     raise _fail(
-                        last, f.name, f"missing required parameter (file(s): {', '.join(paths)})"
+                        last, f.name, f"missing required parameter (file(s): {', '.join(files)})"
                     )
                 continue
             value, src = values[f.name]

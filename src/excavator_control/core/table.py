@@ -18,7 +18,7 @@ import datetime as _dt
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -420,7 +420,9 @@ class FeedforwardTable:
         return save_table(self, path)
 
 
-def _float_array(value: Any, name: str, fail) -> NDArray[np.float64]:
+def _float_array(
+    value: Any, name: str, fail: Callable[[str, str], Exception]
+) -> NDArray[np.float64]:
     a = np.asarray(value)
     if a.dtype != np.float64:
         if a.dtype.kind in "iu" or a.dtype == np.float32:

@@ -87,7 +87,7 @@ def joint_trajectory(
 def validate_trajectory(
     traj: TaskTrajectory,
     kinematics: PlanarArmKinematics,
-    joint_speed_limits_rad_s: Sequence[float],
+    joint_speed_limits_rad_s: Sequence[float] | NDArray[np.float64],
     *,
     elbow: Elbow = "down",
     rate_hz: float = 100.0,

@@ -87,11 +87,22 @@ class Waypoint:
 
 @runtime_checkable
 class TaskTrajectory(Protocol):
-    """What every trajectory type provides."""
+    """What every trajectory type provides (read-only: the trajectories are frozen)."""
 
-    name: str
-    description: str
-    source: str | None
+    @property
+    def name(self) -> str:
+        """Trajectory name (``[A-Za-z0-9_.-]``)."""
+        ...
+
+    @property
+    def description(self) -> str:
+        """Free text."""
+        ...
+
+    @property
+    def source(self) -> str | None:
+        """File it was loaded from (for error messages), or ``None``."""
+        ...
 
     @property
     def end_time_s(self) -> float:

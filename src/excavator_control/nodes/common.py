@@ -124,7 +124,7 @@ class ThrottledLog:
             self._suppressed[key] = self._suppressed.get(key, 0) + 1
             return False
         n = self._suppressed.pop(key, 0)
-        if n:
+        if n and last is not None:  # suppressed ones always follow a logged one
             text = f"{text} (+{n} similar in the last {now_s - last:.1f} s)"
         getattr(self._logger, level or self._level)(text)
         self._last[key] = now_s
@@ -206,7 +206,7 @@ def _fmt(v: Any) -> str:
 
 def diagnostic_status(
     name: str,
-    level: int,
+    level: bytes | int,
     message: str,
     values: Mapping[str, Any] | None = None,
     hardware_id: str = "",

@@ -486,7 +486,7 @@ class HardwareInterface(Node):
         }
         sens = diagnostic_status("hardware_interface: sensors", level, smsg, svals)
         # commands
-        cvals = {
+        cvals: dict[str, Any] = {
             "mode": "lockstep" if self.params.lockstep else "realtime",
             "spool": self._last_spool.tolist(),
             "torque_commands": self.counters["torque_commands"],

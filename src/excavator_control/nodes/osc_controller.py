@@ -71,7 +71,6 @@ from excavator_control.core.goals import (
     GoalRequest,
     StateGate,
 )
-from excavator_control.core.kinematics import PlanarArmKinematics
 from excavator_control.core.model import load_model_params
 from excavator_control.core.paths import resolve_config_path
 from excavator_control.core.paths import trajectory_dir as default_trajectory_dir
@@ -141,8 +140,7 @@ class OscController(Node):
         model_path = resolve_config_path(p.model_file, key="model_file")
         self.model, self.arm = load_model_params(model_path)
         self.names = list(self.arm.joint_names)
-        self.kin = PlanarArmKinematics(tuple(self.arm.link_length_m), tuple(self.arm.lower_rad),
-                                       tuple(self.arm.upper_rad), joint_names=tuple(self.names))
+        self.kin = self.arm.kinematics()
         self.core = ControllerCore(self.arm, self.model, p.gains,
                                    np.asarray(self.arm.joint_effort_limit_nm, dtype=float),
                                    gravity_compensation=p.gravity_compensation,
@@ -504,6 +502,7 @@ class OscController(Node):
                 self.core.start_goal(traj, mode, st.stamp_ns * 1e-9, table)
                 goal = self._active = _Goal(handle, req.label, mode)
         if goal is None:
+            assert why is not None
             return self._reject(handle, why)
         self.counters["goals_accepted"] += 1
         self.last_event = f"following {req.label} ({mode})"
@@ -562,7 +561,8 @@ class OscController(Node):
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
         """Apply live gains (:func:`watch_parameters` has validated them through
         OscControllerParams and refused read-only parameters already)."""
-        changes = {p.name: tuple(p.value) for p in params if p.name in LIVE_PARAMETERS}
+        changes: dict[str, Any] = {
+            p.name: tuple(p.value) for p in params if p.name in LIVE_PARAMETERS}
         if not changes:
             return SetParametersResult(successful=True)
         try:
@@ -643,8 +643,9 @@ class OscController(Node):
             "state_wall_age_s": -1.0 if st is None else w - st.wall})
         goal = self._active
         v50, _, vmax = self._validation.stats()
-        gvals = {k: c[k] for k in ("goals_accepted", "goals_rejected", "goals_succeeded",
-                                   "goals_canceled", "goals_aborted", "gain_updates")}
+        gvals: dict[str, Any] = {k: c[k] for k in (
+            "goals_accepted", "goals_rejected", "goals_succeeded", "goals_canceled",
+            "goals_aborted", "gain_updates")}
         gvals.update(active=goal.label if goal else "", mode=goal.mode if goal else "hold",
                      model_hash=self.model_hash[:12], controller_hash=self.controller_hash[:12],
                      table_dir=str(self.library.directory),

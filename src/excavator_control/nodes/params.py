@@ -39,7 +39,7 @@ import sys
 import types
 import typing
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -65,7 +65,10 @@ __all__ = [
     "watch_parameters",
 ]
 
-T = TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T", bound="DataclassInstance")
 
 _SCALARS = (float, int, bool, str)
 
@@ -289,8 +292,8 @@ def declare_dataclass(
         _check_supported(tp)  # unsupported types fail here, at declaration, with the field named
         if f.default is not dataclasses.MISSING:
             default = f.default
-        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-            default = f.default_factory()  # type: ignore[misc]
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
         else:
             raise TypeError(f"{cls.__name__}.{f.name}: a parameter field needs a default")
         if files and pname not in from_files and pname not in cli and default is not None:

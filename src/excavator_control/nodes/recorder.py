@@ -293,7 +293,6 @@ class Recorder(Node):
         self._failed: set[str] = set()
         self._last_counts: dict[str, int] = {}
         self._last_status = (time.monotonic(), time.process_time())
-        self._clock = self.get_clock()
         self._status_pub = self.create_publisher(
             DiagnosticArray,
             STATUS_TOPIC,
@@ -405,7 +404,7 @@ class Recorder(Node):
             self.get_logger().error(f"{t.name}: cannot import type {t.type} ({exc}); not recorded")
             return False
         write = self._bag.write
-        now = self._clock.now
+        now = self.get_clock().now
 
         def on_message(data: bytes) -> None:
             if t.slot is None:  # first message of a topic subscribed before its publishers
@@ -469,7 +468,7 @@ class Recorder(Node):
         self._next_status_pub = mono + self.params.status_period_s
         counts = self._bag.counts
         arr = DiagnosticArray()
-        arr.header.stamp = self._clock.now().to_msg()
+        arr.header.stamp = self.get_clock().now().to_msg()
         for name, rec in state.items():
             t = self._topics.get(name)
             st = DiagnosticStatus()
@@ -503,7 +502,8 @@ class Recorder(Node):
             except MessageDefinitionError:
                 info = TopicInfo(STATUS_TOPIC, "diagnostic_msgs/msg/DiagnosticArray")
             self._status_slot = self._bag.add_topic(info)
-        self._bag.write(self._status_slot, self._clock.now().nanoseconds, serialize_message(arr))
+        stamp_ns = self.get_clock().now().nanoseconds
+        self._bag.write(self._status_slot, stamp_ns, serialize_message(arr))
 
     # -- timers
     def _check_writer(self) -> None:

@@ -12,7 +12,7 @@ import threading
 import time
 import typing
 from collections import deque
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
@@ -46,7 +46,10 @@ _ARRAY_TYPES = {
     bool: ParameterType.PARAMETER_BOOL_ARRAY,
 }
 
-T = typing.TypeVar("T")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = typing.TypeVar("T", bound="DataclassInstance")
 
 
 def declare_dataclass_params(node: Node, cls: type[T]) -> T:
@@ -193,9 +196,9 @@ class BagThread:
         while q:
             item = q.popleft()
             if len(item) == 3:
-                w.write(self._channels[item[0]], item[1], item[2])  # type: ignore[misc]
+                w.write(self._channels[item[0]], item[1], item[2])
             else:
-                self._channels[item[0]] = w.add_topic(item[1])  # type: ignore[arg-type]
+                self._channels[item[0]] = w.add_topic(item[1])
         self.counts = dict(w.counts)
 
     def _run(self) -> None:

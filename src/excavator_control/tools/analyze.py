@@ -306,8 +306,8 @@ def report_markdown(analyses: Sequence[BagAnalysis], figures: dict[int, list[str
     ]
     trows = []
     for a in analyses:
-        for r in _timing_rows(a.metrics):
-            trows.append([a.label] + r)
+        for row in _timing_rows(a.metrics):
+            trows.append([a.label] + row)
     lines += [
         _table(
             ["bag", "topic", "nominal (ms)", "periods", "p50 (ms)", "p99 (ms)", "max (ms)", "late"],

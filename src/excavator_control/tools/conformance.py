@@ -573,7 +573,12 @@ class ConformanceRun:
             at_rest = self.settle_neutral()
             i0 = len(self.readings)
             base = [self._joint_counts(self.since(i0 - 20), j) for j in range(k)]
-            self.raw_command(lambda names=names, spool=spool: (names, spool))
+            def make(
+                names: list[str] = names, spool: list[float] = spool
+            ) -> tuple[list[str], list[float]]:
+                return names, spool
+
+            self.raw_command(make)
             t0 = time.monotonic()
             self.spin_for(0.25)
             self.command({})

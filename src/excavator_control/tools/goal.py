@@ -305,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
     rclpy.init(args=None, **kwargs)
     node = rclpy.create_node(f"excavator_goal_{os.getpid()}", start_parameter_services=False)
-    client = ActionClient(node, FollowTrajectory, ACTION)
+    client: ActionClient[Any, Any, Any] = ActionClient(node, FollowTrajectory, ACTION)
     goal_handle = None
 
     def spin_until(cond, timeout: float | None) -> bool:
@@ -387,6 +387,7 @@ def main(argv: list[str] | None = None) -> int:
                     print("excavator_goal: no answer to the goal request", file=sys.stderr)
                     return EXIT_TIMEOUT, None
                 goal_handle = send.result()
+                assert goal_handle is not None  # done, and this future is never canceled
                 if not goal_handle.accepted:
                     _print_result("rejected", None, ns.json)
                     print("excavator_goal: goal rejected by the controller (see its log / "
@@ -399,12 +400,14 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"excavator_goal: no result within --timeout {ns.timeout:g} s: "
                           "canceling", file=sys.stderr)
                     return cancel_and_report("timeout", EXIT_TIMEOUT), None
-                msg = res_fut.result().result.message
+                answer = res_fut.result()
+                assert answer is not None  # done, and this future is never canceled
+                msg = answer.result.message
                 if NOT_READY in msg and time.monotonic() < ready_deadline:
                     goal_handle = None
                     spin_until(lambda: False, 0.2)
                     continue
-                return None, res_fut.result()
+                return None, answer
 
         goal = FollowTrajectory.Goal()
         goal.trajectory_name = ns.trajectory

@@ -175,14 +175,14 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="excavator_main_job", description=__doc__.split("\n\n")[0])
     ap.add_argument("--trajectory", default="excavation")
-    mode = ap.add_mutually_exclusive_group()
-    mode.add_argument(
+    clock_mode = ap.add_mutually_exclusive_group()
+    clock_mode.add_argument(
         "--realtime",
         action="store_true",
         help="run the graph in real time (like the machine) instead of lockstep; on a loaded "
         "2-core machine real-time Python stalls can trip the watchdog and abort a goal",
     )
-    mode.add_argument("--lockstep", action="store_true", help="lockstep (the default)")
+    clock_mode.add_argument("--lockstep", action="store_true", help="lockstep (the default)")
     ap.add_argument("--out", default="out/main_job")
     ap.add_argument("--table-dir", default="tables")
     ap.add_argument("--timeout", type=float, default=600.0,
@@ -229,7 +229,7 @@ def _main(argv: list[str] | None = None) -> int:
         rms_mm = results[label].get("rms_tip_error_m", float("nan")) * 1000
         _say(f"{label}: RMS tip error {rms_mm:.1f} mm")
     report = out / "report"
-    r = subprocess.run(
+    ra = subprocess.run(
         [
             "excavator_analyze",
             str(bags["cached"]),
@@ -245,8 +245,8 @@ def _main(argv: list[str] | None = None) -> int:
         text=True,
         env=env,
     )
-    if r.returncode != 0:
-        _say(f"excavator_analyze failed: {r.stderr.strip()[-800:]}")
+    if ra.returncode != 0:
+        _say(f"excavator_analyze failed: {ra.stderr.strip()[-800:]}")
         return 1
     # every goal's start must be in its bag (the recorder recorded before the goal began)
     starts = []

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 __all__ = ["main"]
 
@@ -41,12 +42,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     a = parse_args(argv)
     import rclpy
+    from rclpy.client import Client
     from std_srvs.srv import Trigger
 
     rclpy.init()
     node = rclpy.create_node("excavator_reset")
     try:
-        client = node.create_client(Trigger, a.service)
+        client: Client[Any, Any] = node.create_client(Trigger, a.service)
         if not client.wait_for_service(timeout_sec=a.timeout):
             print(f"excavator_reset: no service {a.service} within {a.timeout:g} s "
                   "(is hardware_interface running, in this ROS_DOMAIN_ID?)", file=sys.stderr)
@@ -58,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return EXIT_NO_SERVICE
         res = future.result()
+        assert res is not None  # checked above
         print(f"{a.service}: {res.message}")
         return EXIT_OK if res.success else EXIT_FAILED
     except KeyboardInterrupt:

@@ -18,14 +18,20 @@ live-vs-offline comparison.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from excavator_control.core.controller import ControllerCore, GoalResult
+from excavator_control.core.controller import ControllerCore, GoalResult, Reference
 from excavator_control.core.hardware import HardwareCore
 
 from .plant import Plant, PlantState
 from .sensors import SensorModel
+
+if TYPE_CHECKING:
+    from excavator_control.core.table import FeedforwardTable
+
+    from .valves import ValveStage
 
 __all__ = ["RunLog", "run_closed_loop"]
 
@@ -59,16 +65,16 @@ def run_closed_loop(
     ctrl: ControllerCore,
     duration_s: float,
     *,
-    trajectory=None,
+    trajectory: Reference | None = None,
     mode: str = "none",
-    table=None,
+    table: FeedforwardTable | None = None,
     t_goal: float = 0.0,
     q0: np.ndarray | None = None,
     sensor_rate_hz: float = 500.0,
     control_rate_hz: float = 200.0,
     divergence_m: float = 0.5,
     state: PlantState | None = None,
-    valve=None,
+    valve: ValveStage | None = None,
 ) -> RunLog:
     """Run the loop for ``duration_s``; start ``trajectory`` in ``mode`` at ``t_goal``.
 
@@ -95,7 +101,7 @@ def run_closed_loop(
         counts, pa, pb = sensors.read(s)
         est = hw.update_sensors(t, counts, pa, pb)
         if t >= next_ctrl - 1e-9:
-            if not started and t >= t_goal - 1e-9:
+            if trajectory is not None and not started and t >= t_goal - 1e-9:
                 ctrl.start_goal(trajectory, mode, t, table)
                 started = True
             cs = ctrl.step(t, est.position, est.velocity)

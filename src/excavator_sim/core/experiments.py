@@ -28,23 +28,29 @@ sees the quantised one).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from excavator_control.core.arm import ArmParams
 from excavator_control.core.cacher import CacheSpec, cache_trajectory
 from excavator_control.core.controller import ControllerCore
+from excavator_control.core.errors import TrajectoryError
 from excavator_control.core.hardware import HardwareParams
 from excavator_control.core.kinematics import PlanarArmKinematics
 from excavator_control.core.model import ModelParams, load_model_params
 from excavator_control.core.osc import TaskGains
 from excavator_control.core.table import FeedforwardTable
-from excavator_control.core.trajectory import load_trajectory
+from excavator_control.core.trajectory import StepTrajectory, TaskTrajectory, load_trajectory
 
 from .closed_loop import RunLog, run_closed_loop
 from .plant import Plant, PlantParams, load_plant_params
+
+if TYPE_CHECKING:
+    from .valves import ValveVariant
 
 __all__ = [
     "Setup",
@@ -90,15 +96,15 @@ class Setup:
     control_rate_hz: float = 200.0
     sensor_rate_hz: float = 500.0
     cache_rate_hz: float = 500.0
-    excavation: object = None
-    step: object = None
+    excavation: TaskTrajectory | None = None  # load_setup: config/trajectories/excavation.yaml
+    step: StepTrajectory | None = None  # load_setup: step_x.yaml
     stability_bound_m: float = 0.10
     #: a valve variant in front of the plant (excavator_sim.core.valves); None = plant.yaml's
-    valve: object = None
+    valve: ValveVariant | None = None
 
     def kinematics(self) -> PlanarArmKinematics:
         a = self.plant_arm
-        return PlanarArmKinematics(tuple(a.link_length_m), tuple(a.lower_rad), tuple(a.upper_rad))
+        return a.kinematics()
 
 
 def load_setup(config_dir: str | Path, hardware: HardwareParams | None = None) -> Setup:
@@ -106,6 +112,10 @@ def load_setup(config_dir: str | Path, hardware: HardwareParams | None = None) -
     c = Path(config_dir)
     pp, parm = load_plant_params(c / "plant.yaml")
     mp, marm = load_model_params(c / "model.yaml")
+    step_path = c / "trajectories" / "step_x.yaml"
+    step = load_trajectory(step_path)
+    if not isinstance(step, StepTrajectory):
+        raise TrajectoryError("E5 needs a step trajectory (type: step)", file=step_path)
     return Setup(
         plant=pp,
         plant_arm=parm,
@@ -113,7 +123,7 @@ def load_setup(config_dir: str | Path, hardware: HardwareParams | None = None) -
         model_arm=marm,
         hardware=hardware or HardwareParams(),
         excavation=load_trajectory(c / "trajectories" / "excavation.yaml"),
-        step=load_trajectory(c / "trajectories" / "step_x.yaml"),
+        step=step,
     )
 
 
@@ -153,7 +163,7 @@ def _tip_metrics(a: dict[str, np.ndarray], bound_m: float, log: RunLog) -> dict:
 def run_case(
     setup: Setup,
     name: str,
-    trajectory,
+    trajectory: TaskTrajectory,
     mode: str,
     *,
     friction_scale: float = 1.0,
@@ -214,7 +224,7 @@ def run_case(
 
 def make_cache(
     setup: Setup,
-    trajectory,
+    trajectory: TaskTrajectory,
     *,
     fn_hz: float = 3.0,
     zeta: float = 0.7,
@@ -229,7 +239,9 @@ def make_cache(
     return cache_trajectory(model, setup.model_arm, trajectory, spec)
 
 
-def step_metrics(a: dict[str, np.ndarray], trajectory, settle_band_m: float = 0.01) -> dict:
+def step_metrics(
+    a: dict[str, np.ndarray], trajectory: StepTrajectory, settle_band_m: float = 0.01
+) -> dict[str, Any]:
     """Rise time (10-90 % of the step in x), settling time (enter and stay within
     ``settle_band_m`` of the target, from the step), steady-state error (mean over the last
     second), all from the TRUE tip x; overshoot in m."""
@@ -302,7 +314,7 @@ EXPERIMENTS = ("E1", "E2", "E3", "E4", "E5")
 
 def run_all(
     setup: Setup,
-    progress=None,
+    progress: Callable[[str], object] | None = None,
     gain_limit: bool = True,
     margin: bool = True,
     only: tuple[str, ...] | None = None,
@@ -317,6 +329,8 @@ def run_all(
     say = progress or (lambda msg: None)
     cases: dict[str, CaseResult] = {}
     exc, stp = setup.excavation, setup.step
+    if exc is None or stp is None:
+        raise ValueError("run_all: the setup needs its excavation and step trajectories")
 
     def run(name, *args, **kw):
         say(name)
@@ -377,8 +391,8 @@ def run_all(
 
 
 def find_gain_limit(
-    setup: Setup, trajectory, lo: float = 3.0, hi: float = 12.0, iters: int = 4
-) -> dict:
+    setup: Setup, trajectory: TaskTrajectory, lo: float = 3.0, hi: float = 12.0, iters: int = 4
+) -> dict[str, Any]:
     """Bisection on the feedback-only natural frequency between a stable ``lo`` and an
     unstable ``hi`` (both checked first). Returns the bracket found."""
     zeta = setup.live_gains.damping_ratio[0]
@@ -525,7 +539,6 @@ def small_signal_growth(
     where the error exceeds 3 cm are left out (saturation would flatten the fit). A run that
     diverges returns ``inf``.
     """
-    from excavator_control.core.trajectory import StepTrajectory
 
     fine = (1.0e6, 1.0e6, 1.0e6)
     p = setup.plant
@@ -566,6 +579,6 @@ def online_margin(setup: Setup, scales: tuple[float, ...] = (1.0, 1.1)) -> dict:
     }
 
 
-def with_plant(setup: Setup, **changes) -> Setup:
+def with_plant(setup: Setup, **changes: Any) -> Setup:
     """Copy of ``setup`` with PlantParams fields replaced (sensitivity studies)."""
     return replace(setup, plant=replace(setup.plant, **changes))

@@ -13,10 +13,14 @@ vector, in the order of ``_ROWS``; scalars (return pressure) are repeated on a r
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from excavator_control.core.fastdyn import AVAILABLE, njit, rigid_body, solve3
+
+if TYPE_CHECKING:
+    from .plant import Plant
 
 __all__ = ["AVAILABLE", "FRICTION_CODES", "pack_params", "plant_substeps"]
 
@@ -57,7 +61,7 @@ _ROWS = (
 P_ROWS = len(_ROWS)
 
 
-def pack_params(plant) -> np.ndarray:
+def pack_params(plant: Plant) -> np.ndarray:
     """The kernel's parameter array of a :class:`plant.Plant`."""
     p = plant.params
     f = p.friction

@@ -5,9 +5,16 @@ changed machine."""
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 from excavator_control.core.paths import config_dir
+from excavator_control.core.shapes import triple
 from excavator_control.core.trajectory import load_trajectory
+
+if TYPE_CHECKING:
+    from excavator_control.core.compliance import ComplianceParams
+
+    from .experiments import Setup
 
 __all__ = [
     "MACHINE_VARIANTS",
@@ -20,7 +27,7 @@ __all__ = [
 MACHINE_VARIANTS = ("default", "deep", "mass1.5", "friction0.7", "fn0.8", "fn1.2")
 
 
-def machine_variant(setup, name: str):
+def machine_variant(setup: Setup, name: str) -> Setup:
     """The setup of a machine variant (plant and model changed alike where it says so)."""
     p, m = setup.plant, setup.model
     if name == "default":
@@ -39,13 +46,13 @@ def machine_variant(setup, name: str):
         f = p.friction
         pf = replace(
             f,
-            viscous_nm_s_rad=tuple(0.7 * v for v in f.viscous_nm_s_rad),
-            coulomb_nm=tuple(0.7 * v for v in f.coulomb_nm),
-            static_nm=tuple(0.7 * v for v in f.static_nm),
+            viscous_nm_s_rad=triple(0.7 * v for v in f.viscous_nm_s_rad),
+            coulomb_nm=triple(0.7 * v for v in f.coulomb_nm),
+            static_nm=triple(0.7 * v for v in f.static_nm),
         )
         return replace(
             setup, plant=replace(p, friction=pf),
-            model=m.with_(viscous_nm_s_rad=tuple(0.7 * v for v in m.viscous_nm_s_rad)),
+            model=m.with_(viscous_nm_s_rad=triple(0.7 * v for v in m.viscous_nm_s_rad)),
         )
     if name.startswith("fn"):
         k = float(name[2:])
@@ -57,15 +64,9 @@ def machine_variant(setup, name: str):
     raise ValueError(f"unknown machine variant {name!r}; known: {list(MACHINE_VARIANTS)}")
 
 
-def _scale_fn(c, k: float):
+def _scale_fn(c: ComplianceParams, k: float) -> ComplianceParams:
     """Compliance with natural frequencies x k (stiffness x k^2), damping ratios kept."""
-    if hasattr(c, "natural_frequency_hz") and c.natural_frequency_hz is not None:
-        return replace(c, natural_frequency_hz=tuple(k * f for f in c.natural_frequency_hz))
-    return replace(
-        c,
-        stiffness_nm_rad=tuple(k * k * v for v in c.stiffness_nm_rad),
-        damping_nm_s_rad=tuple(k * v for v in c.damping_nm_s_rad),
-    )
+    return replace(c, natural_frequency_hz=triple(k * f for f in c.natural_frequency_hz))
 
 
 
@@ -74,7 +75,7 @@ def _scale_fn(c, k: float):
 PAPER_CLASS_FRICTION_SCALE = 1.6
 
 
-def paper_class_candidate(setup):
+def paper_class_candidate(setup: Setup) -> Setup:
     """The candidate machine of the paper's class (docs/model.md, "The flow observer and the
     paper's mechanism"): the hardware interface's flow observers on, and the plant's and the
     model's viscous friction x :data:`PAPER_CLASS_FRICTION_SCALE` (b ~ 54 M_jj). Not the default
@@ -86,7 +87,7 @@ def paper_class_candidate(setup):
         setup,
         hardware=replace(setup.hardware, flow_observer=True),
         plant=replace(
-            p, friction=replace(f, viscous_nm_s_rad=tuple(k * v for v in f.viscous_nm_s_rad))
+            p, friction=replace(f, viscous_nm_s_rad=triple(k * v for v in f.viscous_nm_s_rad))
         ),
-        model=m.with_(viscous_nm_s_rad=tuple(k * v for v in m.viscous_nm_s_rad)),
+        model=m.with_(viscous_nm_s_rad=triple(k * v for v in m.viscous_nm_s_rad)),
     )

@@ -39,6 +39,7 @@ from excavator_control.core.config import ConfigError, from_mapping, load_yaml
 from excavator_control.core.hardware import HardwareParams
 from excavator_control.core.osc import TaskGains
 from excavator_control.core.paths import config_dir
+from excavator_control.core.shapes import triple
 from excavator_control.core.trajectory import load_trajectory
 from excavator_sim.core.experiments import (
     E5_RISE_RATIO,
@@ -93,8 +94,8 @@ def load_osc_settings(path: Path) -> tuple[TaskGains, float]:
         raise ConfigError(f"key '/**.ros__parameters.{missing[0]}' missing", file=str(path))
     try:
         gains = TaskGains(
-            tuple(float(v) for v in params["natural_frequency_hz"]),
-            tuple(float(v) for v in params["damping_ratio"]),
+            triple(float(v) for v in params["natural_frequency_hz"]),
+            triple(float(v) for v in params["damping_ratio"]),
         )
         rate = float(params["rate_hz"])
     except (TypeError, ValueError) as exc:

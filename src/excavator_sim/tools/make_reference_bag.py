@@ -317,9 +317,9 @@ def record_offline_session(
 
     with BagWriter(out, custom_data=custom) as bag:
         cids = {}
-        for t in topics:
-            info = defs.topic_info(t, TOPICS[t].type, [TOPICS[t].qos])
-            cids[t] = bag.add_topic(info)
+        for name in topics:
+            info = defs.topic_info(name, TOPICS[name].type, [TOPICS[name].qos])
+            cids[name] = bag.add_topic(info)
 
         def keep(topic: str) -> bool:
             """Count one published message of ``topic``; True if it is to be written."""

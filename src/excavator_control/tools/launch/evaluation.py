@@ -293,13 +293,14 @@ def _evaluate_param_value(param: ParamValue, ctx: _Context, name: str) -> Any:
             raise LaunchFileError(where, f"parameter {name!r}: list items differ in type: {values}")
         return values
     if is_list:
+        assert scalar_type is not None  # every list type of PARAM_TYPES names its item type
         text = ctx.perform(raw, where)
         loaded = load_yaml(text) if text else None
         if not (isinstance(loaded, list) and uniform(loaded)) or not all(
             isinstance(x, scalar_type) and (scalar_type is bool or not isinstance(x, bool))
             for x in loaded
         ):
-            raise fail(text, f"is not a YAML list of {scalar_type.__name__}")  # type: ignore
+            raise fail(text, f"is not a YAML list of {scalar_type.__name__}")
         return loaded
     return evaluate_item(raw, scalar_type, True)
 

@@ -102,6 +102,7 @@ class _Output:
             assert self.log_dir is not None
             self.log_dir.mkdir(parents=True, exist_ok=True)
             self.log_file = (self.log_dir / "launch.log").open("a", encoding="utf-8")
+        assert self.log_dir is not None
         return self.log_dir / "launch.log"
 
     def write(self, text: str, *, screen: IO[str] | None, log: bool) -> None:

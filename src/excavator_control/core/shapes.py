@@ -1,0 +1,25 @@
+"""Fixed-size tuple types of the three-joint arm, and their checked constructor.
+
+Dataclass fields hold per-joint values as ``Vec3``; :func:`triple` turns any three-item iterable
+(a list, a generator, a numpy array) into one, and refuses any other length with ``ValueError``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TypeVar
+
+__all__ = ["Vec3", "triple"]
+
+T = TypeVar("T")
+
+#: One value per joint (boom, arm, bucket).
+Vec3 = tuple[float, float, float]
+
+
+def triple(values: Iterable[T]) -> tuple[T, T, T]:
+    """``values`` as a 3-tuple; ``ValueError`` if it does not hold exactly three items."""
+    items = tuple(values)
+    if len(items) != 3:
+        raise ValueError(f"expected 3 values, got {len(items)}")
+    return items[0], items[1], items[2]
