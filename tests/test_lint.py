@@ -43,3 +43,22 @@ def test_mypy_is_clean():
     # .venv/mypy_cache): ~20 s cold on a quiet 2-core machine, ~1 s warm.
     r = _run("mypy", timeout=300)
     assert r.returncode == 0, f"mypy found problems:\n{r.stdout}{r.stderr}"
+
+
+#: Still plain ValueErrors: their modules are changed on other branches (issue 11).
+_VALUE_ERRORS_LEFT = {"CommandRejected", "CommandInvalid"}
+
+
+def test_domain_errors_derive_from_excavator_error():
+    # run_node reports only ExcavatorError as a user error: a domain error that subclasses
+    # ValueError directly would be printed with a traceback, as a bug.
+    import ast
+
+    direct = []
+    for path in sorted((ROOT / "src").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ClassDef) and any(
+                isinstance(b, ast.Name) and b.id == "ValueError" for b in node.bases
+            ):
+                direct.append(node.name)
+    assert sorted(set(direct) - _VALUE_ERRORS_LEFT) == ["ExcavatorError"]

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from .bagfile import BagError, BagReader, DefinitionSource, MessageDefinitionError
+from .errors import ExcavatorError
 
 __all__ = [
     "ACTION_FEEDBACK",
@@ -39,7 +40,7 @@ ACTION_FEEDBACK = "/osc/follow_trajectory/_action/feedback"
 RECORDER_STATUS = "/recorder/status"
 
 
-class AnalysisError(ValueError):
+class AnalysisError(ExcavatorError):
     """A bag cannot be analysed: missing, not a bag, or lacking a topic. The message names the
     file and, where it applies, the topic."""
 

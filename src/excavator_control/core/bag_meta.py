@@ -22,6 +22,8 @@ from typing import Any
 
 import yaml
 
+from .errors import ExcavatorError
+
 __all__ = [
     "INFINITE_TIME",
     "METADATA_VERSION",
@@ -40,7 +42,7 @@ METADATA_VERSION = 9
 INFINITE_TIME = {"sec": 9223372036, "nsec": 854775807}
 
 
-class BagError(ValueError):
+class BagError(ExcavatorError):
     """A bag directory or MCAP file is missing, malformed or used wrongly; the message names
     the file."""
 

@@ -20,6 +20,15 @@ For compatibility every domain error is also a :class:`ValueError`, so callers t
 
 ``TrajectoryError`` and ``TableError`` derive from ``ConfigError`` so that start-up code can catch
 every "bad input file" with one ``except ConfigError``.
+
+Defined next to their code, also under ``ExcavatorError``: ``core.bag_meta.BagError`` (and
+``MessageDefinitionError``), ``core.analysis_topics.AnalysisError``,
+``core.identification_data.IdentificationError``, ``core.goals.GoalRejected``,
+``core.trajectory_motion.TrajectoryInfeasibleError``, ``nodes.params.ParameterError``,
+``tools.goal.UsageError``, ``tools.launch.errors.LaunchError``. Still plain ``ValueError``s
+(their modules are being changed elsewhere; issue 11): ``core.hardware.CommandRejected`` and
+``excavator_sim.nodes.valve_sim.CommandInvalid``, rejections of one command at run time that
+never reach ``run_node``.
 """
 
 from __future__ import annotations

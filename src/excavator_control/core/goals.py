@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import TableError, TrajectoryError
+from .errors import ExcavatorError, TableError, TrajectoryError
 from .kinematics import PlanarArmKinematics, as_elbow, wrap_angle
 from .osc import MODES
 from .table import TableLibrary, load_table
@@ -39,7 +39,7 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 TABLE_CACHE_SIZE = 4
 
 
-class GoalRejected(ValueError):
+class GoalRejected(ExcavatorError):
     """A goal cannot be started; ``str()`` is the reason."""
 
 

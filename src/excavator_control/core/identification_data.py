@@ -15,6 +15,7 @@ import numpy as np
 from .analysis import JointStates
 from .arm import ArmModel, ArmParams
 from .compliance import compliance_gains
+from .errors import ExcavatorError
 from .model import ModelParams
 
 __all__ = [
@@ -31,7 +32,7 @@ __all__ = [
 VELOCITY_SOURCES = ("position", "recorded")
 
 
-class IdentificationError(ValueError):
+class IdentificationError(ExcavatorError):
     """Not enough (or unusable) data to fit."""
 
 

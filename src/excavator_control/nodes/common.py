@@ -24,9 +24,10 @@ the CPU per message of the ``single`` SingleThreadedExecutor), always spun with 
 timeout; ``EXCAVATOR_EXECUTOR=events|single`` overrides it. :func:`run_nodes` runs several
 nodes in one process and one executor (the driver side in one process).
 
-A configuration error (``ValueError``, e.g. :class:`~excavator_control.core.errors.ConfigError`
-or :class:`~excavator_control.nodes.params.ParameterError`) while constructing the node prints
-one line naming the file/parameter and returns 1, without a traceback.
+A domain error (:class:`~excavator_control.core.errors.ExcavatorError`, e.g. ``ConfigError`` or
+:class:`~excavator_control.nodes.params.ParameterError`) while constructing the node prints one
+line naming the file/parameter and returns 1, without a traceback; any other exception (a plain
+``ValueError`` included) is a bug and keeps its traceback.
 """
 
 from __future__ import annotations

@@ -33,6 +33,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from excavator_control.core.errors import ExcavatorError
+
 __all__ = ["main", "parse_args", "parse_waypoints"]
 
 ACTION = "/osc/follow_trajectory"
@@ -40,7 +42,7 @@ MODES = ("none", "online", "cached")
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_TIMEOUT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
-class UsageError(ValueError):
+class UsageError(ExcavatorError):
     """Bad command-line input; ``str()`` says what."""
 
 
@@ -237,7 +239,6 @@ def _approach(ns: argparse.Namespace, node: Any, spin_until: Any, follow: Any) -
     import numpy as np
     from action_msgs.msg import GoalStatus
 
-    from excavator_control.core.errors import ExcavatorError
     from excavator_control.core.goals import GoalRejected, approach_waypoints
     from excavator_control.core.paths import trajectory_dir
     from excavator_control.core.trajectory import load_trajectory

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from excavator_control.core.errors import ExcavatorError
+
 PACKAGE = "excavator_osc"
 DEFAULT_LAUNCH_FILE = "excavator.launch.yaml"
 
@@ -19,7 +21,7 @@ EXIT_LAUNCH_FILE_ERROR = 2
 POLL_PERIOD_S = 0.02
 
 
-class LaunchError(ValueError):
+class LaunchError(ExcavatorError):
     """A launch problem the user must fix (bad file, argument, missing executable...)."""
 
 
