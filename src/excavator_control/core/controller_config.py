@@ -7,12 +7,14 @@ dataclass from the same YAML file.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 
 from .cacher import DEFAULT_CACHE_SPEC, CacheSpec
 from .osc import TaskGains
+from .shapes import triple
 
-__all__ = ["CYCLES", "LIVE_PARAMETERS", "OscControllerParams"]
+__all__ = ["CYCLES", "LIVE_PARAMETERS", "OscControllerParams", "with_live_gains"]
 
 #: Gains that may be changed while the node runs (applied at the next control cycle).
 LIVE_PARAMETERS = ("natural_frequency_hz", "damping_ratio")
@@ -149,3 +151,20 @@ class OscControllerParams:
     def cache_spec(self) -> CacheSpec:
         """The simulated controller whose tables this controller looks up."""
         return CacheSpec.from_settings(vars(self), prefix="cache_", elbow=self.elbow)
+
+
+def with_live_gains(
+    params: OscControllerParams, changes: Mapping[str, Sequence[float]]
+) -> OscControllerParams:
+    """``params`` with the :data:`LIVE_PARAMETERS` among ``changes`` (name -> new value)
+    applied, other names ignored; ValueError / TypeError (the reason) if the gains are not
+    valid."""
+    fn = changes.get("natural_frequency_hz", params.natural_frequency_hz)
+    zeta = changes.get("damping_ratio", params.damping_ratio)
+    new = replace(
+        params,
+        natural_frequency_hz=triple(float(x) for x in fn),
+        damping_ratio=triple(float(x) for x in zeta),
+    )
+    new.gains  # noqa: B018 - validates them
+    return new

@@ -40,6 +40,9 @@ import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
+# re-exported: the rolling figures of diagnostics are ROS-free (core.stats)
+from excavator_control.core.stats import RateMeter, StatsWindow, ThrottledLog
+
 # Light at import time on purpose (no rclpy here): a node module imports this first and calls
 # early_stop_handlers() before its heavy imports (rclpy, numpy, pinocchio: ~0.5 s), so that a
 # Ctrl-C during them ends the process cleanly too. ROS imports are inside the functions.
@@ -98,94 +101,6 @@ def ns_to_time(ns: int) -> TimeMsg:
 
     ns = int(ns)
     return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-# --------------------------------------------------------------------------------------------
-# logging and rates
-# --------------------------------------------------------------------------------------------
-
-
-class ThrottledLog:
-    """Logs at most one message per ``period_s`` per key; counts what it suppressed.
-
-    ``log(key, text, now_s)`` returns True if it logged. The next logged message of the key
-    says how many were suppressed in between. ``now_s`` is any monotonic clock, s.
-    """
-
-    def __init__(self, logger: Any, period_s: float = 1.0, level: str = "warning") -> None:
-        self._logger = logger
-        self._period = float(period_s)
-        self._level = level
-        self._last: dict[str, float] = {}
-        self._suppressed: dict[str, int] = {}
-
-    def log(self, key: str, text: str, now_s: float, level: str | None = None) -> bool:
-        last = self._last.get(key)
-        if last is not None and now_s - last < self._period:
-            self._suppressed[key] = self._suppressed.get(key, 0) + 1
-            return False
-        n = self._suppressed.pop(key, 0)
-        if n and last is not None:  # suppressed ones always follow a logged one
-            text = f"{text} (+{n} similar in the last {now_s - last:.1f} s)"
-        getattr(self._logger, level or self._level)(text)
-        self._last[key] = now_s
-        return True
-
-
-class StatsWindow:
-    """Ring buffer of the last ``n`` float samples with percentiles (writer: one thread;
-    readers copy). For per-cycle timing figures on /diagnostics."""
-
-    def __init__(self, n: int) -> None:
-        import numpy as np
-
-        self.buf = np.zeros(max(1, int(n)))
-        self.count = 0
-
-    def add(self, v: float) -> None:
-        self.buf[self.count % len(self.buf)] = v
-        self.count += 1
-
-    def stats(self) -> tuple[float, float, float]:
-        """(p50, p99, max) over the window, or NaNs when empty."""
-        import numpy as np
-
-        n = min(self.count, len(self.buf))
-        if n == 0:
-            return (math.nan, math.nan, math.nan)
-        a = self.buf[:n].copy()
-        p50, p99 = np.percentile(a, (50, 99))
-        return float(p50), float(p99), float(a.max())
-
-
-class RateMeter:
-    """Event rate over a sliding window of wall time, Hz (for diagnostics)."""
-
-    def __init__(self, window_s: float = 2.0) -> None:
-        self._window = float(window_s)
-        self._events: list[float] = []
-        self.total = 0
-
-    def tick(self, now_s: float) -> None:
-        self._events.append(now_s)
-        self.total += 1
-        if len(self._events) > 4096:
-            self._trim(now_s)
-
-    def _trim(self, now_s: float) -> None:
-        lo = now_s - self._window
-        i = 0
-        while i < len(self._events) and self._events[i] < lo:
-            i += 1
-        del self._events[:i]
-
-    def rate(self, now_s: float) -> float:
-        """Events per second over the last window (0 when fewer than 2 events)."""
-        self._trim(now_s)
-        if len(self._events) < 2:
-            return 0.0
-        span = max(now_s - self._events[0], self._events[-1] - self._events[0])
-        return (len(self._events) - 1) / span if span > 0 else 0.0
 
 
 # --------------------------------------------------------------------------------------------
