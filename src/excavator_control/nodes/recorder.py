@@ -69,34 +69,41 @@ if __name__ == "__main__" or _os.path.basename(_sys.argv[0]) == "recorder":
         flush=True,
     )
 
-import signal
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 
 from excavator_control.core.bagfile import (
-    BagError,
     BagWriter,
     DefinitionSource,
     MessageDefinitionError,
     TopicInfo,
     normalize_type,
 )
-from excavator_control.nodes.qos import qos_to_bag_dict
+from excavator_control.core.recorder_config import (
+    DEFAULT_TOPICS,
+    GOAL_TOPICS,
+    STATUS_TOPIC,
+    RecorderParams,
+    TopicSpec,
+    parse_topic_spec,
+    throughput_line,
+    topic_status,
+)
+from excavator_control.nodes.common import diagnostic_array, diagnostic_status
+from excavator_control.nodes.qos import LATCHED, qos_to_bag_dict
 from excavator_control.nodes.recorder_support import (
     BagThread,
     declare_dataclass_params,
     import_message_type,
+    run_recorder,
     subscription_qos,
     type_hash_str,
 )
@@ -113,141 +120,6 @@ __all__ = [
     "import_message_type",
     "main",
 ]
-
-#: The topics of the graph (DESIGN.md §3) with their types and the reliability their
-#: publishers offer, recorded by default (subscribed at start-up).
-DEFAULT_TOPICS: tuple[str, ...] = (
-    "/valve/command excavator_msgs/msg/ValveCommand reliable",
-    "/valve/sensors excavator_msgs/msg/SensorReading best_effort",
-    "/joint_states sensor_msgs/msg/JointState best_effort",
-    "/joint_torque_command excavator_msgs/msg/JointTorqueCommand reliable",
-    "/osc/tracking excavator_msgs/msg/TaskSpaceTracking reliable",
-    "/osc/status excavator_msgs/msg/ControllerStatus reliable",
-    "/sim/true_state excavator_msgs/msg/TrueState best_effort",
-    "/diagnostics diagnostic_msgs/msg/DiagnosticArray reliable",
-    "/clock rosgraph_msgs/msg/Clock best_effort",
-    "/osc/follow_trajectory/_action/feedback "
-    "excavator_msgs/action/FollowTrajectory_FeedbackMessage reliable",
-    "/osc/follow_trajectory/_action/status action_msgs/msg/GoalStatusArray reliable",
-)
-
-#: The recorder's own status topic (see the module docstring).
-STATUS_TOPIC = "/recorder/status"
-
-#: Topics a goal's report is made of: a goal is sent only once these are "recording".
-GOAL_TOPICS: tuple[str, ...] = (
-    "/osc/tracking",
-    "/osc/status",
-    "/osc/follow_trajectory/_action/feedback",
-    "/osc/follow_trajectory/_action/status",
-)
-
-RELIABILITIES = ("reliable", "best_effort")
-
-
-@dataclass(frozen=True)
-class TopicSpec:
-    """One entry of the ``topics`` parameter: ``"TOPIC [TYPE [RELIABILITY]]"``.
-
-    Attributes:
-        name: absolute topic name.
-        type: full type name (``pkg/msg/T``); "" = found by discovery (subscribed when its
-            publishers appear).
-        reliability: ``reliable`` or ``best_effort`` (default ``reliable``): the subscription's
-            reliability before any publisher is known; must be what the publishers offer
-            (a reliable subscription does not match a best-effort publisher).
-    """
-
-    name: str
-    type: str = ""
-    reliability: str = "reliable"
-
-
-def parse_topic_spec(text: str) -> TopicSpec:
-    """``"/t pkg/msg/T best_effort"`` -> :class:`TopicSpec`.
-
-    Raises:
-        ValueError: naming the entry and what is wrong.
-    """
-    parts = text.split()
-    if not parts or len(parts) > 3:
-        raise ValueError(f"topics entry {text!r}: expected 'TOPIC [TYPE [reliable|best_effort]]'")
-    name = parts[0]
-    if not name.startswith("/"):
-        raise ValueError(f"topic names must be absolute ('/...'), got {name!r}")
-    type_name = parts[1] if len(parts) > 1 else ""
-    if type_name:
-        try:
-            type_name = normalize_type(type_name)
-        except BagError as exc:
-            raise ValueError(f"topics entry {text!r}: {exc}") from None
-    rel = parts[2] if len(parts) > 2 else "reliable"
-    if rel not in RELIABILITIES:
-        raise ValueError(
-            f"topics entry {text!r}: reliability must be one of {RELIABILITIES}, got {rel!r}"
-        )
-    return TopicSpec(name, type_name, rel)
-
-
-@dataclass(frozen=True)
-class RecorderParams:
-    """Recorder parameters (ROS parameters of the same names).
-
-    Attributes:
-        topics: topics to record, each ``"TOPIC [TYPE [reliable|best_effort]]"``
-            (:class:`TopicSpec`; with a type: subscribed at start-up); empty = every topic
-            found (except ``exclude_topics``).
-        exclude_topics: never recorded in auto-discovery mode.
-        session: bag name; "" = local time ``YYYYmmdd-HHMMSS``.
-        bag_dir: directory the bag directory is created in.
-        discovery_period_s: graph discovery period, s.
-        status_period_s: period of the status log line and of the metadata.yaml update, s.
-        chunk_size_kb: an MCAP chunk is written when it reaches this size, KiB.
-        chunk_max_age_s: ... or when its first message is this old, s (bounds what SIGKILL
-            loses).
-        max_bag_size_mb: start a new ``_N.mcap`` file past this size, MB (0 = no split).
-        max_bag_duration_s: start a new file after this much recorded time, s (0 = no split).
-        queue_depth: subscription history depth (local buffer while the recorder is busy).
-    """
-
-    topics: tuple[str, ...] = DEFAULT_TOPICS
-    exclude_topics: tuple[str, ...] = ("/parameter_events",)
-    session: str = ""
-    bag_dir: str = "bags"
-    discovery_period_s: float = 1.0
-    status_period_s: float = 10.0
-    chunk_size_kb: int = 256
-    chunk_max_age_s: float = 1.0
-    max_bag_size_mb: float = 0.0
-    max_bag_duration_s: float = 0.0
-    queue_depth: int = 100
-
-    def __post_init__(self) -> None:
-        for name in ("discovery_period_s", "status_period_s", "chunk_max_age_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.chunk_size_kb < 1:
-            raise ValueError(f"chunk_size_kb must be >= 1, got {self.chunk_size_kb}")
-        if self.max_bag_size_mb < 0 or self.max_bag_duration_s < 0:
-            raise ValueError("max_bag_size_mb and max_bag_duration_s must be >= 0")
-        if self.queue_depth < 1:
-            raise ValueError(f"queue_depth must be >= 1, got {self.queue_depth}")
-        specs = [parse_topic_spec(t) for t in self.topics]
-        names = [sp.name for sp in specs]
-        dup = sorted({n for n in names if names.count(n) > 1})
-        if dup:
-            raise ValueError(f"topics: listed more than once: {dup}")
-        for t in self.exclude_topics:
-            if not t.startswith("/"):
-                raise ValueError(f"topic names must be absolute ('/...'), got {t!r}")
-        if "/" in self.session or self.session in (".", ".."):
-            raise ValueError(f"session must be a plain directory name, got {self.session!r}")
-
-    @property
-    def topic_specs(self) -> dict[str, TopicSpec]:
-        """``topics`` parsed, by topic name."""
-        return {sp.name: sp for sp in (parse_topic_spec(t) for t in self.topics)}
-
 
 # --------------------------------------------------------------------------------------------
 # Node
@@ -293,33 +165,17 @@ class Recorder(Node):
         self._failed: set[str] = set()
         self._last_counts: dict[str, int] = {}
         self._last_status = (time.monotonic(), time.process_time())
-        self._status_pub = self.create_publisher(
-            DiagnosticArray,
-            STATUS_TOPIC,
-            QoSProfile(
-                history=HistoryPolicy.KEEP_LAST,
-                depth=1,
-                reliability=ReliabilityPolicy.RELIABLE,
-                durability=DurabilityPolicy.TRANSIENT_LOCAL,
-            ),
-        )
+        self._status_pub = self.create_publisher(DiagnosticArray, STATUS_TOPIC, LATCHED)
         self._published_state: dict[str, bool] | None = None
         self._status_slot: int | None = None
         self._next_status_pub = 0.0
         # recording starts with the session: every configured topic with a type, now
         for spec in self._specs.values():
             if spec.type:
-                rel = (
-                    ReliabilityPolicy.RELIABLE
-                    if spec.reliability == "reliable"
-                    else ReliabilityPolicy.BEST_EFFORT
-                )
-                qos = QoSProfile(
-                    history=HistoryPolicy.KEEP_LAST,
-                    depth=p.queue_depth,
-                    reliability=rel,
-                    durability=DurabilityPolicy.VOLATILE,
-                )
+                rel = (ReliabilityPolicy.RELIABLE if spec.reliability == "reliable"
+                       else ReliabilityPolicy.BEST_EFFORT)
+                qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p.queue_depth,
+                                 reliability=rel, durability=DurabilityPolicy.VOLATILE)
                 self._subscribe(spec.name, spec.type, qos)
         # timers on wall time (with use_sim_time the node clock may not advance yet)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -467,29 +323,12 @@ class Recorder(Node):
         self._published_state = state
         self._next_status_pub = mono + self.params.status_period_s
         counts = self._bag.counts
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        for name, rec in state.items():
-            t = self._topics.get(name)
-            st = DiagnosticStatus()
-            st.level = DiagnosticStatus.OK if rec else DiagnosticStatus.WARN
-            st.name = name
-            st.hardware_id = "recorder"
-            st.message = (
-                "recording"
-                if rec
-                else (
-                    "not recorded (see the recorder log)"
-                    if name in self._failed
-                    else "waiting for a publisher"
-                )
-            )
-            st.values = [
-                KeyValue(key="type", value=t.type if t is not None else self._specs[name].type),
-                KeyValue(key="messages", value=str(counts.get(name, 0))),
-                KeyValue(key="bag", value=str(self.bag_path)),
-            ]
-            arr.status.append(st)
+        arr = diagnostic_array(self.get_clock().now().to_msg(), [
+            diagnostic_status(*topic_status(
+                name, rec, name in self._failed,
+                t.type if (t := self._topics.get(name)) is not None else self._specs[name].type,
+                counts.get(name, 0), str(self.bag_path)), hardware_id="recorder")
+            for name, rec in state.items()])
         self._status_pub.publish(arr)
         # ... and into the bag, so the analysis knows when each topic's recording began
         if self._status_slot is None:
@@ -518,14 +357,9 @@ class Recorder(Node):
         cpu_pct = 100.0 * (cpu - self._last_status[1]) / dt
         self._last_status = (t, cpu)
         counts = self._bag.counts
-        per = ", ".join(
-            f"{k} {v} ({(v - self._last_counts.get(k, 0)) / dt:.0f}/s)" for k, v in counts.items()
-        )
-        self._last_counts = counts
         self.get_logger().info(
-            f"{sum(counts.values())} messages, cpu {cpu_pct:.0f}%, writer backlog max "
-            f"{self._bag.max_backlog}: {per or 'no topics yet'}"
-        )
+            throughput_line(counts, self._last_counts, dt, cpu_pct, self._bag.max_backlog))
+        self._last_counts = counts
 
     # -- shutdown
     def close(self) -> None:
@@ -556,58 +390,10 @@ class Recorder(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag.
-
-    Until the node exists, a stop signal is only recorded by :func:`install_stop_handlers`
-    (installed before the imports when run as a program; rclpy's handlers are off), and ends
-    the recording right after the bag is created, so the bag is always valid (maybe empty);
-    then rclpy's own handlers take over for the spin. Exit 0 either way.
-    """
+    """Console script ``recorder``: spin until SIGINT/SIGTERM, then finalise the bag
+    (:func:`~excavator_control.nodes.recorder_support.run_recorder`; exit 0 either way)."""
     install_stop_handlers()
-    from rclpy.signals import SignalHandlerOptions, install_signal_handlers
-
-    try:
-        from excavator_control.nodes.params import check_params_files
-
-        check_params_files(args if args is not None else sys.argv)  # no FIFO for rcl to block on
-        rclpy.init(
-            args=args if args is not None else sys.argv,
-            signal_handler_options=SignalHandlerOptions.NO,
-        )
-    except Exception as exc:  # noqa: BLE001 - e.g. a params file rcl cannot parse
-        print(f"recorder: cannot initialise ROS: {exc}", file=sys.stderr)
-        return 1
-    node: Recorder | None = None
-    rc = 0
-    try:
-        node = Recorder()
-        if not _STOP_SIGNALS:
-            # spin under rclpy's own handlers (measured: with a Python-level handler during the
-            # spin the recorder took messages ~2x late and lost best-effort ones)
-            install_signal_handlers(SignalHandlerOptions.ALL)
-            if not _STOP_SIGNALS:
-                try:
-                    rclpy.spin(node)
-                except Exception:  # noqa: BLE001
-                    # rclpy's SIGINT handler shuts the context down; the executor may then
-                    # fail to build its wait set (RCLError) instead of raising
-                    # ExternalShutdownException: a normal stop, not a crash
-                    if rclpy.ok():
-                        raise
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, BagError) as exc:
-        print(str(exc) if str(exc).startswith("recorder:") else f"recorder: {exc}", file=sys.stderr)
-        rc = 1
-    finally:
-        # A second Ctrl-C must not interrupt finalising the bag.
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    return run_recorder(Recorder, args, _STOP_SIGNALS)
 
 
 if __name__ == "__main__":

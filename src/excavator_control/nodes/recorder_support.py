@@ -1,7 +1,8 @@
 """Support of the recorder node: ROS parameters from a frozen dataclass, message types and QoS
-matching, and the writer thread that does all of the bag's file I/O (:class:`BagThread`).
+matching, the writer thread that does all of the bag's file I/O, and the recorder's main().
 
-Split from :mod:`excavator_control.nodes.recorder` (which re-exports these names); replay uses
+Split from :mod:`excavator_control.nodes.recorder` (which re-exports these names; its
+parameters and topic list are in :mod:`excavator_control.core.recorder_config`); replay uses
 :func:`declare_dataclass_params` and :func:`import_message_type` too.
 """
 
@@ -12,6 +13,7 @@ import threading
 import time
 import typing
 from collections import deque
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from rcl_interfaces.msg import ParameterType
@@ -19,6 +21,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from excavator_control.core.bagfile import BagError, BagWriter, TopicInfo, normalize_type
+from excavator_control.core.errors import ExcavatorError
 
 __all__ = [
     "BagThread",
@@ -220,3 +223,64 @@ class BagThread:
             except BaseException as exc:  # noqa: BLE001
                 self.error = self.error or exc
             self.counts = dict(w.counts)
+
+
+def run_recorder(node_cls: Callable[[], Any], args: list[str] | None,
+                 stop_signals: list[int]) -> int:
+    """The recorder's ``main()``: spin until SIGINT/SIGTERM, then finalise the bag.
+
+    Until the node exists, a stop signal is only recorded (in ``stop_signals``, by the
+    recorder's own handlers, installed before the imports when run as a program; rclpy's
+    handlers are off), and ends the recording right after the bag is created, so the bag is
+    always valid (maybe empty); then rclpy's own handlers take over for the spin. A user error
+    (:class:`~excavator_control.core.errors.ExcavatorError`) is one line and exit 1; else 0.
+    """
+    import signal
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions, install_signal_handlers
+
+    try:
+        from excavator_control.nodes.params import check_params_files
+
+        check_params_files(args if args is not None else sys.argv)  # no FIFO for rcl to block on
+        rclpy.init(
+            args=args if args is not None else sys.argv,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
+    except Exception as exc:  # noqa: BLE001 - e.g. a params file rcl cannot parse
+        print(f"recorder: cannot initialise ROS: {exc}", file=sys.stderr)
+        return 1
+    node: Any = None
+    rc = 0
+    try:
+        node = node_cls()
+        if not stop_signals:
+            # spin under rclpy's own handlers (measured: with a Python-level handler during the
+            # spin the recorder took messages ~2x late and lost best-effort ones)
+            install_signal_handlers(SignalHandlerOptions.ALL)
+            if not stop_signals:
+                try:
+                    rclpy.spin(node)
+                except Exception:  # noqa: BLE001
+                    # rclpy's SIGINT handler shuts the context down; the executor may then
+                    # fail to build its wait set (RCLError) instead of raising
+                    # ExternalShutdownException: a normal stop, not a crash
+                    if rclpy.ok():
+                        raise
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ExcavatorError as exc:  # a user error (ParameterError, BagError, ...): one line
+        print(str(exc) if str(exc).startswith("recorder:") else f"recorder: {exc}", file=sys.stderr)
+        rc = 1
+    finally:
+        # A second Ctrl-C must not interrupt finalising the bag.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return rc
