@@ -41,7 +41,6 @@ non-monotonic stamps or sequence numbers) stay FAIL.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from collections.abc import Callable
@@ -50,44 +49,22 @@ from typing import Any
 
 import numpy as np
 
+from excavator_control.tools.conformance_checks import (
+    FAIL,
+    INCONCLUSIVE,
+    PASS,
+    CheckResult,
+    Reading,
+    fields_verdict,
+    joint_counts,
+    pressures_verdict,
+    rate_verdict,
+    sequence_verdict,
+    stamps_verdict,
+    verdict,
+)
+
 __all__ = ["FAIL", "INCONCLUSIVE", "PASS", "CheckResult", "ConformanceRun", "main", "parse_args"]
-
-
-PASS, FAIL, INCONCLUSIVE = "PASS", "FAIL", "INCONCLUSIVE"
-
-
-@dataclass
-class CheckResult:
-    """One check: ``name``, ``passed``, ``detail`` (figures, or the reason it failed) and
-    ``status``: PASS, FAIL or INCONCLUSIVE (failed, but the machine was overloaded)."""
-
-    name: str
-    passed: bool
-    detail: str
-    status: str = ""
-
-    def __post_init__(self) -> None:
-        if not self.status:
-            self.status = PASS if self.passed else FAIL
-        if self.status not in (PASS, FAIL, INCONCLUSIVE) or self.passed != (self.status == PASS):
-            raise ValueError(f"CheckResult {self.name}: inconsistent status {self.status!r}")
-
-    def line(self) -> str:
-        return f"{self.status}  {self.name}: {self.detail}"
-
-
-@dataclass
-class Reading:
-    """A received SensorReading: receive time (tool clock) and stamp, ns; the fields."""
-
-    rx_ns: int
-    stamp_ns: int
-    sequence: int
-    names: list[str]
-    counts: list[int]
-    p_a: list[float]
-    p_b: list[float]
-    rx_mono: float = 0.0  # receive time, time.monotonic() s (for the load evidence)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -403,31 +380,11 @@ class ConformanceRun:
             self.add("sensor_rate", False, f"only {len(rs)} readings in {el:.2f} s without "
                      "commands: the driver must publish sensors from start-up, commanded or not")
             return
-        span = (rs[-1].stamp_ns - rs[0].stamp_ns) * 1e-9
-        stamp_rate = (len(rs) - 1) / span if span > 0 else float("inf")
-        seq_span = rs[-1].sequence - rs[0].sequence
-        seq_rate = seq_span / span if span > 0 else float("inf")
-        rx_rate = len(rs) / el
-        tol = a.rate_tolerance
-        lo, hi = a.rate_hz * (1 - tol), a.rate_hz * (1 + tol)
-        # the driver's own rate is what its sequence numbers and stamps say; the receive rate
-        # also contains what this tool lost (reported by the sequence check)
-        ok = lo <= seq_rate <= hi
-        detail = (f"{seq_rate:.1f} readings/s by sequence and stamps, {stamp_rate:.1f} "
-                  f"received/s of stamp time, {rx_rate:.1f} received/s of wall time "
-                  f"(expected {a.rate_hz:g} +/- {tol * 100:g} %)")
-        if not ok:
-            detail = f"rate {seq_rate:.1f} Hz outside [{lo:.1f}, {hi:.1f}] Hz: " + detail
+        ok, detail = rate_verdict(rs, el, a.rate_hz, a.rate_tolerance)
         self.add("sensor_rate", ok, detail, window=(t0, t0 + el))
 
     def _joint_counts(self, rs: list[Reading], j: int | None = None) -> np.ndarray:
-        j = self.j if j is None else j
-        name = self.names[j]
-        out = []
-        for r in rs:
-            if name in r.names and len(r.counts) == len(r.names):
-                out.append(r.counts[r.names.index(name)])
-        return np.asarray(out, dtype=float)
+        return joint_counts(rs, self.names[self.j if j is None else j])
 
     def check_motion(self) -> bool:
         a = self.a
@@ -614,79 +571,14 @@ class ConformanceRun:
                      window=(t0, t0 + el) if sensitive else None)
 
     def check_all_readings(self) -> None:
-        a = self.a
-        rs = self.readings
-        # fields
-        bad = []
-        for r in rs:
-            if sorted(r.names) != sorted(self.names):
-                bad.append(f"joint_names {r.names} != {self.names}")
-            elif not (len(r.counts) == len(r.p_a) == len(r.p_b) == len(r.names)):
-                bad.append(f"sizes counts/p_a/p_b {len(r.counts)}/{len(r.p_a)}/{len(r.p_b)} "
-                           f"for {len(r.names)} joint names")
-            if bad and len(bad) >= 3:
-                break
-        self.add("fields", not bad, f"{len(rs)} readings, joint names {rs[0].names if rs else []}"
-                 if not bad else f"{len(bad)}+ malformed readings, e.g. {bad[0]}")
-        # pressures
-        hi = a.supply_pressure_pa + a.pressure_margin_pa
-        pmin, pmax, nonfinite = math.inf, -math.inf, 0
-        for r in rs:
-            for p in (*r.p_a, *r.p_b):
-                if not math.isfinite(p):
-                    nonfinite += 1
-                else:
-                    pmin, pmax = min(pmin, p), max(pmax, p)
-        ok = nonfinite == 0 and pmin >= 0.0 and pmax <= hi
-        detail = (f"range [{pmin / 1e5:.2f}, {pmax / 1e5:.2f}] bar within [0, {hi / 1e5:.0f}] bar"
-                  if rs else "no readings")
-        if nonfinite:
-            detail = f"{nonfinite} non-finite pressures; " + detail
-        elif not ok:
-            detail = f"pressure out of [0, supply + margin = {hi:.3g} Pa]: " + detail
-        self.add("pressures", ok and bool(rs), detail)
-        # stamps
-        st = np.asarray([r.stamp_ns for r in rs], dtype=np.int64)
-        rx = np.asarray([r.rx_ns for r in rs], dtype=np.int64)
-        if st.size >= 2:
-            d = np.diff(st)
-            nonmono = int(np.sum(d <= 0))
-            off = (rx - st) * 1e-9
-            p50, p95, lo = float(np.median(off)), float(np.percentile(off, 95)), float(off.min())
-            ok = nonmono == 0 and lo >= -0.005 and p95 <= a.max_stamp_offset_s
-            detail = (f"receive - stamp: min {lo * 1e3:.2f} ms, p50 {p50 * 1e3:.2f} ms, p95 "
-                      f"{p95 * 1e3:.2f} ms (bound {a.max_stamp_offset_s * 1e3:g} ms); stamp step "
-                      f"p50 {np.median(d) * 1e-6:.2f} ms")
-            if nonmono:
-                detail = f"{nonmono} stamps not strictly increasing: " + detail
-            elif lo < -0.005:
-                detail = "stamps ahead of this tool's clock (clocks not synchronised?): " + detail
-            elif p95 > a.max_stamp_offset_s:
-                detail = "stamps lag this tool's clock (wrong clock? latency?): " + detail
-            lag_only = nonmono == 0 and lo >= -0.005
-            self.add("stamps", ok, detail,
-                     window=(self.t_start, time.monotonic()) if lag_only else None)
-        else:
-            self.add("stamps", False, f"only {st.size} readings")
-        # sequence
-        seq = np.asarray([r.sequence for r in rs], dtype=np.int64)
-        if seq.size >= 2:
-            d = np.diff(seq)
-            nonincr = int(np.sum(d <= 0))
-            lost = int(np.sum(d[d > 1] - 1))
-            frac = lost / max(1, int(seq[-1] - seq[0]))
-            ok = nonincr == 0 and frac <= a.max_loss
-            detail = (f"{seq.size} readings, sequence {seq[0]}..{seq[-1]}, {lost} lost "
-                      f"({frac * 100:.2f} %, bound {a.max_loss * 100:g} %)")
-            if nonincr:
-                detail = (f"{nonincr} sequence numbers not increasing (must be +1 per "
-                          "reading): " + detail)
-            elif frac > a.max_loss:
-                detail = "too many readings lost: " + detail
-            self.add("sequence", ok, detail,
-                     window=(self.t_start, time.monotonic()) if nonincr == 0 else None)
-        else:
-            self.add("sequence", False, f"only {seq.size} readings")
+        a, rs = self.a, self.readings
+        whole_run = (self.t_start, time.monotonic())
+        self.add("fields", *fields_verdict(rs, self.names))
+        self.add("pressures", *pressures_verdict(rs, a.supply_pressure_pa, a.pressure_margin_pa))
+        ok, detail, load_may_cause = stamps_verdict(rs, a.max_stamp_offset_s)
+        self.add("stamps", ok, detail, window=whole_run if load_may_cause else None)
+        ok, detail, load_may_cause = sequence_verdict(rs, a.max_loss)
+        self.add("sequence", ok, detail, window=whole_run if load_may_cause else None)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -706,23 +598,12 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if run is not None:
             run.safe_stop()
-    n_ok = sum(r.status == PASS for r in results)
-    n_fail = sum(r.status == FAIL for r in results)
-    n_inc = sum(r.status == INCONCLUSIVE for r in results)
     if run is not None and results:
         e = run.probe.evidence(run.t_start, time.monotonic())
         print(f"machine during the run: {e.summary()}", flush=True)
-    if n_fail or not results:
-        print(f"FAIL: {n_ok}/{len(results)} checks passed, {n_fail} failed"
-              + (f", {n_inc} inconclusive" if n_inc else ""), flush=True)
-        return 1
-    if n_inc:
-        print(f"INCONCLUSIVE: {n_ok}/{len(results)} checks passed, {n_inc} inconclusive: the "
-              "machine could not run the check in real time; re-run it on a quieter machine",
-              flush=True)
-        return 3
-    print(f"PASS: {n_ok}/{len(results)} checks passed", flush=True)
-    return 0
+    code, line = verdict(results)
+    print(line, flush=True)
+    return code
 
 
 if __name__ == "__main__":
