@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import math
 import shutil
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -49,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from excavator_control.core.bagfile import BagWriter, DefinitionSource, default_qos_dict
+from excavator_sim.tools.reference_bag_msgs import BagMessages
 
 __all__ = [
     "REFERENCE",
@@ -166,54 +166,6 @@ REFERENCE = SessionSpec(
 
 
 # --------------------------------------------------------------------------------------------
-# Messages (rosbags' typestore built from the installed .msg definitions)
-# --------------------------------------------------------------------------------------------
-
-
-class _Msgs:
-    """Builds and serializes the messages with rosbags (no ROS needed)."""
-
-    def __init__(self, types: Sequence[str], defs: DefinitionSource) -> None:
-        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-        self.store = get_typestore(Stores.EMPTY)
-        for t in types:
-            self.store.register(get_types_from_msg(defs.full_text(t), t))
-        self.T = self.store.types
-
-    def time(self, ns: int) -> Any:
-        return self.T["builtin_interfaces/msg/Time"](sec=int(ns // 10**9), nanosec=int(ns % 10**9))
-
-    def header(self, ns: int) -> Any:
-        return self.T["std_msgs/msg/Header"](stamp=self.time(ns), frame_id="")
-
-    def ser(self, msg: Any) -> bytes:
-        return bytes(self.store.serialize_cdr(msg, msg.__msgtype__))
-
-
-def _f64(v: Any) -> np.ndarray:
-    return np.asarray(v, dtype=np.float64).copy()
-
-
-def _fmt(v: Any) -> str:
-    """DiagnosticStatus value text as nodes.common formats it (floats %.6g)."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
-    return str(v)
-
-
-def _percentiles(devs: list[float]) -> tuple[float, float, float]:
-    if not devs:
-        return 0.0, 0.0, 0.0
-    a = np.asarray(devs)
-    return float(np.percentile(a, 50)), float(np.percentile(a, 99)), float(a.max())
-
-
-# --------------------------------------------------------------------------------------------
 # The session
 # --------------------------------------------------------------------------------------------
 
@@ -271,8 +223,7 @@ def record_offline_session(
     topics = list(spec.topics) if spec.topics is not None else list(TOPICS)
     types = sorted({TOPICS[t].type for t in topics} | {"std_msgs/msg/Header"})
     defs = DefinitionSource()
-    msgs = _Msgs(types, defs)
-    T = msgs.T
+    msgs = BagMessages(types, defs)
     custom = {
         "excavator_osc.source": "offline closed loop (excavator_make_reference_bag), "
         "lockstep order",
@@ -340,56 +291,18 @@ def record_offline_session(
         for k in range(n_steps):
             t = k * dt  # offline time from the start (s); stamps are t0 + t
             t_ns = t0_ns + k * dt_ns
-            stamp = msgs.time(t_ns)
             # 1. /clock, then the driver's reading (and the truth every n-th)
             if keep("/clock"):
-                write("/clock", t_ns, T["rosgraph_msgs/msg/Clock"](clock=msgs.time(t_ns)))
+                write("/clock", t_ns, msgs.clock(t_ns))
             counts, pa, pb = sensors.read(s)
             if keep("/valve/sensors"):
-                write(
-                    "/valve/sensors",
-                    t_ns,
-                    T["excavator_msgs/msg/SensorReading"](
-                        header=msgs.header(t_ns),
-                        sequence=k,
-                        joint_names=names,
-                        encoder_counts=np.asarray(counts, dtype=np.int32),
-                        pressure_a_pa=_f64(pa),
-                        pressure_b_pa=_f64(pb),
-                    ),
-                )
-            if k % every["/sim/true_state"] == 0:
-                if keep("/sim/true_state"):
-                    write(
-                        "/sim/true_state",
-                        t_ns,
-                        T["excavator_msgs/msg/TrueState"](
-                            header=msgs.header(t_ns),
-                            joint_names=names,
-                            position_rad=_f64(s.q),
-                            velocity_rad_s=_f64(s.qd),
-                            actuator_position_rad=_f64(s.theta_a),
-                            actuator_velocity_rad_s=_f64(s.omega_a),
-                            hydraulic_torque_nm=_f64(s.tau_h),
-                            spring_torque_nm=_f64(plant.spring_torque(s)),
-                            spool=_f64(s.spool),
-                            tip_pose=_f64(plant.arm.tip_pose(s.q)),
-                        ),
-                    )
+                write("/valve/sensors", t_ns, msgs.sensor_reading(t_ns, k, names, counts, pa, pb))
+            if k % every["/sim/true_state"] == 0 and keep("/sim/true_state"):
+                write("/sim/true_state", t_ns, msgs.true_state(t_ns, names, s, plant))
             # 2. hardware interface: /joint_states
             est = hw.update_sensors(t, counts, pa, pb)
             if keep("/joint_states"):
-                write(
-                    "/joint_states",
-                    t_ns,
-                    T["sensor_msgs/msg/JointState"](
-                        header=msgs.header(t_ns),
-                        name=names,
-                        position=_f64(est.position),
-                        velocity=_f64(est.velocity),
-                        effort=_f64(est.effort),
-                    ),
-                )
+                write("/joint_states", t_ns, msgs.joint_state(t_ns, names, est))
             # 3. controller, when a control period is due
             control_step = t >= next_ctrl - 1e-9
             if control_step and not started and t >= t_goal - 1e-9:
@@ -412,16 +325,8 @@ def record_offline_session(
                 # lockstep: every joint state is answered (the last command, again)
                 hw.set_command(t, names, last_cs.out.effort)
                 if keep("/joint_torque_command"):
-                    write(
-                        "/joint_torque_command",
-                        t_ns,
-                        T["excavator_msgs/msg/JointTorqueCommand"](
-                            header=msgs.header(t_ns),
-                            state_stamp=msgs.time(t_ns),
-                            joint_names=names,
-                            effort=_f64(last_cs.out.effort),
-                        ),
-                    )
+                    write("/joint_torque_command", t_ns,
+                          msgs.torque_command(t_ns, names, last_cs.out.effort))
             if control_step:
                 next_ctrl += period
                 cs = ctrl.step(t, est.position, est.velocity)
@@ -444,116 +349,34 @@ def record_offline_session(
                     except CommandRejected:
                         pass
                     if keep("/joint_torque_command"):
-                        write(
-                            "/joint_torque_command",
-                            t_ns,
-                            T["excavator_msgs/msg/JointTorqueCommand"](
-                                header=msgs.header(t_ns),
-                                state_stamp=msgs.time(t_ns),
-                                joint_names=names,
-                                effort=_f64(cs.out.effort),
-                            ),
-                        )
+                        write("/joint_torque_command", t_ns,
+                              msgs.torque_command(t_ns, names, cs.out.effort))
                     if keep("/osc/tracking"):
-                        write(
-                            "/osc/tracking",
-                            t_ns,
-                            T["excavator_msgs/msg/TaskSpaceTracking"](
-                                header=msgs.header(t_ns),
-                                mode=cs.mode,
-                                time_from_start_s=float(cs.time_from_start_s),
-                                desired_pose=_f64(cs.x_d),
-                                desired_velocity=_f64(cs.xd_d),
-                                actual_pose=_f64(cs.out.pose),
-                                actual_velocity=_f64(cs.out.velocity),
-                                error=_f64(cs.out.error),
-                                joint_names=names,
-                                effort_feedforward=_f64(cs.out.effort_ff),
-                                effort_feedback=_f64(cs.out.effort_fb),
-                                effort_total=_f64(cs.out.effort),
-                            ),
-                        )
+                        write("/osc/tracking", t_ns, msgs.tracking(t_ns, names, cs))
             # action status on change, feedback at 10 Hz while executing
             while status_events:
                 ev_ns, code = status_events.pop(0)
                 if keep(f"{ACTION}/status"):
-                    write(
-                        f"{ACTION}/status",
-                        ev_ns,
-                        T["action_msgs/msg/GoalStatusArray"](
-                            status_list=[
-                                T["action_msgs/msg/GoalStatus"](
-                                    goal_info=T["action_msgs/msg/GoalInfo"](
-                                        goal_id=T["unique_identifier_msgs/msg/UUID"](
-                                            uuid=goal_uuid
-                                        ),
-                                        stamp=msgs.time(goal_accept_ns),
-                                    ),
-                                    status=code,
-                                )
-                            ]
-                        ),
-                    )
+                    write(f"{ACTION}/status", ev_ns,
+                          msgs.goal_status(goal_uuid, goal_accept_ns, code))
             if (
                 goal_state == "executing"
                 and k % every[f"{ACTION}/feedback"] == 0
                 and last_cs is not None
             ):
-                cs_ = last_cs
                 if keep(f"{ACTION}/feedback"):
-                    write(
-                        f"{ACTION}/feedback",
-                        t_ns,
-                        T["excavator_msgs/action/FollowTrajectory_FeedbackMessage"](
-                            goal_id=T["unique_identifier_msgs/msg/UUID"](uuid=goal_uuid),
-                            feedback=T["excavator_msgs/action/FollowTrajectory_Feedback"](
-                                progress=float(cs_.progress),
-                                time_from_start_s=float(cs_.time_from_start_s),
-                                error=_f64(cs_.out.error),
-                                tip_error_m=float(math.hypot(*cs_.out.error[:2])),
-                            ),
-                        ),
-                    )
+                    write(f"{ACTION}/feedback", t_ns, msgs.feedback(goal_uuid, last_cs))
             # 4. inner torque loop -> /valve/command
             u = hw.compute_spool(t)
             if keep("/valve/command"):
-                write(
-                    "/valve/command",
-                    t_ns,
-                    T["excavator_msgs/msg/ValveCommand"](
-                        header=msgs.header(t_ns),
-                        sensor_stamp=stamp,
-                        joint_names=names,
-                        spool=_f64(u),
-                    ),
-                )
+                write("/valve/command", t_ns, msgs.valve_command(t_ns, names, u))
             # status and diagnostics
-            if k % every["/osc/status"] == 0 and last_cs is not None:
-                p50, p99, pmax = _percentiles(period_devs[-int(control_rate) :])
-                active = ctrl.active
-                cs_ = last_cs
-                if keep("/osc/status"):
-                    write(
-                        "/osc/status",
-                        t_ns,
-                        T["excavator_msgs/msg/ControllerStatus"](
-                            header=msgs.header(t_ns),
-                            state=1 if active else 0,
-                            mode=ctrl.mode,
-                            trajectory=traj.name if active else "",
-                            progress=float(cs_.progress) if active else 0.0,
-                            rate_hz=float(control_rate),
-                            cycles=cycles,
-                            overruns=0,
-                            period_dev_p50_s=p50,
-                            period_dev_p99_s=p99,
-                            period_dev_max_s=pmax,
-                            message="following" if active else "holding",
-                        ),
-                    )
-            if k % every["/diagnostics"] == 0:
-                if keep("/diagnostics"):
-                    write("/diagnostics", t_ns, _diagnostics(T, msgs, t_ns, hw, t, u))
+            if k % every["/osc/status"] == 0 and last_cs is not None and keep("/osc/status"):
+                write("/osc/status", t_ns, msgs.controller_status(
+                    t_ns, ctrl, traj.name, last_cs, control_rate, cycles,
+                    period_devs[-int(control_rate):]))
+            if k % every["/diagnostics"] == 0 and keep("/diagnostics"):
+                write("/diagnostics", t_ns, msgs.diagnostics(t_ns, hw, t, u))
             # 5. the plant integrates one sensor period
             s = plant.step(s, u, dt)
             if progress is not None and k % pstep == 0:
@@ -572,74 +395,6 @@ def record_offline_session(
         }
     )
     return summary
-
-
-def _diagnostics(
-    T: Mapping[str, Any], msgs: _Msgs, t_ns: int, hw: Any, t: float, u: np.ndarray
-) -> Any:
-    """/diagnostics as hardware_interface (watchdog, sensors, commands) and valve_sim publish."""
-    OK, WARN, ERROR = 0, 1, 2
-    S, KV = T["diagnostic_msgs/msg/DiagnosticStatus"], T["diagnostic_msgs/msg/KeyValue"]
-
-    def status(
-        name: str, level: int, message: str, values: Mapping[str, Any], hw_id: str = ""
-    ) -> Any:
-        return S(
-            level=level,
-            name=name,
-            message=message,
-            hardware_id=hw_id,
-            values=[KV(key=str(k), value=_fmt(v)) for k, v in values.items()],
-        )
-
-    age = hw.command_age(t)
-    wd_vals = {
-        "command_age_s": -1.0 if age is None else float(age),
-        "watchdog_timeout_s": hw.p.watchdog_timeout_s,
-        "watchdog_trips": hw.counters["watchdog_trips"],
-    }
-    if hw.fault:
-        wd = status("hardware_interface: watchdog", ERROR, hw.fault, wd_vals)
-    else:
-        wd = status(
-            "hardware_interface: watchdog",
-            OK,
-            "no torque command yet: neutral" if age is None else "commands fresh",
-            wd_vals,
-        )
-    sens = status(
-        "hardware_interface: sensors",
-        OK,
-        "ok",
-        {
-            "reading_rate_hz": 500.0,
-            "sensor_timeouts": hw.counters["sensor_timeouts"],
-            "sensor_timeout_s": hw.p.sensor_timeout_s,
-        },
-    )
-    rej = hw.counters["rejected"]
-    cmds = status(
-        "hardware_interface: commands",
-        WARN if rej else OK,
-        f"last rejected: {hw.last_reject_reason}" if rej else "ok",
-        {
-            "mode": "lockstep",
-            "spool": [float(x) for x in u],
-            "torque_rejected": rej,
-            "torque_saturated": hw.counters["saturated"],
-            "soft_limited": hw.counters["soft_limited"],
-        },
-    )
-    sim = status(
-        "valve_sim: driver",
-        OK,
-        "ok",
-        {"time_mode": "lockstep", "sim_time_s": t_ns * 1e-9},
-        hw_id="valve_sim",
-    )
-    return T["diagnostic_msgs/msg/DiagnosticArray"](
-        header=msgs.header(t_ns), status=[wd, sens, cmds, sim]
-    )
 
 
 # --------------------------------------------------------------------------------------------
