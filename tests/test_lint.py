@@ -62,3 +62,17 @@ def test_domain_errors_derive_from_excavator_error():
             ):
                 direct.append(node.name)
     assert sorted(set(direct) - _VALUE_ERRORS_LEFT) == ["ExcavatorError"]
+
+
+def test_valve_sim_builds_on_the_node_kit_not_the_controller_nodes():
+    # the node a driver author copies: its shared part is excavator_control.node_kit
+    import ast
+
+    path = ROOT / "src" / "excavator_sim" / "nodes" / "valve_sim.py"
+    mods = {
+        n.module
+        for n in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+        if isinstance(n, ast.ImportFrom) and n.module
+    }
+    assert not {m for m in mods if m.startswith("excavator_control.nodes")}, mods
+    assert "excavator_control.node_kit.common" in mods

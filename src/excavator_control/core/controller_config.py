@@ -1,7 +1,7 @@
 """Parameters of ``osc_controller`` (``config/osc_controller.yaml``), ROS-free.
 
 The node declares one ROS parameter per field
-(:func:`excavator_control.nodes.params.declare_dataclass`); the offline tools build the same
+(:func:`excavator_control.node_kit.params.declare_dataclass`); the offline tools build the same
 dataclass from the same YAML file.
 """
 

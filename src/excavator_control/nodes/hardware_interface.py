@@ -33,7 +33,7 @@
 from __future__ import annotations
 
 # ruff: noqa: E402  (the stop-signal handlers go in before the heavy imports)
-from excavator_control.nodes.common import early_stop_handlers
+from excavator_control.node_kit.common import early_stop_handlers
 
 early_stop_handlers("hardware_interface")  # a Ctrl-C during the imports below still ends cleanly
 
@@ -53,7 +53,7 @@ from std_srvs.srv import Trigger
 
 from excavator_control.core.hardware import CommandRejected, HardwareCore, HardwareParams
 from excavator_control.core.safety import LoopMonitor, SafetyParams
-from excavator_control.nodes.common import (
+from excavator_control.node_kit.common import (
     ERROR,
     OK,
     WARN,
@@ -66,9 +66,9 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
-from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
-from excavator_control.nodes.realtime import RealtimeParams
+from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
+from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
+from excavator_control.node_kit.realtime import RealtimeParams
 from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
 
 __all__ = ["HardwareInterface", "HardwareInterfaceParams", "main"]

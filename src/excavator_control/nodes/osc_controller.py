@@ -28,7 +28,7 @@ steps on the newest state from a steady-clock timer. Lockstep answers every join
 (re-sending the latest command between cycles), so runs are deterministic.
 
 Threads: the control path (joint states, cycles) runs in the main executor of
-:func:`~excavator_control.nodes.common.run_node`; the action server, status and diagnostics
+:func:`~excavator_control.node_kit.common.run_node`; the action server, status and diagnostics
 live on a helper node (``<name>_action``) spun by its own MultiThreadedExecutor in a
 background thread; a lock protects the core. Goal validation (trajectory and table loading)
 runs in the action thread, outside the lock.
@@ -40,7 +40,7 @@ stopped stream makes the hardware_interface watchdog put the spools to neutral.
 from __future__ import annotations
 
 # ruff: noqa: E402  (the stop-signal handlers go in before the heavy imports)
-from excavator_control.nodes.common import early_stop_handlers
+from excavator_control.node_kit.common import early_stop_handlers
 
 early_stop_handlers("osc_controller")  # a Ctrl-C during the imports below still ends cleanly
 
@@ -72,20 +72,20 @@ from excavator_control.core.controller_monitor import (
 )
 from excavator_control.core.controller_setup import build_controller, warm_up
 from excavator_control.core.goals import GoalRejected
-from excavator_control.nodes.common import (
+from excavator_control.node_kit.common import (
     ThrottledLog,
     ns_to_time,
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.osc_goal_server import GoalServer
-from excavator_control.nodes.params import (
+from excavator_control.node_kit.params import (
     declare_dataclass,
     reject_unknown_parameters,
     watch_parameters,
 )
-from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
-from excavator_control.nodes.realtime import RealtimeParams
+from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
+from excavator_control.node_kit.realtime import RealtimeParams
+from excavator_control.nodes.osc_goal_server import GoalServer
 from excavator_msgs.msg import ControllerStatus, JointTorqueCommand, TaskSpaceTracking
 
 __all__ = ["OscController", "OscControllerParams", "GoalRejected", "main"]

@@ -23,7 +23,7 @@ from rclpy.executors import MultiThreadedExecutor
 
 from excavator_control.core.controller_monitor import ActiveGoal
 from excavator_control.core.goals import GoalRejected, GoalRequest
-from excavator_control.nodes.common import diagnostic_array, diagnostic_status
+from excavator_control.node_kit.common import diagnostic_array, diagnostic_status
 from excavator_msgs.action import FollowTrajectory
 from excavator_msgs.msg import ControllerStatus
 

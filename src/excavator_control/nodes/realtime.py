@@ -1,141 +1,18 @@
-"""Real-time deployment options of the time-critical nodes: executor, SCHED_FIFO, mlockall, CPUs.
+"""Moved to :mod:`excavator_control.node_kit.realtime` (the driver authors' kit); re-exported here
+so that imports of ``excavator_control.nodes.realtime`` keep working."""
 
-As ros2_control's controller manager offers them (``thread_priority``, ``lock_memory``, CPU
-affinity), ``valve_sim``, ``hardware_interface`` and ``osc_controller`` declare the fields of
-:class:`RealtimeParams` as ROS parameters (``--ros-args -p thread_priority:=80``; launch
-arguments of the same names) and :func:`apply_realtime` applies them once the node is built:
+from excavator_control.node_kit.realtime import (  # noqa: F401
+    EXECUTORS,
+    RealtimeParams,
+    apply_realtime,
+    executor_name,
+    make_executor,
+)
 
-- ``thread_priority`` > 0: every thread of the process (the executor thread that runs the
-  callbacks, the DDS receive threads, a driver's tick thread) gets ``SCHED_FIFO`` at that
-  priority; threads created later inherit it. 0 = normal scheduling (the default).
-- ``lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``, so no page fault stalls a cycle.
-- ``cpu_affinity``: the process's threads run only on these CPUs (empty = any).
-
-When the process may not do one of these (no ``CAP_SYS_NICE`` / ``RLIMIT_RTPRIO``, no
-``CAP_IPC_LOCK`` / ``RLIMIT_MEMLOCK``, a CPU that does not exist), it logs ONE warning naming
-what was refused and why, and runs with normal scheduling: a node never fails to start for a
-scheduling option. docs/deployment.md says what a PREEMPT_RT kernel adds.
-
-``executor``: ``events`` (rclpy's EventsExecutor, where this rclpy has it; about half the CPU
-per message of the SingleThreadedExecutor and a lower, tighter latency: bench/bench_graph.py)
-or ``single`` (rclpy's SingleThreadedExecutor). The environment variable
-``EXCAVATOR_EXECUTOR`` overrides the parameter (benchmarks compare both).
-"""
-
-from __future__ import annotations
-
-import ctypes
-import ctypes.util
-import os
-from dataclasses import dataclass
-from typing import Any
-
-__all__ = ["EXECUTORS", "RealtimeParams", "apply_realtime", "make_executor", "executor_name"]
-
-EXECUTORS = ("events", "single")
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
-
-
-@dataclass(frozen=True)
-class RealtimeParams:
-    """Scheduling of a time-critical node (see module docstring).
-
-    Attributes:
-        executor: ``events`` or ``single`` (rclpy executor of the node's callbacks).
-        thread_priority: SCHED_FIFO priority 1-99 of the process's threads; 0 = normal.
-        lock_memory: lock the process's memory (mlockall) against paging.
-        cpu_affinity: CPUs the process may run on (empty = any).
-    """
-
-    executor: str = "events"
-    thread_priority: int = 0
-    lock_memory: bool = False
-    cpu_affinity: tuple[int, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.executor not in EXECUTORS:
-            raise ValueError(f"executor: must be one of {list(EXECUTORS)}, got {self.executor!r}")
-        if not 0 <= self.thread_priority <= 99:
-            raise ValueError(
-                f"thread_priority: must be 0 (normal) or a SCHED_FIFO priority 1-99, "
-                f"got {self.thread_priority}"
-            )
-        if any(c < 0 for c in self.cpu_affinity) or len(set(self.cpu_affinity)) != len(
-            self.cpu_affinity
-        ):
-            raise ValueError(
-                f"cpu_affinity: distinct CPU numbers >= 0, got {list(self.cpu_affinity)}"
-            )
-
-
-def _threads() -> list[int]:
-    try:
-        return [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        return [0]
-
-
-def apply_realtime(p: RealtimeParams, logger: Any | None = None) -> list[str]:
-    """Apply ``p`` to every thread of this process; returns what was refused (also logged
-    once as one warning). Call after the node (and its threads) exist."""
-    refused: list[str] = []
-    done: list[str] = []
-    if p.cpu_affinity:
-        cpus = set(p.cpu_affinity)
-        try:
-            for tid in _threads():
-                os.sched_setaffinity(tid, cpus)
-            done.append(f"CPUs {sorted(cpus)}")
-        except OSError as exc:
-            refused.append(f"cpu_affinity {sorted(cpus)} ({exc.strerror or exc})")
-    if p.lock_memory:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
-            refused.append(f"lock_memory ({os.strerror(ctypes.get_errno())})")
-        else:
-            done.append("memory locked")
-    if p.thread_priority > 0:
-        try:
-            param = os.sched_param(p.thread_priority)
-            for tid in _threads():
-                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
-            done.append(f"SCHED_FIFO {p.thread_priority}")
-        except (OSError, AttributeError) as exc:
-            refused.append(
-                f"thread_priority {p.thread_priority} "
-                f"({getattr(exc, 'strerror', None) or exc}; needs CAP_SYS_NICE or RLIMIT_RTPRIO)"
-            )
-    if logger is not None:
-        if refused:
-            logger.warning(
-                "real-time scheduling refused: " + "; ".join(refused)
-                + (f" (applied: {', '.join(done)})" if done else "")
-                + ": running with normal scheduling"
-            )
-        elif done:
-            logger.info("real-time scheduling: " + ", ".join(done))
-    return refused
-
-
-def executor_name(p: RealtimeParams | None) -> str:
-    """The executor to use: ``EXCAVATOR_EXECUTOR`` if set, else the parameter's."""
-    env = os.environ.get("EXCAVATOR_EXECUTOR", "")
-    if env in EXECUTORS:
-        return env
-    return p.executor if p is not None else "events"
-
-
-def make_executor(name: str, context: Any = None) -> Any:
-    """An rclpy executor by name; ``events`` falls back to ``single`` where rclpy lacks it."""
-    from rclpy.executors import SingleThreadedExecutor
-
-    if name == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
-
-            return EventsExecutor(context=context) if context is not None else EventsExecutor()
-        except ImportError:
-            pass
-    return SingleThreadedExecutor(context=context) if context is not None else (
-        SingleThreadedExecutor()
-    )
+__all__ = [
+    "EXECUTORS",
+    "RealtimeParams",
+    "apply_realtime",
+    "executor_name",
+    "make_executor",
+]

@@ -97,8 +97,8 @@ from excavator_control.core.recorder_config import (
     throughput_line,
     topic_status,
 )
-from excavator_control.nodes.common import diagnostic_array, diagnostic_status
-from excavator_control.nodes.qos import LATCHED, qos_to_bag_dict
+from excavator_control.node_kit.common import diagnostic_array, diagnostic_status
+from excavator_control.node_kit.qos import LATCHED, qos_to_bag_dict
 from excavator_control.nodes.recorder_support import (
     BagThread,
     declare_dataclass_params,

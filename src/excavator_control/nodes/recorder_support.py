@@ -64,7 +64,7 @@ def declare_dataclass_params(node: Node, cls: type[T]) -> T:
     Raises:
         ParameterError: naming the node, the parameter and the params file.
     """
-    from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
+    from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
 
     out = declare_dataclass(node, cls)
     reject_unknown_parameters(node)
@@ -243,7 +243,7 @@ def run_recorder(node_cls: Callable[[], Any], args: list[str] | None,
     from rclpy.signals import SignalHandlerOptions, install_signal_handlers
 
     try:
-        from excavator_control.nodes.params import check_params_files
+        from excavator_control.node_kit.params import check_params_files
 
         check_params_files(args if args is not None else sys.argv)  # no FIFO for rcl to block on
         rclpy.init(

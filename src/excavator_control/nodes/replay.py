@@ -33,7 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from excavator_control.core.bagfile import BagError, BagMessage, BagReader
-from excavator_control.nodes.qos import LATCHED, qos_from_bag_dict
+from excavator_control.node_kit.qos import LATCHED, qos_from_bag_dict
 from excavator_control.nodes.recorder import declare_dataclass_params, import_message_type
 
 __all__ = ["Replay", "ReplayParams", "main"]
@@ -299,7 +299,7 @@ class Replay(Node):
 def main(args: list[str] | None = None) -> int:
     """Console script ``replay``: publish the bag, then exit (unless ``loop``)."""
     try:
-        from excavator_control.nodes.params import check_params_files
+        from excavator_control.node_kit.params import check_params_files
 
         check_params_files(args if args is not None else sys.argv)  # no FIFO for rcl to block on
         rclpy.init(args=args if args is not None else sys.argv)

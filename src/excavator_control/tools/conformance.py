@@ -153,7 +153,7 @@ class ConformanceRun:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
 
-        from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
+        from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
         from excavator_control.tools.conformance_load import LoadProbe
         from excavator_msgs.msg import SensorReading, ValveCommand
 

@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from excavator_control.nodes.qos import SENSOR
+    from excavator_control.node_kit.qos import SENSOR
     from excavator_msgs.msg import SensorReading
 
     stop = {"flag": False}

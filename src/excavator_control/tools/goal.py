@@ -242,7 +242,7 @@ def _approach(ns: argparse.Namespace, node: Any, spin_until: Any, follow: Any) -
     from excavator_control.core.goals import GoalRejected, approach_waypoints
     from excavator_control.core.paths import trajectory_dir
     from excavator_control.core.trajectory import load_trajectory
-    from excavator_control.nodes.qos import STATUS
+    from excavator_control.node_kit.qos import STATUS
     from excavator_msgs.action import FollowTrajectory
     from excavator_msgs.msg import TaskSpaceTracking, TaskSpaceWaypoint
 

@@ -16,7 +16,7 @@ On the way out, the hardware interface publishes neutral first, then the driver 
 from __future__ import annotations
 
 # ruff: noqa: E402  (the stop-signal handlers go in before the heavy imports)
-from excavator_control.nodes.common import early_stop_handlers
+from excavator_control.node_kit.common import early_stop_handlers
 
 early_stop_handlers("driver_side")
 
@@ -24,10 +24,10 @@ import sys
 
 from excavator_control.core.hardware import HardwareParams
 from excavator_control.core.safety import SafetyParams
+from excavator_control.node_kit.common import run_nodes
+from excavator_control.node_kit.realtime import RealtimeParams
 from excavator_control.nodes import params as _params
-from excavator_control.nodes.common import run_nodes
 from excavator_control.nodes.hardware_interface import HardwareInterface, HardwareInterfaceParams
-from excavator_control.nodes.realtime import RealtimeParams
 from excavator_sim.nodes.valve_sim import ValveSim, ValveSimParams
 
 __all__ = ["main"]

@@ -27,7 +27,7 @@ The sim itself always runs with ``use_sim_time = false`` (it owns the clock).
 from __future__ import annotations
 
 # ruff: noqa: E402  (the stop-signal handlers go in before the heavy imports)
-from excavator_control.nodes.common import early_stop_handlers
+from excavator_control.node_kit.common import early_stop_handlers
 
 early_stop_handlers("valve_sim")  # a Ctrl-C during the imports below still ends cleanly
 
@@ -46,7 +46,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from excavator_control.core.paths import resolve_config_path
-from excavator_control.nodes.common import (
+from excavator_control.node_kit.common import (
     OK,
     WARN,
     RateMeter,
@@ -58,9 +58,9 @@ from excavator_control.nodes.common import (
     run_node,
     time_to_ns,
 )
-from excavator_control.nodes.params import declare_dataclass, reject_unknown_parameters
-from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
-from excavator_control.nodes.realtime import RealtimeParams
+from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
+from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
+from excavator_control.node_kit.realtime import RealtimeParams
 from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
 from excavator_sim.core.plant import Plant, PlantState, load_plant_params
 from excavator_sim.core.sensors import SensorModel

@@ -1,0 +1,18 @@
+"""The small shared part a node, or a real valve driver, is built on: the runner, named QoS,
+parameters from frozen dataclasses, real-time options. ROS 2 (rclpy) only; no controller code.
+
+Read in this order (about 1000 lines, docs/driver_contract.md says what a driver must do):
+
+- :mod:`~excavator_control.node_kit.common`: ``run_node`` (the ``main()`` of every node: signal
+  handling, executor, the safe output on the way out, one-line reports of user errors), time
+  conversions, ``/diagnostics`` helpers.
+- :mod:`~excavator_control.node_kit.qos`: the named QoS profiles of the graph (SENSOR, COMMAND,
+  LATCHED, STATUS) and their rosbag2 metadata form.
+- :mod:`~excavator_control.node_kit.params`: one ROS parameter per field of a frozen dataclass,
+  with the same strict conversion as the YAML loaders (unknown, missing, mistyped keys refused).
+- :mod:`~excavator_control.node_kit.realtime`: ``executor``, ``thread_priority``,
+  ``lock_memory``, ``cpu_affinity`` (:class:`RealtimeParams`, declared by time-critical nodes).
+
+``excavator_sim/nodes/valve_sim.py`` is the worked example. The modules were
+``excavator_control.nodes.{common,params,qos,realtime}``; those names still import.
+"""
