@@ -11,19 +11,22 @@ Per sensor period ``dt = 1/sensor_rate_hz`` at time ``t_k``:
 4. the hardware interface computes the spool command -> ``ValveCommand(t_k)``;
 5. the plant integrates ``[t_k, t_k + dt]`` with that spool command held.
 
-Deterministic: no wall clock, seeded sensor noise. Used by the experiments, the tests and the
-live-vs-offline comparison.
+Deterministic: no wall clock, seeded sensor noise. Used by the experiments, the tests, the
+live-vs-offline comparison and ``excavator_make_reference_bag``, which records the run through a
+:class:`LoopObserver` (its hooks are called at each of the steps above) and uses the options a
+recording needs (a stalled controller, the lockstep repeat of the last command, rejected
+commands skipped, no stop on divergence).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from excavator_control.core.controller import ControllerCore, GoalResult, Reference
-from excavator_control.core.hardware import HardwareCore
+from excavator_control.core.controller import ControllerCore, ControlStep, GoalResult, Reference
+from excavator_control.core.hardware import CommandRejected, HardwareCore
 
 from .plant import Plant, PlantState
 from .sensors import SensorModel
@@ -33,7 +36,33 @@ if TYPE_CHECKING:
 
     from .valves import ValveStage
 
-__all__ = ["RunLog", "run_closed_loop"]
+__all__ = ["LoopObserver", "RunLog", "run_closed_loop"]
+
+
+class LoopObserver:
+    """Hooks of :func:`run_closed_loop`, called in the loop's order within sensor period ``k``
+    (``t`` = k dt, s); each does nothing here. The arguments are the loop's own objects: read
+    them, do not change them."""
+
+    def sensed(self, k: int, t: float, state: PlantState, counts: np.ndarray, pa: np.ndarray,
+               pb: np.ndarray) -> None:  # fmt: skip
+        """After the sensor read (the plant's state it was read from, counts, pressures Pa)."""
+
+    def decoded(self, k: int, t: float, est: Any) -> None:
+        """After the hardware interface decoded the reading (``est``: the joint state)."""
+
+    def goal_started(self, k: int, t: float) -> None:
+        """The goal has just been started (at a control step, before the controller steps)."""
+
+    def repeated(self, k: int, t: float, effort: np.ndarray) -> None:
+        """Between control steps with ``repeat_last_command``: the last command, sent again."""
+
+    def controlled(self, k: int, t: float, cs: ControlStep, commanded: bool) -> None:
+        """At a control step, after the command reached the hardware interface
+        (``commanded`` False: the controller is stalled and sent nothing)."""
+
+    def spool_commanded(self, k: int, t: float, u: np.ndarray) -> None:
+        """After the spool command, before the plant integrates the period."""
 
 
 @dataclass
@@ -75,6 +104,11 @@ def run_closed_loop(
     divergence_m: float = 0.5,
     state: PlantState | None = None,
     valve: ValveStage | None = None,
+    observer: LoopObserver | None = None,
+    stall: tuple[float, float] | None = None,
+    repeat_last_command: bool = False,
+    skip_rejected: bool = False,
+    stop_on_divergence: bool = True,
 ) -> RunLog:
     """Run the loop for ``duration_s``; start ``trajectory`` in ``mode`` at ``t_goal``.
 
@@ -84,6 +118,14 @@ def run_closed_loop(
     ``valve``: an :class:`excavator_sim.core.valves.ValveStage` between the hardware interface
     and a plant whose own spool is transparent (valve variants, latency); None = the plant's
     own valve, no delay.
+
+    Recording options: ``observer`` (hooks, :class:`LoopObserver`); ``stall`` = ``(from_s,
+    for_s)`` of goal time (from ``t_goal``) during which the controller still steps but sends
+    no command; ``repeat_last_command``: every joint state between control steps is answered
+    with the last command again (osc_controller in lockstep); ``skip_rejected``: a command the
+    hardware interface rejects (``CommandRejected``, counted there) is skipped, as the live
+    node logs it and goes on, instead of raised; ``stop_on_divergence`` False runs the whole
+    ``duration_s`` (``diverged`` is then never set).
     """
     sensors = SensorModel(plant)
     s = state if state is not None else plant.initial_state(q0)
@@ -96,16 +138,39 @@ def run_closed_loop(
     started = trajectory is None
     arm = plant.arm
     lo, hi = plant.arm_params.lower_rad, plant.arm_params.upper_rad
+    obs = observer if observer is not None else LoopObserver()
+    goal_on = False  # the goal has started (stall windows count from t_goal)
+    last_effort: np.ndarray | None = None
+
+    def command(t: float, effort: np.ndarray) -> None:
+        try:
+            hw.set_command(t, names, effort)
+        except CommandRejected:
+            if not skip_rejected:
+                raise
+
     for k in range(n):
         t = k * dt
         counts, pa, pb = sensors.read(s)
+        obs.sensed(k, t, s, counts, pa, pb)
         est = hw.update_sensors(t, counts, pa, pb)
-        if t >= next_ctrl - 1e-9:
-            if trajectory is not None and not started and t >= t_goal - 1e-9:
-                ctrl.start_goal(trajectory, mode, t, table)
-                started = True
+        obs.decoded(k, t, est)
+        control = t >= next_ctrl - 1e-9
+        if control and trajectory is not None and not started and t >= t_goal - 1e-9:
+            ctrl.start_goal(trajectory, mode, t, table)
+            started = goal_on = True
+            obs.goal_started(k, t)
+        stalled = (stall is not None and goal_on
+                   and stall[0] <= t - t_goal < stall[0] + stall[1])  # fmt: skip
+        if not control and repeat_last_command and last_effort is not None and not stalled:
+            command(t, last_effort)
+            obs.repeated(k, t, last_effort)
+        if control:
             cs = ctrl.step(t, est.position, est.velocity)
-            hw.set_command(t, names, cs.out.effort)
+            last_effort = cs.out.effort
+            if not stalled:
+                command(t, cs.out.effort)
+            obs.controlled(k, t, cs, not stalled)
             next_ctrl += period
             xt = arm.tip_pose(s.q)
             log.t.append(t)
@@ -120,19 +185,21 @@ def run_closed_loop(
             log.q_true.append(s.q.copy())
             if cs.finished is not None:
                 log.result = cs.finished
-            dev = float(np.hypot(*(xt[:2] - cs.x_d[:2])))
-            if not np.all(np.isfinite(xt)) or dev > divergence_m:
-                log.diverged = True
-                log.diverged_reason = f"tip {dev:.3f} m from the reference at t = {t:.2f} s"
-                break
-            if np.any(s.q < lo - 0.05) or np.any(s.q > hi + 0.05):
-                log.diverged = True
-                log.diverged_reason = (
-                    f"joint beyond its limit at t = {t:.2f} s: {np.degrees(s.q).round(1)} deg"
-                )
-                break
+            if stop_on_divergence:
+                dev = float(np.hypot(*(xt[:2] - cs.x_d[:2])))
+                if not np.all(np.isfinite(xt)) or dev > divergence_m:
+                    log.diverged = True
+                    log.diverged_reason = f"tip {dev:.3f} m from the reference at t = {t:.2f} s"
+                    break
+                if np.any(s.q < lo - 0.05) or np.any(s.q > hi + 0.05):
+                    log.diverged = True
+                    log.diverged_reason = (
+                        f"joint beyond its limit at t = {t:.2f} s: {np.degrees(s.q).round(1)} deg"
+                    )
+                    break
         u = hw.compute_spool(t)
         log.spool.append(u)
+        obs.spool_commanded(k, t, u)
         s = plant.step(s, u, dt) if valve is None else valve.advance(plant, s, t, u, dt)
     log.final_state = s  # type: ignore[attr-defined]
     return log

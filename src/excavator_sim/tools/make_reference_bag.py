@@ -1,9 +1,10 @@
 """excavator_make_reference_bag: record an OFFLINE closed-loop run as a rosbag2 MCAP bag.
 
-The run is the offline, deterministic closed loop of the live graph in lockstep order (plant of
-``config/plant.yaml`` with its sensors, the hardware-interface core, the controller core; the
-same order as :func:`excavator_sim.core.closed_loop.run_closed_loop`), and the bag holds the
-topics, types and QoS the live graph's recorder writes, with the same meaning:
+The run is :func:`excavator_sim.core.closed_loop.run_closed_loop`, the offline, deterministic
+closed loop of the live graph in lockstep order (plant of ``config/plant.yaml`` with its
+sensors, the hardware-interface core, the controller core), recorded by a
+:class:`~excavator_sim.core.closed_loop.LoopObserver`; the bag holds the topics, types and QoS
+the live graph's recorder writes, with the same meaning:
 
 =====================================  ==================================  ========  ==========
 topic                                  type                                live rate QoS
@@ -48,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from excavator_control.core.bagfile import BagWriter, DefinitionSource, default_qos_dict
+from excavator_sim.core.closed_loop import LoopObserver, run_closed_loop
 from excavator_sim.tools.reference_bag_msgs import BagMessages
 
 __all__ = [
@@ -165,6 +167,129 @@ REFERENCE = SessionSpec(
 )
 
 
+class _Recorder(LoopObserver):
+    """Writes the loop's messages as the live nodes publish them (hooks of run_closed_loop:
+    the driver's reading, the joint state, the controller's command and tracking, the action's
+    status and feedback, the spool command, status and diagnostics)."""
+
+    def __init__(self, bag: BagWriter, msgs: BagMessages, defs: DefinitionSource,
+                 topics: Sequence[str], spec: SessionSpec, names: list[str], t0_ns: int,
+                 dt_ns: int, every: Mapping[str, int], goal_uuid: np.ndarray) -> None:  # fmt: skip
+        self.bag, self.msgs, self.spec, self.names = bag, msgs, spec, names
+        self.t0_ns, self.dt_ns, self.every, self.goal_uuid = t0_ns, dt_ns, every, goal_uuid
+        self.cids = {
+            name: bag.add_topic(defs.topic_info(name, TOPICS[name].type, [TOPICS[name].qos]))
+            for name in topics
+        }
+        self.counters: dict[str, int] = {t: 0 for t in topics}  # published (before decimation)
+        self.written: dict[str, int] = {t: 0 for t in topics}
+        self.plant: Any = None
+        self.hw: Any = None
+        self.ctrl: Any = None
+        self.trajectory_name = ""
+        self.control_rate = 200.0
+        self.progress: Callable[[float], None] | None = None
+        self.n_steps = 1
+        self.period_devs: list[float] = []
+        self.last_ctrl_t: float | None = None
+        self.cycles = 0
+        self.goal_state = "pending"  # pending -> executing -> succeeded
+        self.status_events: list[tuple[int, int]] = []  # (stamp ns, GoalStatus code)
+        self.goal_accept_ns = 0
+        self.last_cs: Any = None
+        self.goal_result: dict[str, float] | None = None
+
+    def keep(self, topic: str) -> bool:
+        """Count one published message of ``topic``; True if it is to be written."""
+        if topic not in self.cids:
+            return False
+        k = self.counters[topic]
+        self.counters[topic] = k + 1
+        return k % int(self.spec.decimate.get(topic, 1)) == 0
+
+    def write(self, topic: str, t_ns: int, msg: Any) -> None:
+        self.bag.write(self.cids[topic], t_ns, self.msgs.ser(msg))
+        self.written[topic] += 1
+
+    def sensed(self, k: int, t: float, state: Any, counts: np.ndarray, pa: np.ndarray,
+               pb: np.ndarray) -> None:  # fmt: skip
+        # 1. /clock, then the driver's reading (and the truth every n-th)
+        t_ns, m = self.t0_ns + k * self.dt_ns, self.msgs
+        if self.keep("/clock"):
+            self.write("/clock", t_ns, m.clock(t_ns))
+        if self.keep("/valve/sensors"):
+            self.write("/valve/sensors", t_ns,
+                       m.sensor_reading(t_ns, k, self.names, counts, pa, pb))
+        if k % self.every["/sim/true_state"] == 0 and self.keep("/sim/true_state"):
+            self.write("/sim/true_state", t_ns, m.true_state(t_ns, self.names, state, self.plant))
+
+    def decoded(self, k: int, t: float, est: Any) -> None:
+        # 2. hardware interface: /joint_states
+        t_ns = self.t0_ns + k * self.dt_ns
+        if self.keep("/joint_states"):
+            self.write("/joint_states", t_ns, self.msgs.joint_state(t_ns, self.names, est))
+
+    def goal_started(self, k: int, t: float) -> None:
+        self.goal_state = "executing"
+        self.goal_accept_ns = self.t0_ns + k * self.dt_ns
+        self.status_events.append((self.goal_accept_ns, 2))  # STATUS_EXECUTING
+
+    def repeated(self, k: int, t: float, effort: np.ndarray) -> None:
+        # lockstep: every joint state is answered (the last command, again)
+        t_ns = self.t0_ns + k * self.dt_ns
+        if self.keep("/joint_torque_command"):
+            self.write("/joint_torque_command", t_ns,
+                       self.msgs.torque_command(t_ns, self.names, effort))
+
+    def controlled(self, k: int, t: float, cs: Any, commanded: bool) -> None:
+        # 3. the controller's step (its command, unless it is stalled)
+        t_ns = self.t0_ns + k * self.dt_ns
+        self.last_cs = cs
+        self.cycles += 1
+        if self.last_ctrl_t is not None:
+            self.period_devs.append(abs((t - self.last_ctrl_t) - 1.0 / self.control_rate))
+        self.last_ctrl_t = t
+        if cs.finished is not None:
+            self.goal_result = {
+                "rms_tip_error_m": cs.finished.rms_tip_error_m,
+                "max_tip_error_m": cs.finished.max_tip_error_m,
+                "duration_s": cs.finished.duration_s,
+            }
+            self.goal_state = "succeeded"
+            self.status_events.append((t_ns, 4))  # STATUS_SUCCEEDED
+        if commanded:
+            if self.keep("/joint_torque_command"):
+                self.write("/joint_torque_command", t_ns,
+                           self.msgs.torque_command(t_ns, self.names, cs.out.effort))
+            if self.keep("/osc/tracking"):
+                self.write("/osc/tracking", t_ns, self.msgs.tracking(t_ns, self.names, cs))
+
+    def spool_commanded(self, k: int, t: float, u: np.ndarray) -> None:
+        t_ns, m = self.t0_ns + k * self.dt_ns, self.msgs
+        # action status on change, feedback at 10 Hz while executing
+        while self.status_events:
+            ev_ns, code = self.status_events.pop(0)
+            if self.keep(f"{ACTION}/status"):
+                self.write(f"{ACTION}/status", ev_ns,
+                           m.goal_status(self.goal_uuid, self.goal_accept_ns, code))
+        if (self.goal_state == "executing" and k % self.every[f"{ACTION}/feedback"] == 0
+                and self.last_cs is not None and self.keep(f"{ACTION}/feedback")):
+            self.write(f"{ACTION}/feedback", t_ns, m.feedback(self.goal_uuid, self.last_cs))
+        # 4. inner torque loop -> /valve/command
+        if self.keep("/valve/command"):
+            self.write("/valve/command", t_ns, m.valve_command(t_ns, self.names, u))
+        # status and diagnostics
+        if (k % self.every["/osc/status"] == 0 and self.last_cs is not None
+                and self.keep("/osc/status")):
+            self.write("/osc/status", t_ns, m.controller_status(
+                t_ns, self.ctrl, self.trajectory_name, self.last_cs, self.control_rate,
+                self.cycles, self.period_devs[-int(self.control_rate):]))
+        if k % self.every["/diagnostics"] == 0 and self.keep("/diagnostics"):
+            self.write("/diagnostics", t_ns, m.diagnostics(t_ns, self.hw, t, u))
+        if self.progress is not None and k % max(1, self.n_steps // 50) == 0:
+            self.progress(k / self.n_steps)
+
+
 # --------------------------------------------------------------------------------------------
 # The session
 # --------------------------------------------------------------------------------------------
@@ -183,12 +308,11 @@ def record_offline_session(
     Raises BagError if ``out`` exists (unless ``overwrite``), ValueError on a bad spec.
     """
     from excavator_control.core.controller import ControllerCore
-    from excavator_control.core.hardware import CommandRejected, HardwareCore
+    from excavator_control.core.hardware import HardwareCore
     from excavator_control.core.paths import config_dir
     from excavator_control.core.trajectory import load_trajectory
     from excavator_sim.core.experiments import load_setup, make_cache
     from excavator_sim.core.plant import Plant
-    from excavator_sim.core.sensors import SensorModel
 
     out = Path(out)
     if out.exists() and overwrite:
@@ -206,7 +330,6 @@ def record_offline_session(
     )
 
     plant = Plant(setup.plant, setup.plant_arm)
-    sensors = SensorModel(plant)
     hw = HardwareCore(setup.hardware)
     model = setup.model.with_(friction_scale=setup.model.friction_scale * spec.friction_scale)
     ctrl = ControllerCore(
@@ -217,7 +340,6 @@ def record_offline_session(
         settle_s=1.0,
     )
     q0 = setup.kinematics().ik(np.asarray(traj.sample(0.0)[0]))
-    s = plant.initial_state(q0)
     names = list(hw.names)
 
     topics = list(spec.topics) if spec.topics is not None else list(TOPICS)
@@ -243,10 +365,8 @@ def record_offline_session(
     sensor_rate, control_rate = setup.sensor_rate_hz, setup.control_rate_hz
     dt_ns = int(round(1e9 / sensor_rate))
     dt = dt_ns * 1e-9
-    period = 1.0 / control_rate
     n_steps = int(round(spec.duration_s / dt))
     t0_ns = int(round(spec.start_time_s * 1e9))
-    t_goal = spec.hold_s
     every = {
         "/sim/true_state": max(1, int(round(sensor_rate / 100.0))),
         "/osc/status": max(1, int(round(sensor_rate / 10.0))),
@@ -256,139 +376,27 @@ def record_offline_session(
     goal_uuid = np.frombuffer(
         hashlib.sha256(f"{traj.name}/{spec.mode}".encode()).digest()[:16], dtype=np.uint8
     ).copy()
-    counters: dict[str, int] = {t: 0 for t in topics}  # published (before decimation)
-    written: dict[str, int] = {t: 0 for t in topics}
-    period_devs: list[float] = []
-    last_ctrl_t: float | None = None
-    cycles = 0
-    goal_state = "pending"  # pending -> executing -> succeeded
-    status_events: list[tuple[int, int]] = []  # (stamp ns, GoalStatus code)
-    goal_accept_ns = 0
     summary: dict[str, Any] = {"goal_result": None}
 
     with BagWriter(out, custom_data=custom) as bag:
-        cids = {}
-        for name in topics:
-            info = defs.topic_info(name, TOPICS[name].type, [TOPICS[name].qos])
-            cids[name] = bag.add_topic(info)
-
-        def keep(topic: str) -> bool:
-            """Count one published message of ``topic``; True if it is to be written."""
-            if topic not in cids:
-                return False
-            k = counters[topic]
-            counters[topic] = k + 1
-            return k % int(spec.decimate.get(topic, 1)) == 0
-
-        def write(topic: str, t_ns: int, msg: Any) -> None:
-            bag.write(cids[topic], t_ns, msgs.ser(msg))
-            written[topic] += 1
-
-        next_ctrl = 0.0
-        started = False
-        pstep = max(1, n_steps // 50)
-        last_cs = None
-        for k in range(n_steps):
-            t = k * dt  # offline time from the start (s); stamps are t0 + t
-            t_ns = t0_ns + k * dt_ns
-            # 1. /clock, then the driver's reading (and the truth every n-th)
-            if keep("/clock"):
-                write("/clock", t_ns, msgs.clock(t_ns))
-            counts, pa, pb = sensors.read(s)
-            if keep("/valve/sensors"):
-                write("/valve/sensors", t_ns, msgs.sensor_reading(t_ns, k, names, counts, pa, pb))
-            if k % every["/sim/true_state"] == 0 and keep("/sim/true_state"):
-                write("/sim/true_state", t_ns, msgs.true_state(t_ns, names, s, plant))
-            # 2. hardware interface: /joint_states
-            est = hw.update_sensors(t, counts, pa, pb)
-            if keep("/joint_states"):
-                write("/joint_states", t_ns, msgs.joint_state(t_ns, names, est))
-            # 3. controller, when a control period is due
-            control_step = t >= next_ctrl - 1e-9
-            if control_step and not started and t >= t_goal - 1e-9:
-                ctrl.start_goal(traj, spec.mode, t, table)
-                started = True
-                goal_state = "executing"
-                goal_accept_ns = t_ns
-                status_events.append((t_ns, 2))  # STATUS_EXECUTING
-            stalled = (
-                spec.stall_at_s is not None
-                and started
-                and spec.stall_at_s <= t - t_goal < spec.stall_at_s + spec.stall_for_s
-            )
-            if (
-                not control_step
-                and spec.command_every_state
-                and last_cs is not None
-                and not stalled
-            ):
-                # lockstep: every joint state is answered (the last command, again)
-                hw.set_command(t, names, last_cs.out.effort)
-                if keep("/joint_torque_command"):
-                    write("/joint_torque_command", t_ns,
-                          msgs.torque_command(t_ns, names, last_cs.out.effort))
-            if control_step:
-                next_ctrl += period
-                cs = ctrl.step(t, est.position, est.velocity)
-                last_cs = cs
-                cycles += 1
-                if last_ctrl_t is not None:
-                    period_devs.append(abs((t - last_ctrl_t) - period))
-                last_ctrl_t = t
-                if cs.finished is not None:
-                    summary["goal_result"] = {
-                        "rms_tip_error_m": cs.finished.rms_tip_error_m,
-                        "max_tip_error_m": cs.finished.max_tip_error_m,
-                        "duration_s": cs.finished.duration_s,
-                    }
-                    goal_state = "succeeded"
-                    status_events.append((t_ns, 4))  # STATUS_SUCCEEDED
-                if not stalled:
-                    try:
-                        hw.set_command(t, names, cs.out.effort)
-                    except CommandRejected:
-                        pass
-                    if keep("/joint_torque_command"):
-                        write("/joint_torque_command", t_ns,
-                              msgs.torque_command(t_ns, names, cs.out.effort))
-                    if keep("/osc/tracking"):
-                        write("/osc/tracking", t_ns, msgs.tracking(t_ns, names, cs))
-            # action status on change, feedback at 10 Hz while executing
-            while status_events:
-                ev_ns, code = status_events.pop(0)
-                if keep(f"{ACTION}/status"):
-                    write(f"{ACTION}/status", ev_ns,
-                          msgs.goal_status(goal_uuid, goal_accept_ns, code))
-            if (
-                goal_state == "executing"
-                and k % every[f"{ACTION}/feedback"] == 0
-                and last_cs is not None
-            ):
-                if keep(f"{ACTION}/feedback"):
-                    write(f"{ACTION}/feedback", t_ns, msgs.feedback(goal_uuid, last_cs))
-            # 4. inner torque loop -> /valve/command
-            u = hw.compute_spool(t)
-            if keep("/valve/command"):
-                write("/valve/command", t_ns, msgs.valve_command(t_ns, names, u))
-            # status and diagnostics
-            if k % every["/osc/status"] == 0 and last_cs is not None and keep("/osc/status"):
-                write("/osc/status", t_ns, msgs.controller_status(
-                    t_ns, ctrl, traj.name, last_cs, control_rate, cycles,
-                    period_devs[-int(control_rate):]))
-            if k % every["/diagnostics"] == 0 and keep("/diagnostics"):
-                write("/diagnostics", t_ns, msgs.diagnostics(t_ns, hw, t, u))
-            # 5. the plant integrates one sensor period
-            s = plant.step(s, u, dt)
-            if progress is not None and k % pstep == 0:
-                progress(k / n_steps)
+        rec = _Recorder(bag, msgs, defs, topics, spec, names, t0_ns, dt_ns, every, goal_uuid)
+        rec.plant, rec.hw, rec.ctrl, rec.trajectory_name = plant, hw, ctrl, traj.name
+        rec.control_rate, rec.progress, rec.n_steps = control_rate, progress, n_steps
+        run_closed_loop(
+            plant, hw, ctrl, n_steps * dt, trajectory=traj, mode=spec.mode, table=table,
+            t_goal=spec.hold_s, q0=q0, sensor_rate_hz=sensor_rate, control_rate_hz=control_rate,
+            observer=rec, repeat_last_command=spec.command_every_state, skip_rejected=True,
+            stall=(spec.stall_at_s, spec.stall_for_s) if spec.stall_at_s is not None else None,
+            stop_on_divergence=False)  # fmt: skip
+        summary["goal_result"] = rec.goal_result
     if progress is not None:
         progress(1.0)
     size = sum(f.stat().st_size for f in out.iterdir() if f.is_file())
     summary.update(
         {
             "path": str(out),
-            "messages": written,
-            "published": counters,
+            "messages": rec.written,
+            "published": rec.counters,
             "bytes": size,
             "watchdog_trips": hw.counters["watchdog_trips"],
             "fault": hw.fault,
