@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import TableError, TrajectoryError
-from .kinematics import PlanarArmKinematics, wrap_angle
+from .errors import ExcavatorError, TableError, TrajectoryError
+from .kinematics import PlanarArmKinematics, as_elbow, wrap_angle
 from .osc import MODES
 from .table import TableLibrary, load_table
 from .trajectory import from_waypoints, load_trajectory, validate_trajectory
@@ -39,7 +39,7 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 TABLE_CACHE_SIZE = 4
 
 
-class GoalRejected(ValueError):
+class GoalRejected(ExcavatorError):
     """A goal cannot be started; ``str()`` is the reason."""
 
 
@@ -79,7 +79,7 @@ class GoalPlanner:
                  start_tolerance_m: float, start_tolerance_deg: float) -> None:
         self.kin = kin
         self.speed_limits = np.asarray(speed_limits, dtype=float)
-        self.elbow = elbow
+        self.elbow = as_elbow(elbow)
         self.traj_dir = Path(trajectory_dir)
         self.library = library
         self.names = list(joint_names)

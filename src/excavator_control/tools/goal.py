@@ -33,6 +33,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from excavator_control.core.errors import ExcavatorError
+
 __all__ = ["main", "parse_args", "parse_waypoints"]
 
 ACTION = "/osc/follow_trajectory"
@@ -40,7 +42,7 @@ MODES = ("none", "online", "cached")
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_TIMEOUT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
-class UsageError(ValueError):
+class UsageError(ExcavatorError):
     """Bad command-line input; ``str()`` says what."""
 
 
@@ -237,11 +239,10 @@ def _approach(ns: argparse.Namespace, node: Any, spin_until: Any, follow: Any) -
     import numpy as np
     from action_msgs.msg import GoalStatus
 
-    from excavator_control.core.errors import ExcavatorError
     from excavator_control.core.goals import GoalRejected, approach_waypoints
     from excavator_control.core.paths import trajectory_dir
     from excavator_control.core.trajectory import load_trajectory
-    from excavator_control.nodes.qos import STATUS
+    from excavator_control.node_kit.qos import STATUS
     from excavator_msgs.action import FollowTrajectory
     from excavator_msgs.msg import TaskSpaceTracking, TaskSpaceWaypoint
 
@@ -305,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
     rclpy.init(args=None, **kwargs)
     node = rclpy.create_node(f"excavator_goal_{os.getpid()}", start_parameter_services=False)
-    client = ActionClient(node, FollowTrajectory, ACTION)
+    client: ActionClient[Any, Any, Any] = ActionClient(node, FollowTrajectory, ACTION)
     goal_handle = None
 
     def spin_until(cond, timeout: float | None) -> bool:
@@ -387,6 +388,7 @@ def main(argv: list[str] | None = None) -> int:
                     print("excavator_goal: no answer to the goal request", file=sys.stderr)
                     return EXIT_TIMEOUT, None
                 goal_handle = send.result()
+                assert goal_handle is not None  # done, and this future is never canceled
                 if not goal_handle.accepted:
                     _print_result("rejected", None, ns.json)
                     print("excavator_goal: goal rejected by the controller (see its log / "
@@ -399,12 +401,14 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"excavator_goal: no result within --timeout {ns.timeout:g} s: "
                           "canceling", file=sys.stderr)
                     return cancel_and_report("timeout", EXIT_TIMEOUT), None
-                msg = res_fut.result().result.message
+                answer = res_fut.result()
+                assert answer is not None  # done, and this future is never canceled
+                msg = answer.result.message
                 if NOT_READY in msg and time.monotonic() < ready_deadline:
                     goal_handle = None
                     spin_until(lambda: False, 0.2)
                     continue
-                return None, res_fut.result()
+                return None, answer
 
         goal = FollowTrajectory.Goal()
         goal.trajectory_name = ns.trajectory

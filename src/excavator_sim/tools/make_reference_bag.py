@@ -1,9 +1,10 @@
 """excavator_make_reference_bag: record an OFFLINE closed-loop run as a rosbag2 MCAP bag.
 
-The run is the offline, deterministic closed loop of the live graph in lockstep order (plant of
-``config/plant.yaml`` with its sensors, the hardware-interface core, the controller core; the
-same order as :func:`excavator_sim.core.closed_loop.run_closed_loop`), and the bag holds the
-topics, types and QoS the live graph's recorder writes, with the same meaning:
+The run is :func:`excavator_sim.core.closed_loop.run_closed_loop`, the offline, deterministic
+closed loop of the live graph in lockstep order (plant of ``config/plant.yaml`` with its
+sensors, the hardware-interface core, the controller core), recorded by a
+:class:`~excavator_sim.core.closed_loop.LoopObserver`; the bag holds the topics, types and QoS
+the live graph's recorder writes, with the same meaning:
 
 =====================================  ==================================  ========  ==========
 topic                                  type                                live rate QoS
@@ -38,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import math
 import shutil
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -49,6 +49,8 @@ from typing import Any
 import numpy as np
 
 from excavator_control.core.bagfile import BagWriter, DefinitionSource, default_qos_dict
+from excavator_sim.core.closed_loop import LoopObserver, run_closed_loop
+from excavator_sim.tools.reference_bag_msgs import BagMessages
 
 __all__ = [
     "REFERENCE",
@@ -165,52 +167,127 @@ REFERENCE = SessionSpec(
 )
 
 
-# --------------------------------------------------------------------------------------------
-# Messages (rosbags' typestore built from the installed .msg definitions)
-# --------------------------------------------------------------------------------------------
+class _Recorder(LoopObserver):
+    """Writes the loop's messages as the live nodes publish them (hooks of run_closed_loop:
+    the driver's reading, the joint state, the controller's command and tracking, the action's
+    status and feedback, the spool command, status and diagnostics)."""
 
+    def __init__(self, bag: BagWriter, msgs: BagMessages, defs: DefinitionSource,
+                 topics: Sequence[str], spec: SessionSpec, names: list[str], t0_ns: int,
+                 dt_ns: int, every: Mapping[str, int], goal_uuid: np.ndarray) -> None:  # fmt: skip
+        self.bag, self.msgs, self.spec, self.names = bag, msgs, spec, names
+        self.t0_ns, self.dt_ns, self.every, self.goal_uuid = t0_ns, dt_ns, every, goal_uuid
+        self.cids = {
+            name: bag.add_topic(defs.topic_info(name, TOPICS[name].type, [TOPICS[name].qos]))
+            for name in topics
+        }
+        self.counters: dict[str, int] = {t: 0 for t in topics}  # published (before decimation)
+        self.written: dict[str, int] = {t: 0 for t in topics}
+        self.plant: Any = None
+        self.hw: Any = None
+        self.ctrl: Any = None
+        self.trajectory_name = ""
+        self.control_rate = 200.0
+        self.progress: Callable[[float], None] | None = None
+        self.n_steps = 1
+        self.period_devs: list[float] = []
+        self.last_ctrl_t: float | None = None
+        self.cycles = 0
+        self.goal_state = "pending"  # pending -> executing -> succeeded
+        self.status_events: list[tuple[int, int]] = []  # (stamp ns, GoalStatus code)
+        self.goal_accept_ns = 0
+        self.last_cs: Any = None
+        self.goal_result: dict[str, float] | None = None
 
-class _Msgs:
-    """Builds and serializes the messages with rosbags (no ROS needed)."""
+    def keep(self, topic: str) -> bool:
+        """Count one published message of ``topic``; True if it is to be written."""
+        if topic not in self.cids:
+            return False
+        k = self.counters[topic]
+        self.counters[topic] = k + 1
+        return k % int(self.spec.decimate.get(topic, 1)) == 0
 
-    def __init__(self, types: Sequence[str], defs: DefinitionSource) -> None:
-        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    def write(self, topic: str, t_ns: int, msg: Any) -> None:
+        self.bag.write(self.cids[topic], t_ns, self.msgs.ser(msg))
+        self.written[topic] += 1
 
-        self.store = get_typestore(Stores.EMPTY)
-        for t in types:
-            self.store.register(get_types_from_msg(defs.full_text(t), t))
-        self.T = self.store.types
+    def sensed(self, k: int, t: float, state: Any, counts: np.ndarray, pa: np.ndarray,
+               pb: np.ndarray) -> None:  # fmt: skip
+        # 1. /clock, then the driver's reading (and the truth every n-th)
+        t_ns, m = self.t0_ns + k * self.dt_ns, self.msgs
+        if self.keep("/clock"):
+            self.write("/clock", t_ns, m.clock(t_ns))
+        if self.keep("/valve/sensors"):
+            self.write("/valve/sensors", t_ns,
+                       m.sensor_reading(t_ns, k, self.names, counts, pa, pb))
+        if k % self.every["/sim/true_state"] == 0 and self.keep("/sim/true_state"):
+            self.write("/sim/true_state", t_ns, m.true_state(t_ns, self.names, state, self.plant))
 
-    def time(self, ns: int) -> Any:
-        return self.T["builtin_interfaces/msg/Time"](sec=int(ns // 10**9), nanosec=int(ns % 10**9))
+    def decoded(self, k: int, t: float, est: Any) -> None:
+        # 2. hardware interface: /joint_states
+        t_ns = self.t0_ns + k * self.dt_ns
+        if self.keep("/joint_states"):
+            self.write("/joint_states", t_ns, self.msgs.joint_state(t_ns, self.names, est))
 
-    def header(self, ns: int) -> Any:
-        return self.T["std_msgs/msg/Header"](stamp=self.time(ns), frame_id="")
+    def goal_started(self, k: int, t: float) -> None:
+        self.goal_state = "executing"
+        self.goal_accept_ns = self.t0_ns + k * self.dt_ns
+        self.status_events.append((self.goal_accept_ns, 2))  # STATUS_EXECUTING
 
-    def ser(self, msg: Any) -> bytes:
-        return bytes(self.store.serialize_cdr(msg, msg.__msgtype__))
+    def repeated(self, k: int, t: float, effort: np.ndarray) -> None:
+        # lockstep: every joint state is answered (the last command, again)
+        t_ns = self.t0_ns + k * self.dt_ns
+        if self.keep("/joint_torque_command"):
+            self.write("/joint_torque_command", t_ns,
+                       self.msgs.torque_command(t_ns, self.names, effort))
 
+    def controlled(self, k: int, t: float, cs: Any, commanded: bool) -> None:
+        # 3. the controller's step (its command, unless it is stalled)
+        t_ns = self.t0_ns + k * self.dt_ns
+        self.last_cs = cs
+        self.cycles += 1
+        if self.last_ctrl_t is not None:
+            self.period_devs.append(abs((t - self.last_ctrl_t) - 1.0 / self.control_rate))
+        self.last_ctrl_t = t
+        if cs.finished is not None:
+            self.goal_result = {
+                "rms_tip_error_m": cs.finished.rms_tip_error_m,
+                "max_tip_error_m": cs.finished.max_tip_error_m,
+                "duration_s": cs.finished.duration_s,
+            }
+            self.goal_state = "succeeded"
+            self.status_events.append((t_ns, 4))  # STATUS_SUCCEEDED
+        if commanded:
+            if self.keep("/joint_torque_command"):
+                self.write("/joint_torque_command", t_ns,
+                           self.msgs.torque_command(t_ns, self.names, cs.out.effort))
+            if self.keep("/osc/tracking"):
+                self.write("/osc/tracking", t_ns, self.msgs.tracking(t_ns, self.names, cs))
 
-def _f64(v: Any) -> np.ndarray:
-    return np.asarray(v, dtype=np.float64).copy()
-
-
-def _fmt(v: Any) -> str:
-    """DiagnosticStatus value text as nodes.common formats it (floats %.6g)."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
-    return str(v)
-
-
-def _percentiles(devs: list[float]) -> tuple[float, float, float]:
-    if not devs:
-        return 0.0, 0.0, 0.0
-    a = np.asarray(devs)
-    return float(np.percentile(a, 50)), float(np.percentile(a, 99)), float(a.max())
+    def spool_commanded(self, k: int, t: float, u: np.ndarray) -> None:
+        t_ns, m = self.t0_ns + k * self.dt_ns, self.msgs
+        # action status on change, feedback at 10 Hz while executing
+        while self.status_events:
+            ev_ns, code = self.status_events.pop(0)
+            if self.keep(f"{ACTION}/status"):
+                self.write(f"{ACTION}/status", ev_ns,
+                           m.goal_status(self.goal_uuid, self.goal_accept_ns, code))
+        if (self.goal_state == "executing" and k % self.every[f"{ACTION}/feedback"] == 0
+                and self.last_cs is not None and self.keep(f"{ACTION}/feedback")):
+            self.write(f"{ACTION}/feedback", t_ns, m.feedback(self.goal_uuid, self.last_cs))
+        # 4. inner torque loop -> /valve/command
+        if self.keep("/valve/command"):
+            self.write("/valve/command", t_ns, m.valve_command(t_ns, self.names, u))
+        # status and diagnostics
+        if (k % self.every["/osc/status"] == 0 and self.last_cs is not None
+                and self.keep("/osc/status")):
+            self.write("/osc/status", t_ns, m.controller_status(
+                t_ns, self.ctrl, self.trajectory_name, self.last_cs, self.control_rate,
+                self.cycles, self.period_devs[-int(self.control_rate):]))
+        if k % self.every["/diagnostics"] == 0 and self.keep("/diagnostics"):
+            self.write("/diagnostics", t_ns, m.diagnostics(t_ns, self.hw, t, u))
+        if self.progress is not None and k % max(1, self.n_steps // 50) == 0:
+            self.progress(k / self.n_steps)
 
 
 # --------------------------------------------------------------------------------------------
@@ -231,12 +308,11 @@ def record_offline_session(
     Raises BagError if ``out`` exists (unless ``overwrite``), ValueError on a bad spec.
     """
     from excavator_control.core.controller import ControllerCore
-    from excavator_control.core.hardware import CommandRejected, HardwareCore
+    from excavator_control.core.hardware import HardwareCore
     from excavator_control.core.paths import config_dir
     from excavator_control.core.trajectory import load_trajectory
     from excavator_sim.core.experiments import load_setup, make_cache
     from excavator_sim.core.plant import Plant
-    from excavator_sim.core.sensors import SensorModel
 
     out = Path(out)
     if out.exists() and overwrite:
@@ -254,7 +330,6 @@ def record_offline_session(
     )
 
     plant = Plant(setup.plant, setup.plant_arm)
-    sensors = SensorModel(plant)
     hw = HardwareCore(setup.hardware)
     model = setup.model.with_(friction_scale=setup.model.friction_scale * spec.friction_scale)
     ctrl = ControllerCore(
@@ -265,14 +340,12 @@ def record_offline_session(
         settle_s=1.0,
     )
     q0 = setup.kinematics().ik(np.asarray(traj.sample(0.0)[0]))
-    s = plant.initial_state(q0)
     names = list(hw.names)
 
     topics = list(spec.topics) if spec.topics is not None else list(TOPICS)
     types = sorted({TOPICS[t].type for t in topics} | {"std_msgs/msg/Header"})
     defs = DefinitionSource()
-    msgs = _Msgs(types, defs)
-    T = msgs.T
+    msgs = BagMessages(types, defs)
     custom = {
         "excavator_osc.source": "offline closed loop (excavator_make_reference_bag), "
         "lockstep order",
@@ -292,10 +365,8 @@ def record_offline_session(
     sensor_rate, control_rate = setup.sensor_rate_hz, setup.control_rate_hz
     dt_ns = int(round(1e9 / sensor_rate))
     dt = dt_ns * 1e-9
-    period = 1.0 / control_rate
     n_steps = int(round(spec.duration_s / dt))
     t0_ns = int(round(spec.start_time_s * 1e9))
-    t_goal = spec.hold_s
     every = {
         "/sim/true_state": max(1, int(round(sensor_rate / 100.0))),
         "/osc/status": max(1, int(round(sensor_rate / 10.0))),
@@ -305,341 +376,33 @@ def record_offline_session(
     goal_uuid = np.frombuffer(
         hashlib.sha256(f"{traj.name}/{spec.mode}".encode()).digest()[:16], dtype=np.uint8
     ).copy()
-    counters: dict[str, int] = {t: 0 for t in topics}  # published (before decimation)
-    written: dict[str, int] = {t: 0 for t in topics}
-    period_devs: list[float] = []
-    last_ctrl_t: float | None = None
-    cycles = 0
-    goal_state = "pending"  # pending -> executing -> succeeded
-    status_events: list[tuple[int, int]] = []  # (stamp ns, GoalStatus code)
-    goal_accept_ns = 0
     summary: dict[str, Any] = {"goal_result": None}
 
     with BagWriter(out, custom_data=custom) as bag:
-        cids = {}
-        for t in topics:
-            info = defs.topic_info(t, TOPICS[t].type, [TOPICS[t].qos])
-            cids[t] = bag.add_topic(info)
-
-        def keep(topic: str) -> bool:
-            """Count one published message of ``topic``; True if it is to be written."""
-            if topic not in cids:
-                return False
-            k = counters[topic]
-            counters[topic] = k + 1
-            return k % int(spec.decimate.get(topic, 1)) == 0
-
-        def write(topic: str, t_ns: int, msg: Any) -> None:
-            bag.write(cids[topic], t_ns, msgs.ser(msg))
-            written[topic] += 1
-
-        next_ctrl = 0.0
-        started = False
-        pstep = max(1, n_steps // 50)
-        last_cs = None
-        for k in range(n_steps):
-            t = k * dt  # offline time from the start (s); stamps are t0 + t
-            t_ns = t0_ns + k * dt_ns
-            stamp = msgs.time(t_ns)
-            # 1. /clock, then the driver's reading (and the truth every n-th)
-            if keep("/clock"):
-                write("/clock", t_ns, T["rosgraph_msgs/msg/Clock"](clock=msgs.time(t_ns)))
-            counts, pa, pb = sensors.read(s)
-            if keep("/valve/sensors"):
-                write(
-                    "/valve/sensors",
-                    t_ns,
-                    T["excavator_msgs/msg/SensorReading"](
-                        header=msgs.header(t_ns),
-                        sequence=k,
-                        joint_names=names,
-                        encoder_counts=np.asarray(counts, dtype=np.int32),
-                        pressure_a_pa=_f64(pa),
-                        pressure_b_pa=_f64(pb),
-                    ),
-                )
-            if k % every["/sim/true_state"] == 0:
-                if keep("/sim/true_state"):
-                    write(
-                        "/sim/true_state",
-                        t_ns,
-                        T["excavator_msgs/msg/TrueState"](
-                            header=msgs.header(t_ns),
-                            joint_names=names,
-                            position_rad=_f64(s.q),
-                            velocity_rad_s=_f64(s.qd),
-                            actuator_position_rad=_f64(s.theta_a),
-                            actuator_velocity_rad_s=_f64(s.omega_a),
-                            hydraulic_torque_nm=_f64(s.tau_h),
-                            spring_torque_nm=_f64(plant.spring_torque(s)),
-                            spool=_f64(s.spool),
-                            tip_pose=_f64(plant.arm.tip_pose(s.q)),
-                        ),
-                    )
-            # 2. hardware interface: /joint_states
-            est = hw.update_sensors(t, counts, pa, pb)
-            if keep("/joint_states"):
-                write(
-                    "/joint_states",
-                    t_ns,
-                    T["sensor_msgs/msg/JointState"](
-                        header=msgs.header(t_ns),
-                        name=names,
-                        position=_f64(est.position),
-                        velocity=_f64(est.velocity),
-                        effort=_f64(est.effort),
-                    ),
-                )
-            # 3. controller, when a control period is due
-            control_step = t >= next_ctrl - 1e-9
-            if control_step and not started and t >= t_goal - 1e-9:
-                ctrl.start_goal(traj, spec.mode, t, table)
-                started = True
-                goal_state = "executing"
-                goal_accept_ns = t_ns
-                status_events.append((t_ns, 2))  # STATUS_EXECUTING
-            stalled = (
-                spec.stall_at_s is not None
-                and started
-                and spec.stall_at_s <= t - t_goal < spec.stall_at_s + spec.stall_for_s
-            )
-            if (
-                not control_step
-                and spec.command_every_state
-                and last_cs is not None
-                and not stalled
-            ):
-                # lockstep: every joint state is answered (the last command, again)
-                hw.set_command(t, names, last_cs.out.effort)
-                if keep("/joint_torque_command"):
-                    write(
-                        "/joint_torque_command",
-                        t_ns,
-                        T["excavator_msgs/msg/JointTorqueCommand"](
-                            header=msgs.header(t_ns),
-                            state_stamp=msgs.time(t_ns),
-                            joint_names=names,
-                            effort=_f64(last_cs.out.effort),
-                        ),
-                    )
-            if control_step:
-                next_ctrl += period
-                cs = ctrl.step(t, est.position, est.velocity)
-                last_cs = cs
-                cycles += 1
-                if last_ctrl_t is not None:
-                    period_devs.append(abs((t - last_ctrl_t) - period))
-                last_ctrl_t = t
-                if cs.finished is not None:
-                    summary["goal_result"] = {
-                        "rms_tip_error_m": cs.finished.rms_tip_error_m,
-                        "max_tip_error_m": cs.finished.max_tip_error_m,
-                        "duration_s": cs.finished.duration_s,
-                    }
-                    goal_state = "succeeded"
-                    status_events.append((t_ns, 4))  # STATUS_SUCCEEDED
-                if not stalled:
-                    try:
-                        hw.set_command(t, names, cs.out.effort)
-                    except CommandRejected:
-                        pass
-                    if keep("/joint_torque_command"):
-                        write(
-                            "/joint_torque_command",
-                            t_ns,
-                            T["excavator_msgs/msg/JointTorqueCommand"](
-                                header=msgs.header(t_ns),
-                                state_stamp=msgs.time(t_ns),
-                                joint_names=names,
-                                effort=_f64(cs.out.effort),
-                            ),
-                        )
-                    if keep("/osc/tracking"):
-                        write(
-                            "/osc/tracking",
-                            t_ns,
-                            T["excavator_msgs/msg/TaskSpaceTracking"](
-                                header=msgs.header(t_ns),
-                                mode=cs.mode,
-                                time_from_start_s=float(cs.time_from_start_s),
-                                desired_pose=_f64(cs.x_d),
-                                desired_velocity=_f64(cs.xd_d),
-                                actual_pose=_f64(cs.out.pose),
-                                actual_velocity=_f64(cs.out.velocity),
-                                error=_f64(cs.out.error),
-                                joint_names=names,
-                                effort_feedforward=_f64(cs.out.effort_ff),
-                                effort_feedback=_f64(cs.out.effort_fb),
-                                effort_total=_f64(cs.out.effort),
-                            ),
-                        )
-            # action status on change, feedback at 10 Hz while executing
-            while status_events:
-                ev_ns, code = status_events.pop(0)
-                if keep(f"{ACTION}/status"):
-                    write(
-                        f"{ACTION}/status",
-                        ev_ns,
-                        T["action_msgs/msg/GoalStatusArray"](
-                            status_list=[
-                                T["action_msgs/msg/GoalStatus"](
-                                    goal_info=T["action_msgs/msg/GoalInfo"](
-                                        goal_id=T["unique_identifier_msgs/msg/UUID"](
-                                            uuid=goal_uuid
-                                        ),
-                                        stamp=msgs.time(goal_accept_ns),
-                                    ),
-                                    status=code,
-                                )
-                            ]
-                        ),
-                    )
-            if (
-                goal_state == "executing"
-                and k % every[f"{ACTION}/feedback"] == 0
-                and last_cs is not None
-            ):
-                cs_ = last_cs
-                if keep(f"{ACTION}/feedback"):
-                    write(
-                        f"{ACTION}/feedback",
-                        t_ns,
-                        T["excavator_msgs/action/FollowTrajectory_FeedbackMessage"](
-                            goal_id=T["unique_identifier_msgs/msg/UUID"](uuid=goal_uuid),
-                            feedback=T["excavator_msgs/action/FollowTrajectory_Feedback"](
-                                progress=float(cs_.progress),
-                                time_from_start_s=float(cs_.time_from_start_s),
-                                error=_f64(cs_.out.error),
-                                tip_error_m=float(math.hypot(*cs_.out.error[:2])),
-                            ),
-                        ),
-                    )
-            # 4. inner torque loop -> /valve/command
-            u = hw.compute_spool(t)
-            if keep("/valve/command"):
-                write(
-                    "/valve/command",
-                    t_ns,
-                    T["excavator_msgs/msg/ValveCommand"](
-                        header=msgs.header(t_ns),
-                        sensor_stamp=stamp,
-                        joint_names=names,
-                        spool=_f64(u),
-                    ),
-                )
-            # status and diagnostics
-            if k % every["/osc/status"] == 0 and last_cs is not None:
-                p50, p99, pmax = _percentiles(period_devs[-int(control_rate) :])
-                active = ctrl.active
-                cs_ = last_cs
-                if keep("/osc/status"):
-                    write(
-                        "/osc/status",
-                        t_ns,
-                        T["excavator_msgs/msg/ControllerStatus"](
-                            header=msgs.header(t_ns),
-                            state=1 if active else 0,
-                            mode=ctrl.mode,
-                            trajectory=traj.name if active else "",
-                            progress=float(cs_.progress) if active else 0.0,
-                            rate_hz=float(control_rate),
-                            cycles=cycles,
-                            overruns=0,
-                            period_dev_p50_s=p50,
-                            period_dev_p99_s=p99,
-                            period_dev_max_s=pmax,
-                            message="following" if active else "holding",
-                        ),
-                    )
-            if k % every["/diagnostics"] == 0:
-                if keep("/diagnostics"):
-                    write("/diagnostics", t_ns, _diagnostics(T, msgs, t_ns, hw, t, u))
-            # 5. the plant integrates one sensor period
-            s = plant.step(s, u, dt)
-            if progress is not None and k % pstep == 0:
-                progress(k / n_steps)
+        rec = _Recorder(bag, msgs, defs, topics, spec, names, t0_ns, dt_ns, every, goal_uuid)
+        rec.plant, rec.hw, rec.ctrl, rec.trajectory_name = plant, hw, ctrl, traj.name
+        rec.control_rate, rec.progress, rec.n_steps = control_rate, progress, n_steps
+        run_closed_loop(
+            plant, hw, ctrl, n_steps * dt, trajectory=traj, mode=spec.mode, table=table,
+            t_goal=spec.hold_s, q0=q0, sensor_rate_hz=sensor_rate, control_rate_hz=control_rate,
+            observer=rec, repeat_last_command=spec.command_every_state, skip_rejected=True,
+            stall=(spec.stall_at_s, spec.stall_for_s) if spec.stall_at_s is not None else None,
+            stop_on_divergence=False)  # fmt: skip
+        summary["goal_result"] = rec.goal_result
     if progress is not None:
         progress(1.0)
     size = sum(f.stat().st_size for f in out.iterdir() if f.is_file())
     summary.update(
         {
             "path": str(out),
-            "messages": written,
-            "published": counters,
+            "messages": rec.written,
+            "published": rec.counters,
             "bytes": size,
             "watchdog_trips": hw.counters["watchdog_trips"],
             "fault": hw.fault,
         }
     )
     return summary
-
-
-def _diagnostics(
-    T: Mapping[str, Any], msgs: _Msgs, t_ns: int, hw: Any, t: float, u: np.ndarray
-) -> Any:
-    """/diagnostics as hardware_interface (watchdog, sensors, commands) and valve_sim publish."""
-    OK, WARN, ERROR = 0, 1, 2
-    S, KV = T["diagnostic_msgs/msg/DiagnosticStatus"], T["diagnostic_msgs/msg/KeyValue"]
-
-    def status(
-        name: str, level: int, message: str, values: Mapping[str, Any], hw_id: str = ""
-    ) -> Any:
-        return S(
-            level=level,
-            name=name,
-            message=message,
-            hardware_id=hw_id,
-            values=[KV(key=str(k), value=_fmt(v)) for k, v in values.items()],
-        )
-
-    age = hw.command_age(t)
-    wd_vals = {
-        "command_age_s": -1.0 if age is None else float(age),
-        "watchdog_timeout_s": hw.p.watchdog_timeout_s,
-        "watchdog_trips": hw.counters["watchdog_trips"],
-    }
-    if hw.fault:
-        wd = status("hardware_interface: watchdog", ERROR, hw.fault, wd_vals)
-    else:
-        wd = status(
-            "hardware_interface: watchdog",
-            OK,
-            "no torque command yet: neutral" if age is None else "commands fresh",
-            wd_vals,
-        )
-    sens = status(
-        "hardware_interface: sensors",
-        OK,
-        "ok",
-        {
-            "reading_rate_hz": 500.0,
-            "sensor_timeouts": hw.counters["sensor_timeouts"],
-            "sensor_timeout_s": hw.p.sensor_timeout_s,
-        },
-    )
-    rej = hw.counters["rejected"]
-    cmds = status(
-        "hardware_interface: commands",
-        WARN if rej else OK,
-        f"last rejected: {hw.last_reject_reason}" if rej else "ok",
-        {
-            "mode": "lockstep",
-            "spool": [float(x) for x in u],
-            "torque_rejected": rej,
-            "torque_saturated": hw.counters["saturated"],
-            "soft_limited": hw.counters["soft_limited"],
-        },
-    )
-    sim = status(
-        "valve_sim: driver",
-        OK,
-        "ok",
-        {"time_mode": "lockstep", "sim_time_s": t_ns * 1e-9},
-        hw_id="valve_sim",
-    )
-    return T["diagnostic_msgs/msg/DiagnosticArray"](
-        header=msgs.header(t_ns), status=[wd, sens, cmds, sim]
-    )
 
 
 # --------------------------------------------------------------------------------------------
