@@ -276,7 +276,7 @@ class SimDriver:
         older than ``command_timeout_s`` (or there was none). The driver's own safety. Each
         decayed command is counted once (``decayed``), and once more when below 10 % of
         itself (``decayed_below_10pct``: in effect a neutral stretch)."""
-        if not self.command_fresh(t):
+        if self.t_cmd is None or not self.command_fresh(t):
             return np.zeros(len(self.names))
         age = t - self.t_cmd
         if self.decay_tau_s <= 0 or age <= self.decay_after_s:
