@@ -39,6 +39,7 @@ against other sessions' jobs.
 
 from __future__ import annotations
 
+import atexit
 import fcntl
 import itertools
 import os
@@ -240,6 +241,21 @@ def stamp_ns(stamp: Any) -> int:
 # --------------------------------------------------------------------------------------------
 
 
+#: process groups of every NodeProcess started and not yet reaped: ended at interpreter exit
+#: (pytest stopped by a signal or a crash must not leave nodes running; see conftest.py)
+_LIVE_GROUPS: set[int] = set()
+
+
+@atexit.register
+def _end_live_groups() -> None:
+    for pgid in list(_LIVE_GROUPS):
+        try:
+            os.killpg(pgid, signal.SIGKILL)
+        except OSError:
+            pass
+        _LIVE_GROUPS.discard(pgid)
+
+
 class NodeProcess:
     """A node (or any command) running as a child process in its own process group.
 
@@ -263,6 +279,7 @@ class NodeProcess:
             start_new_session=True,
         )
         self.pid = self.popen.pid
+        _LIVE_GROUPS.add(self.pid)
 
     def output(self) -> str:
         """Everything the process printed so far."""
@@ -339,6 +356,7 @@ class NodeProcess:
         return rc
 
     def _close_log(self) -> None:
+        _LIVE_GROUPS.discard(self.pid)  # reaped and its group killed: nothing left to end
         try:
             self._log.close()
         except OSError:
