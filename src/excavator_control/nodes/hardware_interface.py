@@ -135,7 +135,6 @@ class HardwareInterface(Node):
         self._cmd_gaps = StatsWindow(4000)
         self._cmd_rx_wall: float | None = None
         self._gaps_over = {10: 0, 20: 0, 50: 0}
-        self._order_cache: dict[tuple[str, ...], np.ndarray | str] = {}
         self.counters = {
             "readings": 0, "readings_rejected": 0, "reading_gaps": 0, "duplicate_readings": 0,
             "torque_commands": 0, "lockstep_answers": 0, "lockstep_wait_timeouts": 0,
@@ -198,23 +197,6 @@ class HardwareInterface(Node):
             return ns_to_time(time.time_ns())
         return self.get_clock().now().to_msg()
 
-    def _order(self, names: list[str]) -> np.ndarray:
-        """Index array mapping a reading's joint order onto ours; ValueError if they differ."""
-        key = tuple(names)
-        r = self._order_cache.get(key)
-        if r is None:
-            if len(names) != len(self.names) or sorted(names) != sorted(self.names):
-                unknown = [n for n in names if n not in self.names]
-                r = (f"joint names {list(names)} do not match {self.names}"
-                     + (f" (unknown: {unknown})" if unknown else ""))
-            else:
-                r = np.array([names.index(n) for n in self.names])
-            if len(self._order_cache) < 64:
-                self._order_cache[key] = r
-        if isinstance(r, str):
-            raise ValueError(r)
-        return r
-
     def _publish_spool(self, u: np.ndarray, sensor_stamp: TimeMsg,
                        stamp: TimeMsg | None = None) -> ValveCommand:
         msg = self._cmd_msg  # prepared: joint names set once
@@ -260,7 +242,9 @@ class HardwareInterface(Node):
                     self.pub_js.publish(self._last_js)
             return
         try:
-            idx = self._order(list(msg.joint_names))
+            # the core's mapping (the same as for torque commands; CommandRejected is a
+            # ValueError: the reading is rejected with its reason)
+            idx = self.core.order_of(list(msg.joint_names))
             n = len(self.names)
             sizes = (len(msg.encoder_counts), len(msg.pressure_a_pa), len(msg.pressure_b_pa))
             if sizes != (n, n, n):

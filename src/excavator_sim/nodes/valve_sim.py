@@ -295,14 +295,14 @@ class SimDriver:
     def protect(self, u: np.ndarray) -> np.ndarray:
         """``u`` with the spool of every joint that moves faster than its speed limit held
         neutral where it would drive that joint further the same way (counted)."""
-        qd = self.state.qd.tolist()
-        if not any(abs(v) > lim and x * v > 0
-                   for v, lim, x in zip(qd, self._speed_limit_l, u.tolist(), strict=True)):
+        over = [abs(v) > lim and x * v > 0 for v, lim, x in
+                zip(self.state.qd.tolist(), self._speed_limit_l, u.tolist(), strict=True)]
+        if not any(over):
             return u
-        over = (np.abs(self.state.qd) > self.speed_limit) & (u * self.state.qd > 0)
         self.counters["overspeed"] += 1
-        for i in np.flatnonzero(over):
-            self.overspeed_per_joint[i] += 1
+        for i, o in enumerate(over):
+            if o:
+                self.overspeed_per_joint[i] += 1
         return np.where(over, 0.0, u)
 
     def step(self, u: np.ndarray, dt: float, t: float | None = None) -> None:
