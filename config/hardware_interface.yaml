@@ -130,6 +130,11 @@
     # speed above limit x overspeed_factor latches "overspeed".
     joint_velocity_limit_rad_s: [1.4, 1.85, 4.7]
     overspeed_factor: 1.1
+    # Speed governor (not a fault): from this fraction of a joint's speed limit the spool that
+    # drives the joint faster is scaled down, to neutral at the limit (a step goal asks the
+    # arm for more than it may do; the valves keep it under the limit instead of the overspeed
+    # check latching). 1 = off.
+    speed_governor_fraction: 0.9
     # Readings whose angles lie beyond the joint limits by more than this are implausible
     # (an encoder at int32 min/max), rejected and never acted on, deg.
     joint_range_margin_deg: 5.0

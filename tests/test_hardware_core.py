@@ -510,6 +510,62 @@ def test_soft_limits_never_push_further_past_a_limit():
     assert u[1] == 0.0 and u[0] > 0 and u[2] > 0
 
 
+def test_speed_governor_fades_the_spool_that_drives_a_joint_faster():
+    """From speed_governor_fraction x the limit, the spool pushing the joint faster is scaled
+    down linearly, neutral at the limit; the spool that slows the joint is untouched; 1 = off."""
+    from excavator_control.core.hardware import JointEstimate
+    from excavator_control.core.safety import SafetyParams
+
+    p = _params(spool_rate_limit_per_s=1e9)
+    lim = np.asarray(SafetyParams().joint_velocity_limit_rad_s)
+
+    def spool(fraction: float, speed_frac: float, push: float) -> tuple[np.ndarray, int]:
+        hw = HardwareCore(p, SafetyParams(speed_governor_fraction=fraction))
+        q = _inside(hw)
+        _sense(hw, 0.0, q)
+        v = speed_frac * lim
+        hw.estimate = JointEstimate(0.0, q, v, np.zeros(3))
+        # a torque error that asks for flow of sign ``push`` on every joint
+        hw.set_command(0.0, NAMES, push * np.array([300.0, 300.0, 100.0]))
+        return hw.compute_spool(0.0), hw.counters["speed_governed"]
+
+    for sf, scale in ((0.5, 1.0), (0.9, 1.0), (0.95, 0.5), (1.0, 0.0), (1.3, 0.0)):
+        free, n_free = spool(1.0, sf, +1.0)
+        gov, n_gov = spool(0.9, sf, +1.0)
+        assert n_free == 0
+        np.testing.assert_allclose(gov, np.clip(free, -1, 1) * scale, rtol=1e-9, atol=1e-12,
+                                   err_msg=f"speed {sf} x limit")
+        assert n_gov == (1 if scale < 1.0 else 0)
+    # moving at 1.3x the limit, a spool that brakes the joint (against its motion) is free
+    hw = HardwareCore(p)
+    q = _inside(hw)
+    _sense(hw, 0.0, q)
+    hw.estimate = JointEstimate(0.0, q, 1.3 * lim, np.zeros(3))
+    hw.set_command(0.0, NAMES, -1e4 * np.ones(3))
+    u = hw.compute_spool(0.0)
+    assert np.all(u < 0) and hw.counters["speed_governed"] == 0
+    with pytest.raises(ValueError, match="speed_governor_fraction"):
+        SafetyParams(speed_governor_fraction=0.2)
+
+
+def test_offline_step_keeps_every_joint_under_its_speed_limit():
+    """The online step (the fastest goal shipped: a 10 cm step, the arm at full spool) on the
+    simulated machine: the governor keeps the true joint speeds below the limits, so the
+    hardware interface's overspeed check (1.1x) is not reached by a valid goal."""
+    from pathlib import Path
+
+    from excavator_control.core.safety import SafetyParams
+    from excavator_sim.core.experiments import load_setup, run_case
+
+    setup = load_setup(Path(__file__).resolve().parents[1] / "config")
+    r = run_case(setup, "E5_online", setup.step, "online", settle_s=0.5)
+    a = r.arrays
+    qd = np.abs(np.gradient(a["q_true"], a["t"], axis=0)).max(axis=0)
+    lim = np.asarray(SafetyParams().joint_velocity_limit_rad_s)
+    assert np.all(qd < lim), f"peak joint speeds {qd} rad/s, limits {lim}"
+    assert qd[1] > 0.7 * lim[1]  # a real full-speed move of the arm, not a slow one
+
+
 def test_spool_rate_limit_and_saturation():
     p = _params(spool_rate_limit_per_s=50.0, spool_limit=0.8)
     hw = HardwareCore(p)

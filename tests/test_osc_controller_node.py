@@ -21,6 +21,7 @@ import math
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -115,13 +116,29 @@ class GoalClient:
         self.client = ActionClient(probe.node, msgs()["FollowTrajectory"], "/osc/follow_trajectory")
         assert probe.spin_until(self.client.server_is_ready, TIMEOUT), "no action server"
 
+    #: a goal request without an answer for this long is sent again (see :meth:`send`), s
+    RESEND_AFTER_S = 10.0
+
     def send(self, goal, timeout: float = TIMEOUT):
-        """Send; return (goal handle, feedback list). The goal must be accepted."""
+        """Send; return (goal handle, feedback list). The goal must be accepted.
+
+        A request the server never saw is sent again after :attr:`RESEND_AFTER_S` (until
+        ``timeout``): after a SIGKILL the dead server's endpoints stay in discovery until
+        their lease ends, so ``server_is_ready`` can be true while the new server has not yet
+        matched this client, and a request (volatile) written before that match is lost. A
+        resent goal preempts the first if that one did arrive (osc_controller preempts)."""
         feedback: list = []
-        fut = self.client.send_goal_async(
-            goal, feedback_callback=lambda m: feedback.append(m.feedback)
-        )
-        assert self.probe.spin_until(fut.done, timeout), "no answer to the goal request"
+        deadline = time.monotonic() + timeout
+        while True:
+            fut = self.client.send_goal_async(
+                goal, feedback_callback=lambda m: feedback.append(m.feedback)
+            )
+            left = deadline - time.monotonic()
+            if self.probe.spin_until(fut.done, max(0.0, min(self.RESEND_AFTER_S, left))):
+                break
+            assert time.monotonic() < deadline, "no answer to the goal request"
+            print(f"\nnote: no answer to a goal request within {self.RESEND_AFTER_S:g} s: "
+                  "sent again")
         handle = fut.result()
         assert handle.accepted, "goal not accepted (osc_controller accepts every goal)"
         return handle, feedback

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import check_joint_vector as _v3
+from .safety import SafetyParams
 
 __all__ = [
     "HardwareParams",
@@ -278,8 +279,16 @@ class HardwareCore:
 
     FAULT_NONE = ""
 
-    def __init__(self, p: HardwareParams) -> None:
+    def __init__(self, p: HardwareParams, safety: SafetyParams | None = None) -> None:
+        """``safety``: the limits of the speed governor (``joint_velocity_limit_rad_s``,
+        ``speed_governor_fraction``); None = :class:`SafetyParams`' defaults (= the shipped
+        config/hardware_interface.yaml)."""
         self.p = p
+        sp = safety if safety is not None else SafetyParams()
+        #: speed governor: (start, limit) per joint as Python floats, rad/s; None = off
+        f = sp.speed_governor_fraction
+        self._gov: list[tuple[float, float]] | None = None if f >= 1.0 else [
+            (f * v, v) for v in map(float, sp.joint_velocity_limit_rad_s)]
         self.names = list(p.joint_names)
         self._cpr = np.asarray(p.encoder_counts_per_rad, dtype=float)
         self._off = np.asarray(p.encoder_offset_counts, dtype=float)
@@ -324,6 +333,7 @@ class HardwareCore:
             "rejected": 0,
             "saturated": 0,
             "soft_limited": 0,
+            "speed_governed": 0,
             "watchdog_trips": 0,
             "sensor_timeouts": 0,
         }
@@ -507,6 +517,17 @@ class HardwareCore:
                  for x, p in zip(u, self._u.tolist(), strict=True)]
         lim = self.p.spool_limit
         u = [min(max(x, -lim), lim) for x in u]
+        if self._gov is not None:
+            # speed governor: the spool that drives a joint faster fades out between the
+            # governor's start and the joint's speed limit (the other direction stays free)
+            governed = False
+            for i, (v, (v0, v1)) in enumerate(zip(est.velocity.tolist(), self._gov,
+                                                  strict=True)):
+                if abs(v) > v0 and u[i] * v > 0:
+                    u[i] *= max(0.0, (v1 - abs(v)) / (v1 - v0))
+                    governed = True
+            if governed:
+                self.counters["speed_governed"] += 1
         # soft limits last, so nothing can undo them: never push further past a limit
         pushed = False
         for i, (q, lo, hi) in enumerate(zip(est.position.tolist(), self._lo_l, self._hi_l,

@@ -51,6 +51,11 @@ class SafetyParams:
     Attributes:
         joint_velocity_limit_rad_s: the machine's joint speed limits (machine.yaml), rad/s.
         overspeed_factor: fault when an estimated joint speed exceeds limit x this (> 1).
+        speed_governor_fraction: the hardware interface's speed governor (not a fault): from
+            this fraction of a joint's limit, the spool that would drive the joint faster is
+            scaled down linearly, to neutral at the limit (a valve command cannot then push a
+            joint past its limit; the overspeed fault stays for what the valves do not
+            control: an overrunning load, a stuck spool). 1 turns the governor off.
         joint_range_margin_deg: a reading whose angles lie beyond the joint limits by more
             than this is implausible, deg.
         pressure_min_pa / pressure_max_pa: plausible chamber pressures, Pa (a transducer
@@ -73,6 +78,7 @@ class SafetyParams:
 
     joint_velocity_limit_rad_s: Vec3 = (1.4, 1.85, 4.7)
     overspeed_factor: float = 1.1
+    speed_governor_fraction: float = 0.9
     joint_range_margin_deg: float = 5.0
     pressure_min_pa: float = -1.0e6
     pressure_max_pa: float = 2.1e7
@@ -89,6 +95,7 @@ class SafetyParams:
         _v3("joint_velocity_limit_rad_s", self.joint_velocity_limit_rad_s, positive=True)
         checks = {
             "overspeed_factor": 1.0 <= self.overspeed_factor <= 10.0,
+            "speed_governor_fraction": 0.5 <= self.speed_governor_fraction <= 1.0,
             "joint_range_margin_deg": 0.0 <= self.joint_range_margin_deg <= 90.0,
             "pressure_max_pa": self.pressure_min_pa < self.pressure_max_pa <= 1.0e9,
             "pressure_min_pa": -1.0e8 <= self.pressure_min_pa,

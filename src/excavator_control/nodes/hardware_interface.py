@@ -120,7 +120,7 @@ class HardwareInterface(Node):
         self.rt_params = declare_dataclass(self, RealtimeParams)
         reject_unknown_parameters(self)
         # core objects
-        self.core = HardwareCore(self.hw_params)
+        self.core = HardwareCore(self.hw_params, self.safety_params)
         self.names = list(self.hw_params.joint_names)
         hp = self.hw_params
         self.monitor = LoopMonitor(self.safety_params, self.names,
@@ -478,6 +478,7 @@ class HardwareInterface(Node):
             "last_reject_reason": core.last_reject_reason,
             "torque_saturated": core.counters["saturated"],
             "soft_limited": core.counters["soft_limited"],
+            "speed_governed": core.counters["speed_governed"],
             "neutral_keepalives": self.counters["neutral_keepalives"],
         }
         g50, g99, gmax = self._cmd_gaps.stats()
