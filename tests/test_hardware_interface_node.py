@@ -274,8 +274,11 @@ def test_joint_states_at_the_sensor_rate_with_correct_decoding(ros_graph: RosGra
     with_js = len(took & js_stamps) / max(1, len(took))
     print(f"readings the HI answered with a joint state of their stamp: {with_js:.1%}")
     assert len(took) > 100 and with_js >= 0.8, (with_js, len(took))
+    # decoding, on the joint states whose reading the probe also took: the probe's own
+    # best-effort reader may lose most readings (133 of 500/s seen, the HI taking 100 %), so
+    # what counts is enough pairs to check, not a share
     matched = [(m, by_stamp[stamp_ns(m)]) for m in js if stamp_ns(m) in by_stamp]
-    assert len(matched) >= 0.5 * len(js), (len(matched), len(js))
+    assert len(matched) >= 100, (len(matched), len(js))
     for j, r in matched:
         assert list(j.name) == NAMES
         counts = np.array(r.encoder_counts, dtype=float)
