@@ -14,18 +14,37 @@ export PYTHONDONTWRITEBYTECODE=1
 # pytest's cache (for --lf) lives in a temp dir, not in the checkout
 CACHE="$(mktemp -d)"
 trap 'rm -rf "$CACHE"' EXIT
-python -m pytest -o cache_dir="$CACHE" --durations=25 --timeout="${PYTEST_TIMEOUT:-300}" "$@" < /dev/null
-rc=$?
-if [ "$rc" -eq 5 ]; then
+PYTEST=(python -m pytest -o cache_dir="$CACHE" --timeout="${PYTEST_TIMEOUT:-300}")
+# Two phases. 1: the tests that start no ROS node, on every core (pytest-xdist, a module's
+# tests in one worker: its module fixtures are built once). 2: the tests that start nodes
+# (tests/conftest.py marks them "nodes"), one at a time: a real-time graph never shares the CPU
+# with another test. TEST_WORKERS=1 runs phase 1 in this process too.
+WORKERS="${TEST_WORKERS:-auto}"
+if [ "$WORKERS" = "1" ]; then PAR=(); else PAR=(-n "$WORKERS" --dist loadfile); fi
+echo "test.sh: phase 1 of 2: tests that start no ROS node (workers: $WORKERS)" >&2
+"${PYTEST[@]}" "${PAR[@]}" --durations=15 -m "not nodes" "$@" < /dev/null
+rc1=$?
+echo "test.sh: phase 2 of 2: tests that start ROS nodes, one at a time" >&2
+"${PYTEST[@]}" --durations=25 -m nodes "$@" < /dev/null
+rc2=$?
+# pytest's exit code 5 = no test collected (a phase whose tests were all deselected): a
+# failure only when both phases collected nothing
+if [ "$rc1" -eq 5 ] && [ "$rc2" -eq 5 ]; then
     echo "test.sh: pytest collected no tests: failing" >&2
     exit 1
 fi
+rc=0
+for r in "$rc1" "$rc2"; do
+    if [ "$r" -ne 0 ] && [ "$r" -ne 5 ]; then
+        if [ "$rc" -eq 0 ] || [ "$r" -ne 1 ]; then rc=$r; fi
+    fi
+done
 # Real-time tests (processes over DDS on a shared 2-core machine) can miss a timing bound when
 # the machine stalls; a real regression fails again. Re-run only the failed tests, once, and
 # say so. TEST_NO_RERUN=1 turns this off.
 if [ "$rc" -eq 1 ] && [ -z "${TEST_NO_RERUN:-}" ]; then
     echo "test.sh: re-running the failed tests once (timing-sensitive tests on a loaded machine)" >&2
-    python -m pytest -o cache_dir="$CACHE" --lf --timeout="${PYTEST_TIMEOUT:-300}" "$@" < /dev/null
+    "${PYTEST[@]}" --lf "$@" < /dev/null
     rc=$?
 fi
 exit "$rc"

@@ -33,3 +33,39 @@ def pytest_configure(config: pytest.Config) -> None:
 
     if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
         signal.signal(signal.SIGTERM, _terminate)
+
+
+# -- which tests start ROS nodes -------------------------------------------------------------
+#: a test module "starts nodes" when it uses these (directly, or through another test module
+#: it imports from); scripts/test.sh runs those tests one at a time (no real-time graph shares
+#: the CPU with another), the others on all cores (pytest-xdist)
+_NODE_SIGNS = ("ros_helpers", "rclpy.init(")
+
+
+def _starts_nodes(path: Path, seen: dict[Path, bool]) -> bool:
+    if path in seen:
+        return seen[path]
+    seen[path] = False  # (an import cycle)
+    try:
+        text = path.read_text()
+    except OSError:
+        return False
+    found = any(s in text for s in _NODE_SIGNS)
+    if not found:
+        import re
+
+        for name in re.findall(r"^\s*(?:from|import)\s+(test_\w+|\w+_helpers)\b", text, re.M):
+            if _starts_nodes(path.with_name(name + ".py"), seen):
+                found = True
+                break
+    seen[path] = found
+    return found
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test of a module that starts ROS nodes ``nodes`` (``-m nodes`` /
+    ``-m "not nodes"``: scripts/test.sh's two phases)."""
+    seen: dict[Path, bool] = {}
+    for item in items:
+        if _starts_nodes(Path(str(item.path)), seen):
+            item.add_marker(pytest.mark.nodes)
