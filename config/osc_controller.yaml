@@ -17,8 +17,14 @@
     # Lockstep is always sensor-synchronised.
     cycle: sensor
     # Lockstep with valve_sim (time_mode: lockstep) and hardware_interface (lockstep: true);
-    # run with use_sim_time: true. Every /joint_states message is answered: deterministic runs.
+    # run with use_sim_time: true. The hardware interface waits for this node's answer:
+    # deterministic runs.
     lockstep: false
+    # Lockstep only. due: answer the joint states a cycle runs on (and any state sent again),
+    # header.stamp = the next cycle's due time; the hardware interface answers the readings
+    # before it with the same command, without waiting (fewer messages per step). every:
+    # answer every joint state (header.stamp = its stamp). The same results either way.
+    lockstep_answer: due
 
     # --- live task-space PD (eqs. 3-4: kp = (2 pi f_n)^2, kd = 2 zeta 2 pi f_n per axis) -------
     # Per axis x, y, theta. Hz. 3 Hz is the paper's real controller; the whole-arm resonance

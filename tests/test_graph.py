@@ -532,8 +532,9 @@ class CommandGate:
         self.pub.publish(self.held)
 
 
-def _lockstep_run(tmp: Path, plant: Path) -> dict:
-    """One fresh lockstep graph; hold_test (mode online) started at sim time 1.5 s."""
+def _lockstep_run(tmp: Path, plant: Path, answer: str = "due") -> dict:
+    """One fresh lockstep graph, the controller's ``lockstep_answer`` = ``answer``; hold_test
+    (mode online) started at sim time 1.5 s."""
     g = RosGraph(tmp)
     try:
         probe = g.probe("graph_probe")
@@ -548,6 +549,7 @@ def _lockstep_run(tmp: Path, plant: Path) -> dict:
             lockstep=True,
             plant=plant,
             order=("ctl", "hi"),
+            ctl={"lockstep_answer": answer},
             hi=long,
             hi_remaps={"/valve/command": "/valve/command_hi"},
         )
@@ -584,15 +586,23 @@ def _lockstep_run(tmp: Path, plant: Path) -> dict:
             for s in tracking
             if stamp_ns(s) >= t_goal
         }
-        return {"t_goal": t_goal, "true": true, "result": res, "wall": wall, "track": track}
+        return {"t_goal": t_goal, "true": true, "result": res, "wall": wall, "track": track,
+                "held": int(hi_cmds["lockstep_held"])}
     finally:
         g.close()
 
 
 def test_lockstep_runs_are_deterministic(tmp_path: Path) -> None:
+    """Two fresh graphs, the same goal at the same sim time: bit-identical. The second runs the
+    controller's older lockstep protocol (``lockstep_answer: every``: the HI waits on every
+    reading), the first the default (``due``: the HI answers the readings between cycles
+    itself): the same commands at the same sim times, so the same results; the wall times of
+    the two show what the fewer messages per step buy."""
     plant = plant_at(tmp_path, STEP_POSE_DEG)
-    a = _lockstep_run(tmp_path / "run1", plant)
-    b = _lockstep_run(tmp_path / "run2", plant)
+    a = _lockstep_run(tmp_path / "run1", plant, "due")
+    b = _lockstep_run(tmp_path / "run2", plant, "every")
+    # due: 3 of every 5 readings held (no round trip); every: none
+    assert a["held"] > 0 and b["held"] == 0, (a["held"], b["held"])
     assert a["t_goal"] == b["t_goal"]
     common = sorted(set(a["true"]) & set(b["true"]))
     assert len(common) > 0.8 * 300, len(common)  # 3 s at 100 Hz (best-effort topic)
@@ -601,8 +611,8 @@ def test_lockstep_runs_are_deterministic(tmp_path: Path) -> None:
     print(
         f"\nlockstep determinism: {len(common)} common tip samples, max difference "
         f"{diff:.3g} m; result RMS {ra.rms_tip_error_m * 1e3:.3f} / "
-        f"{rb.rms_tip_error_m * 1e3:.3f} mm; 3 s of sim time in {a['wall']:.1f} / "
-        f"{b['wall']:.1f} s"
+        f"{rb.rms_tip_error_m * 1e3:.3f} mm; 3 s of sim time in {a['wall']:.1f} s (due, "
+        f"{a['held']} readings held) / {b['wall']:.1f} s (every)"
     )
     assert diff <= 1e-9
     common_t = sorted(set(a["track"]) & set(b["track"]))

@@ -542,6 +542,59 @@ def test_stop_signal_publishes_neutral_before_exit(ros_graph: RosGraph, sig: int
 
 
 @pytest.mark.slow
+def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> None:
+    """A lockstep command whose header.stamp lies after its state_stamp stands until then: the
+    HI answers the readings before that time itself (``lockstep_held``), and waits for the
+    controller on the first reading at or after it (osc_controller ``lockstep_answer: due``)."""
+    from sensor_msgs.msg import JointState
+
+    from excavator_control.nodes.qos import SENSOR
+
+    sim, hi = _graph(
+        ros_graph,
+        sim_params={"time_mode": "lockstep", "lockstep_timeout_s": 2.0},
+        hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 5.0},
+    )
+    probe = ros_graph.probe()
+    s = _subs(probe)
+    assert probe.spin_until(lambda: s["rd"] and s["rd"].last.sequence > 50, 30), (
+        ros_graph.outputs())
+    pub, send = _torque_publisher(probe)
+    period = 7_000_000  # a "controller" at 1/7 ms: one cycle on every 3rd or 4th reading
+    nxt = [0]
+    answered: set[int] = set()
+
+    def on_js(m) -> None:
+        t = stamp_ns(m)
+        if t in answered or t >= nxt[0] - 1:  # due (or sent again): answer, stand until next
+            answered.add(t)
+            nxt[0] = max(nxt[0] + period, t + 1) if nxt[0] else t + period
+            from builtin_interfaces.msg import Time
+
+            cmd = JointTorqueCommand(joint_names=list(NAMES), effort=list(m.effort))
+            cmd.state_stamp = m.header.stamp
+            cmd.header.stamp = Time(sec=nxt[0] // 10**9, nanosec=nxt[0] % 10**9)
+            pub.publish(cmd)
+
+    from excavator_msgs.msg import JointTorqueCommand
+
+    probe.subscribe("/joint_states", JointState, SENSOR, callback=on_js)
+    assert probe.wait_matched(pub, 1, 10)
+    probe.spin_for(0.5)
+    s["vc"].clear()
+    probe.spin_for(1.5)
+    vc = list(s["vc"])
+    held = [m for m in vc if stamp_ns(m.sensor_stamp) not in answered]
+    assert len(vc) > 20 and held, (len(vc), len(held), hi.output())
+    # between two answered states, 2-3 readings held: about 2/3 of the steps
+    assert 0.4 <= len(held) / len(vc) <= 0.8, (len(held), len(vc))
+    st = _status(s["dg"], "commands")
+    vals = {kv.key: kv.value for kv in st.values}
+    assert int(vals["lockstep_held"]) > 0 and int(vals["lockstep_wait_timeouts"]) == 0, vals
+    wd = _status(s["dg"], "watchdog")
+    assert wd is not None and _level(wd) == 0, wd
+
+
 def test_lockstep_answers_each_joint_state(ros_graph: RosGraph) -> None:
     sim, hi = _graph(
         ros_graph,

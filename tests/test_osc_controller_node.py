@@ -3,7 +3,8 @@
 The node runs as a process (isolated domain, bounded waits, every process ended:
 tests/ros_helpers.py); the test's probe node publishes ``/joint_states`` itself:
 
-- lockstep: every joint state is answered (``state_stamp`` = its stamp), duplicates too; the
+- lockstep: the states a cycle runs on are answered (``lockstep_answer: due``), or every joint
+  state (``every``; ``state_stamp`` = its stamp), duplicates too; the
   core steps every 1/rate_hz of stamp time (2 of every 5 states at 500 Hz / 200 Hz); the idle
   hold command is exactly ĝ(q); NaN / wrong-size / unknown-joint states are not answered;
   nothing is published before the first joint state;
@@ -277,14 +278,71 @@ def _joint_state(stamp: int, q, qd=(0.0, 0.0, 0.0), order=(2, 0, 1)):
     return m
 
 
-def test_lockstep_answers_every_joint_state(ros_graph: RosGraph) -> None:
+def test_lockstep_due_answers_the_cycles_and_resent_states(ros_graph: RosGraph) -> None:
+    """``lockstep_answer: due`` (default): a command for each state a cycle runs on (k = 0, 3,
+    5, 8, 10, ...), ``header.stamp`` = the next due time; no answer to the states between; a
+    state sent again gets the last command again."""
+    from rosgraph_msgs.msg import Clock
+
+    from excavator_control.nodes.qos import COMMAND, SENSOR
+
+    m = msgs()
+    ctl = ros_graph.start(
+        "osc_controller", params_files=[CONFIG], params={"lockstep": True, "use_sim_time": True}
+    )
+    probe = ros_graph.probe()
+    answered: dict[int, tuple[int, list[float]]] = {}
+
+    def on_cmd(msg) -> None:
+        answered[stamp_ns(msg.state_stamp)] = (stamp_ns(msg.header.stamp), list(msg.effort))
+
+    probe.node.create_subscription(m["JointTorqueCommand"], "/joint_torque_command", on_cmd,
+                                   COMMAND)
+    pub_js = probe.publisher("/joint_states", m["JointState"], SENSOR)
+    pub_clock = probe.publisher("/clock", Clock, SENSOR)
+    assert probe.wait_for_subscribers("/joint_states", timeout=TIMEOUT), ctl.output()
+    assert probe.wait_for_publishers("/joint_torque_command", timeout=TIMEOUT), ctl.output()
+    t0, n, dt = 1_000_000_000, 100, 2_000_000
+    due = [k for k in range(n) if k % 5 in (0, 3)]
+    for k in range(n):
+        t = t0 + dt * k
+        js = _joint_state(t, Q0 + np.radians([0.01 * k, -0.02 * k, 0.015 * k]))
+        pub_clock.publish(Clock(clock=js.header.stamp))
+        pub_js.publish(js)
+        if k in due:
+            ok = probe.spin_until(lambda t=t: t in answered, 2.0)
+            while not ok:  # best effort: the state was lost; a re-sent one is answered
+                pub_js.publish(js)
+                ok = probe.spin_until(lambda t=t: t in answered, 2.0)
+            # stands until the next cycle: k = 0 -> 5 ms, k = 3 -> 10 ms, ...
+            nxt = t0 + 5_000_000 * (k // 5 * 2 + (1 if k % 5 == 0 else 2))
+            assert answered[t][0] == nxt, (k, answered[t][0] - t0, nxt - t0)
+        elif k == 52:  # sent again (the HI waits on it after all): the last command again
+            for _ in range(10):  # (best effort: until the controller has taken it twice)
+                probe.spin_for(0.2)
+                pub_js.publish(js)
+                if probe.spin_until(lambda t=t: t in answered, 1.0):
+                    break
+            assert t in answered, ctl.output()
+            assert answered[t][1] == answered[t0 + dt * 50][1]
+            assert answered[t][0] == t0 + 5_000_000 * 21
+        else:
+            probe.spin_for(0.01)
+    probe.spin_for(0.3)
+    assert sorted(answered) == sorted([t0 + dt * k for k in due] + [t0 + dt * 52])
+    assert ctl.stop() == 0, ctl.output()
+
+
+def test_lockstep_every_answers_every_joint_state(ros_graph: RosGraph) -> None:
+    """``lockstep_answer: every``: each joint state answered (the protocol before ``due``)."""
     from rosgraph_msgs.msg import Clock
 
     from excavator_control.nodes.qos import COMMAND, SENSOR, STATUS
 
     m = msgs()
     ctl = ros_graph.start(
-        "osc_controller", params_files=[CONFIG], params={"lockstep": True, "use_sim_time": True}
+        "osc_controller", params_files=[CONFIG],
+        params={"lockstep": True, "use_sim_time": True, "lockstep_answer": "every"},
     )
     probe = ros_graph.probe()
     cmds = probe.subscribe("/joint_torque_command", m["JointTorqueCommand"], COMMAND)

@@ -14,12 +14,16 @@ from .cacher import DEFAULT_CACHE_SPEC, CacheSpec
 from .osc import TaskGains
 from .shapes import triple
 
-__all__ = ["CYCLES", "LIVE_PARAMETERS", "OscControllerParams", "with_live_gains"]
+__all__ = [
+    "CYCLES", "LIVE_PARAMETERS", "LOCKSTEP_ANSWERS", "OscControllerParams", "with_live_gains",
+]
 
 #: Gains that may be changed while the node runs (applied at the next control cycle).
 LIVE_PARAMETERS = ("natural_frequency_hz", "damping_ratio")
 #: Realtime cycle triggers.
 CYCLES = ("sensor", "timer")
+#: osc_controller lockstep_answer values
+LOCKSTEP_ANSWERS = ("due", "every")
 _CACHE = DEFAULT_CACHE_SPEC.settings()  # the one definition of the cache's defaults
 
 
@@ -48,7 +52,14 @@ class OscControllerParams:
         gravity_compensation: add ĝ(q) in mode ``none`` (hold always has it).
         settle_s: time after the trajectory's end before a goal finishes, s.
         elbow: IK branch, ``down`` or ``up``.
-        lockstep: answer every joint state (see module docstring).
+        lockstep: lockstep with the simulator: the cycle on the joint states' stamps, and
+            the hardware interface waits for this node's answer (see module docstring).
+        lockstep_answer: lockstep only: ``due`` = answer the joint states the core steps on
+            (and re-sent ones), the command's ``header.stamp`` = the next cycle's due time: the
+            hardware interface answers the readings before it with this command without waiting
+            (2 of every 5 states at 200 Hz control, 500 Hz sensors); ``every`` = answer every
+            joint state (``header.stamp`` = its stamp), the protocol before ``due``: the
+            hardware interface then waits on every reading. Same results, ``due`` is faster.
         status_rate_hz: ``/osc/status`` rate (wall clock), Hz.
         feedback_rate_hz: action feedback rate (wall clock), Hz.
         joint_speed_margin: trajectories are checked against the machine's
@@ -84,6 +95,7 @@ class OscControllerParams:
     settle_s: float = 1.0
     elbow: str = "down"
     lockstep: bool = False
+    lockstep_answer: str = "due"
     status_rate_hz: float = 10.0
     feedback_rate_hz: float = 10.0
     joint_speed_margin: float = 1.0
@@ -109,6 +121,9 @@ class OscControllerParams:
         if not max(self.natural_frequency_hz) < self.rate_hz / 2.0:  # below Nyquist
             raise ValueError(f"natural_frequency_hz: must be < rate_hz / 2, got "
                              f"{list(self.natural_frequency_hz)}")
+        if self.lockstep_answer not in LOCKSTEP_ANSWERS:
+            raise ValueError(f"lockstep_answer: must be one of {list(LOCKSTEP_ANSWERS)}, got "
+                             f"{self.lockstep_answer!r}")
         if self.cycle not in CYCLES:
             raise ValueError(f"cycle: must be one of {list(CYCLES)}, got {self.cycle!r}")
         for name, lo, hi in (("state_range_margin_deg", 0.0, 90.0),

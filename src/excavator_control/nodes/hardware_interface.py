@@ -15,7 +15,11 @@
   - lockstep (``lockstep: true``, run with ``use_sim_time: true``): after publishing
     ``joint_states(t_k)`` the node waits (without blocking) for the JointTorqueCommand with
     ``state_stamp == t_k`` and answers the reading then, or after ``lockstep_wait_s`` of wall
-    time, or at once when no node publishes ``/joint_torque_command``. Only a command for the
+    time, or at once when no node publishes ``/joint_torque_command``. A command whose
+    ``header.stamp`` lies after its ``state_stamp`` stands until that time (osc_controller's
+    next cycle, ``lockstep_answer: due``): readings stamped before it are answered at once with
+    that command (counted ``lockstep_held``), with no wait; a command stamped at its state
+    (``every``) stands for that reading only. Only a command for the
     pending stamp counts (others are counted as unmatched and ignored). When the sim re-sends
     an unanswered reading (same stamp and sequence), the HI re-publishes the same
     ``joint_states`` while it still waits for the controller (so a controller must answer each
@@ -74,6 +78,12 @@ from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
 __all__ = ["HardwareInterface", "HardwareInterfaceParams", "main"]
 
 TORQUE_TOPIC = "/joint_torque_command"
+#: lockstep: a reading stamped within this of the controller's hold time is its next cycle's
+#: (stamps are ns; the controller's due test has a 1 ns tolerance), ns
+_HOLD_TOL_NS = 1000
+#: lockstep: the longest a command may stand, ns (one cycle of osc_controller at its lowest
+#: rate_hz, 1 Hz); a command stamped further ahead waits on every reading as before
+_MAX_HOLD_NS = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -139,6 +149,7 @@ class HardwareInterface(Node):
             "readings": 0, "readings_rejected": 0, "reading_gaps": 0, "duplicate_readings": 0,
             "torque_commands": 0, "lockstep_answers": 0, "lockstep_wait_timeouts": 0,
             "lockstep_immediate": 0, "lockstep_unmatched": 0, "lockstep_dropped": 0,
+            "lockstep_held": 0,
             "neutral_keepalives": 0, "monitor_trips": 0,
         }
         self.last_reading_reject = ""
@@ -149,6 +160,9 @@ class HardwareInterface(Node):
         self._stamp_offset_s = float("nan")
         self._sim_t = 0.0  # lockstep: the latest reading's time (sim time), s
         self._pending: tuple[int, float] | None = None  # lockstep: (stamp ns, wall deadline)
+        #: lockstep: the controller's last command stands for readings stamped before this
+        #: (its header.stamp when after its state_stamp), ns; None = wait on every reading
+        self._hold_until_ns: int | None = None
         self._answered_ns: int | None = None
         self._last_cmd_msg: ValveCommand | None = None
         self._last_js: JointState | None = None
@@ -301,16 +315,25 @@ class HardwareInterface(Node):
             if self._pending is not None:
                 self.counters["lockstep_dropped"] += 1  # the sim moved on without our answer
             self._pending = (stamp_ns, w + p.lockstep_wait_s)
-            if self._torque_publishers() == 0:
+            if self._hold_until_ns is not None and stamp_ns < self._hold_until_ns - _HOLD_TOL_NS:
+                self.counters["lockstep_held"] += 1  # the controller's command stands
+                self._answer_pending()
+            elif self._torque_publishers() == 0:
                 self.counters["lockstep_immediate"] += 1
                 self._answer_pending()
 
     # -- torque commands -----------------------------------------------------------------
     def _on_torque(self, msg: JointTorqueCommand) -> None:
         if self.params.lockstep:
-            if self._pending is None or time_to_ns(msg.state_stamp) != self._pending[0]:
+            st_ns = time_to_ns(msg.state_stamp)
+            if self._pending is None or st_ns != self._pending[0]:
                 self.counters["lockstep_unmatched"] += 1
+                if st_ns == self._answered_ns:
+                    # a command for a reading answered without it (a controller started
+                    # meanwhile): not applied, but its hold time is the controller's schedule
+                    self._note_hold(msg, st_ns)
                 return
+            self._note_hold(msg, st_ns)
         self.counters["torque_commands"] += 1
         try:
             now = self._now()
@@ -333,6 +356,12 @@ class HardwareInterface(Node):
                           self._wall())
         if self.params.lockstep:
             self._answer_pending()
+
+    def _note_hold(self, msg: JointTorqueCommand, state_ns: int) -> None:
+        """Lockstep: until when ``msg`` (answering the state at ``state_ns``) stands."""
+        hold = time_to_ns(msg.header.stamp)
+        # a header stamp on another clock (a controller stamping wall time) is no hold time
+        self._hold_until_ns = hold if 0 < hold - state_ns <= _MAX_HOLD_NS else None
 
     def _note_command_gap(self) -> None:
         w = self._wall()
@@ -486,7 +515,7 @@ class HardwareInterface(Node):
                      **{f"command_gaps_over_{ms}ms": n for ms, n in self._gaps_over.items()})
         if self.params.lockstep:
             for k in ("lockstep_answers", "lockstep_wait_timeouts", "lockstep_immediate",
-                      "lockstep_unmatched", "lockstep_dropped"):
+                      "lockstep_unmatched", "lockstep_dropped", "lockstep_held"):
                 cvals[k] = self.counters[k]
         clevel = WARN if core.last_reject_reason and core.counters["rejected"] else OK
         cmsg = f"last rejected: {core.last_reject_reason}" if clevel == WARN else "ok"

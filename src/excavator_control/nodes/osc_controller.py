@@ -24,8 +24,11 @@ whole picture.
 Cycle: ``cycle: sensor`` (default) runs a control cycle on the first joint state at or after
 each due time (``rate_hz`` in the states' own time): read-update-write, the command leaves
 right after the state it answers arrives, with no timer wait in between. ``cycle: timer``
-steps on the newest state from a steady-clock timer. Lockstep answers every joint state
-(re-sending the latest command between cycles), so runs are deterministic.
+steps on the newest state from a steady-clock timer. Lockstep (``lockstep_answer: due``)
+answers the states it steps on, and any state sent again, with ``header.stamp`` = the next
+cycle's due time; the hardware interface answers the readings before that time with the same
+command itself. No wall clock decides anything, so runs are deterministic (``every``: answer
+every state, the older protocol).
 
 Threads: the control path (joint states, cycles) runs in the main executor of
 :func:`~excavator_control.node_kit.common.run_node`; the action server, status and diagnostics
@@ -115,6 +118,7 @@ class OscController(Node):
         self.faults = HwFaultLatch()
         self.period_s = 1.0 / p.rate_hz
         self.sensor_cycle = p.lockstep or p.cycle == "sensor"
+        self._answer_every = p.lockstep_answer == "every"
         self._system_clock = not (self.get_parameter("use_sim_time").value or p.lockstep)
         self.lock = threading.Lock()  # guards the core, the active goal and the command
         self._log = ThrottledLog(self.get_logger(), period_s=1.0)
@@ -178,7 +182,8 @@ class OscController(Node):
             return
         self.counters["states"] += 1
         self.mon.state_rate.tick(st.wall)
-        if self.state is None:
+        prev = self.state
+        if prev is None:
             self.mon.last_event = "holding the pose measured at the first joint state"
             self.get_logger().info(self.mon.last_event)
         self.state = st
@@ -187,14 +192,25 @@ class OscController(Node):
         if self.mon.stale_reported:
             self.mon.stale_reported = False
             self.get_logger().info("joint states back: commanding again")
+        lockstep = self.params.lockstep
         if self.cycle.due(st.stamp_ns * 1e-9):
             self.mon.account_cycle(st.wall, st.stamp_ns)
             if not self._step(st):
                 return
-        elif not self.params.lockstep:
+        elif not lockstep:
             return  # between cycles the hardware interface keeps the latest command
-        self._publish_command(self._stamp_msg(st.stamp_ns if self.params.lockstep else None),
-                              msg.header.stamp)
+        elif not (self._answer_every or (prev is not None and prev.stamp_ns == st.stamp_ns)):
+            # lockstep: the hardware interface holds the last command until the next due time
+            # (its header.stamp) and answers these states itself; a re-sent state (it waits
+            # on it after all) is answered
+            return
+        if not lockstep:
+            stamp = self._stamp_msg(None)
+        elif self._answer_every:
+            stamp = msg.header.stamp
+        else:  # the time up to which this command stands: the next cycle's due time
+            stamp = ns_to_time(round(self.cycle.next_due_s * 1e9))
+        self._publish_command(stamp, msg.header.stamp)
         self.mon.finish_cycle(time.perf_counter() - w0)
 
     def _stamp_msg(self, ns: int | None) -> TimeMsg:
