@@ -99,12 +99,12 @@ def run_floor(work: Path, duration: float, executor: str) -> dict:
 
 
 def run_graph(work: Path, duration: float, goal: bool, launch_args: list[str],
-              launch_file: str | None = None) -> dict:
+              launch_file: str | None = None, name: str = "") -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
 
     from excavator_control.nodes.qos import STATUS
 
-    g = RosGraph(work / ("graph_lockstep" + "_".join(launch_args)), cwd=ROOT)
+    g = RosGraph(work / f"graph_lockstep_{name or 'default'}", cwd=ROOT)
     try:
         launch = g.start(["excavator_launch", *([launch_file] if launch_file else []),
                           "lockstep:=true", "record:=false", *launch_args], name="launch")
@@ -151,6 +151,26 @@ def run_graph(work: Path, duration: float, goal: bool, launch_args: list[str],
     return res
 
 
+def _variant_args(work: Path, variant: str) -> list[str]:
+    """Launch arguments of a graph variant (``every``: a copy of config/ whose controller
+    answers every joint state)."""
+    if variant == "one_process":
+        return ["one_process:=true"]
+    if variant == "every":
+        import shutil
+
+        cfg = work / "config_every"
+        if not cfg.exists():
+            shutil.copytree(ROOT / "config", cfg)
+            f = cfg / "osc_controller.yaml"
+            text = f.read_text()
+            if "lockstep_answer: due" not in text:
+                raise SystemExit(f"bench_lockstep: no 'lockstep_answer: due' in {f}")
+            f.write_text(text.replace("lockstep_answer: due", "lockstep_answer: every"))
+        return [f"config_dir:={cfg}"]
+    return []
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=10.0, help="s per phase (default 10)")
@@ -158,9 +178,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="the floor's executor (the graph's comes from its YAML files)")
     ap.add_argument("--goal", action="store_true",
                     help="also run a feedback-only excavation goal and time it")
-    ap.add_argument("--variants", nargs="+", default=["separate", "one_process"],
-                    help="graph variants: separate (three processes), one_process (valve_sim "
-                         "and hardware_interface in one, launch one_process:=true)")
+    ap.add_argument("--variants", nargs="+", default=["separate", "every", "one_process"],
+                    choices=("separate", "every", "one_process"),
+                    help="graph variants: separate (three processes), every (separate, the "
+                         "controller's lockstep_answer: every, the protocol before 'due': the "
+                         "HI waits on every reading), one_process (valve_sim and "
+                         "hardware_interface in one, launch one_process:=true)")
     ap.add_argument("--launch-file", default=None,
                     help="another launch file for the graph (default: the package's)")
     args = ap.parse_args(argv)
@@ -170,9 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         work = Path(d)
         load0 = os.getloadavg()[0]
         floor = run_floor(work, args.duration, args.executor)
-        graphs = {v: run_graph(work, args.duration, args.goal,
-                               ["one_process:=true"] if v == "one_process" else [],
-                               args.launch_file)
+        graphs = {v: run_graph(work, args.duration, args.goal, _variant_args(work, v),
+                               args.launch_file, name=v)
                   for v in args.variants}
         load1 = os.getloadavg()[0]
     print(f"load average {load0:.2f} -> {load1:.2f}")
