@@ -553,7 +553,7 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
     sim, hi = _graph(
         ros_graph,
         sim_params={"time_mode": "lockstep", "lockstep_timeout_s": 2.0},
-        hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 5.0},
+        hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 1.5},
     )
     probe = ros_graph.probe()
     s = _subs(probe)
