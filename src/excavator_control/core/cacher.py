@@ -200,6 +200,21 @@ class _Presampled:
         return self._traj.sample_many(ts_s)
 
 
+def warm_up(model: ModelParams, arm: ArmParams, spec: CacheSpec) -> None:
+    """Load the compiled kernels (numba's on-disk cache: ~0.5-1 s once per process) with one
+    step of the model and the law as :func:`cache_trajectory` builds them, so that a table's
+    reported speed is the forward simulation's, not the process's start-up."""
+    sim = ModelSim(
+        model, arm, step_s=spec.step_s, compliant=spec.compliant and model.compliance.enabled
+    )
+    ctrl = ControllerCore(
+        arm, model, spec.gains, np.asarray(arm.joint_effort_limit_nm), settle_s=spec.settle_s
+    )
+    q0 = 0.5 * (np.radians(arm.joint_lower_deg) + np.radians(arm.joint_upper_deg))
+    s = sim.initial_state(q0)
+    sim.step(s, ctrl.step(0.0, s.q, s.qd).out.effort, 1.0 / spec.rate_hz)
+
+
 def cache_trajectory(
     model: ModelParams,
     arm: ArmParams,
@@ -241,7 +256,7 @@ def cache_trajectory(
         efforts[k] = cs.out.effort
         qs[k] = s.q
         poses[k] = cs.out.pose
-        if not np.all(np.isfinite(cs.out.effort)):
+        if not all(map(math.isfinite, cs.out.effort.tolist())):
             raise FloatingPointError(f"cacher: non-finite effort at t = {t:.3f} s (model diverged)")
         s = sim.step(s, cs.out.effort, dt)
         if progress is not None and k % every == 0:
@@ -374,7 +389,11 @@ def run_batch(
     spec = params.spec()
     lib = TableLibrary(Path(params.table_dir))
     written = []
-    for f in trajectory_files(params):
+    files = trajectory_files(params)
+    t0 = time.perf_counter()
+    warm_up(model, arm, spec)
+    log(f"compiled kernels loaded in {time.perf_counter() - t0:.2f} s")
+    for f in files:
         traj = load_trajectory(f)
         validate_trajectory(traj, kin, limits, elbow=as_elbow(params.elbow))
         t0 = time.perf_counter()
