@@ -71,12 +71,40 @@ class Arm:
     def torque(self) -> np.ndarray:
         return STIFFNESS * (self.qa - self.q)
 
+    #: the valve: ("first", Hz, 0) or ("second", Hz, damping ratio); the command's delay, s
+    valve: tuple[str, float, float] = ("first", 1.0 / (2 * math.pi * VALVE_TAU_S), 0.0)
+    latency_s: float = 0.0
+
+    def set_valve(self, spec: str, latency_ms: float) -> None:
+        """``first:HZ`` or ``second:HZ:ZETA``; the spool command applied ``latency_ms`` late
+        (whole steps of DT)."""
+        parts = spec.split(":")
+        if parts[0] == "first" and len(parts) == 2:
+            self.valve = ("first", float(parts[1]), 0.0)
+        elif parts[0] == "second" and len(parts) == 3:
+            self.valve = ("second", float(parts[1]), float(parts[2]))
+        else:
+            raise SystemExit(f"contract_driver: --valve {spec!r}: first:HZ or second:HZ:ZETA")
+        self.latency_s = latency_ms * 1e-3
+        self._delay = [np.zeros(3) for _ in range(int(round(self.latency_s / DT)))]
+        self.ud = np.zeros(3)  # second-order valve: spool velocity
+
     def step(self, spool_cmd: np.ndarray) -> None:
         h = DT / SUBSTEPS
-        a = 1.0 - math.exp(-h / VALVE_TAU_S)
+        delay = getattr(self, "_delay", [])
+        if delay:  # the command reaches the valve whole steps late
+            delay.append(np.array(spool_cmd, dtype=float))
+            spool_cmd = delay.pop(0)
+        kind, hz, zeta = self.valve
+        w = 2 * math.pi * hz
+        a = 1.0 - math.exp(-h * w)
         for _ in range(SUBSTEPS):
-            self.u += a * (spool_cmd - self.u)
-            self.qa += FLOW_GAIN * self.u * h
+            if kind == "first":
+                self.u += a * (spool_cmd - self.u)
+            else:  # semi-implicit: velocity first
+                self.ud += h * (w * w * (spool_cmd - self.u) - 2 * zeta * w * self.ud)
+                self.u += h * self.ud
+            self.qa += FLOW_GAIN * np.clip(self.u, -1.0, 1.0) * h
             M, bias = self.rigid.dynamics_terms(self.q, self.qd)
             M = M + np.diag(self.act_inertia)
             qdd = np.linalg.solve(M, self.torque() - bias - self.viscous * self.qd)
@@ -101,6 +129,9 @@ def main() -> int:
     own = argv[: argv.index("--ros-args")] if ros_args else argv
     ap = argparse.ArgumentParser()
     ap.add_argument("--lockstep", action="store_true")
+    ap.add_argument("--valve", default="first:160", help="first:HZ or second:HZ:ZETA")
+    ap.add_argument("--latency-ms", type=float, default=0.0,
+                    help="the spool command reaches the valve this late (whole 2 ms steps)")
     a = ap.parse_args(own)
 
     import rclpy
@@ -133,6 +164,7 @@ def main() -> int:
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     arm = Arm()
+    arm.set_valve(a.valve, a.latency_ms)
     state = {"spool": np.zeros(3), "t_cmd": None, "stamp": None, "accepted": 0, "rejected": 0,
              "reason": "", "timeouts": 0, "answers": 0}
 

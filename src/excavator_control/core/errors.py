@@ -27,7 +27,7 @@ Defined next to their code, also under ``ExcavatorError``: ``core.bag_meta.BagEr
 ``core.trajectory_motion.TrajectoryInfeasibleError``, ``nodes.params.ParameterError``,
 ``tools.goal.UsageError``, ``tools.launch.errors.LaunchError``. Still plain ``ValueError``s
 (their modules are being changed elsewhere; issue 11): ``core.hardware.CommandRejected`` and
-``excavator_sim.nodes.valve_sim.CommandInvalid``, rejections of one command at run time that
+``excavator_sim.core.sim_driver.CommandInvalid``, rejections of one command at run time that
 never reach ``run_node``.
 """
 

@@ -1,0 +1,174 @@
+#!/usr/bin/env python3
+"""The swap, measured: the graph on a driver that is not valve_sim, over the valve class.
+
+For each mode (lockstep, real time) the graph runs once on valve_sim (``driver:=sim``, the
+baseline of the same invocation) and once per valve variant on ``tests/contract_driver.py``
+(``driver:=external``): a driver written from docs/driver_contract.md alone, with its own arm
+model and its own oil columns (about 12x softer than valve_sim's), its valve set by
+``--valve first:HZ | second:HZ:ZETA`` and ``--latency-ms``. The hardware interface is
+calibrated to that machine the way docs/driver_contract.md section 5 says: the
+valve-robust loop's bandwidth (12.5 Hz, config/hardware_interface_realtime.yaml) kept, so
+``k_t = 2 pi f_t / k_h`` with the driver's ``k_h`` (a copy of config/ passed as ``config_dir``).
+
+Each run: the controller holds the driver's start pose for ``--hold-s`` (the measured tip's
+largest excursion, mm, from ``/osc/tracking``), then ``excavator_goal excavation --mode none
+--approach`` (the slow approach to the path's first pose, then the path with feedback only):
+the goal's RMS tip error. Prints one row per run and, per mode, each driver's feedback-only
+RMS as a multiple of valve_sim's (issue 13: within 1.5x; hold within 5 mm).
+
+Usage (repo root, venv active): ``python bench/bench_swap.py [--modes lockstep realtime]
+[--valves first:160 second:40:0.5+4 ...] [--hold-s 3]`` (``+N``: N ms of latency).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for p in (ROOT / "src", ROOT / "tests"):
+    if str(p) not in sys.path:
+        sys.path.insert(0, str(p))
+
+from ros_helpers import RosGraph, console_script  # noqa: E402
+
+DRIVER = ROOT / "tests" / "contract_driver.py"
+DEFAULT_VALVES = ["first:160", "first:30", "second:40:0.5+4", "second:100:0.9+2"]
+
+
+def calibrated_config(work: Path) -> Path:
+    """config/ with the real-time / external-driver k_t scaled to the contract driver's oil
+    columns (same loop bandwidth k_h k_t) and its oil stiffness declared."""
+    import yaml
+
+    import contract_driver
+
+    cfg = work / "config_contract_driver"
+    if cfg.exists():
+        return cfg
+    shutil.copytree(ROOT / "config", cfg)
+    hi = yaml.safe_load((ROOT / "config" / "hardware_interface.yaml").read_text())
+    k_h_sim = np.asarray(hi["/**"]["ros__parameters"]["oil_stiffness_nm_rad"], dtype=float)
+    rt_file = cfg / "hardware_interface_realtime.yaml"
+    rt = rt_file.read_text()
+    m = re.search(r"torque_loop_gain_rad_s_per_nm: \[([^\]]+)\]", rt)
+    if m is None:
+        raise SystemExit(f"bench_swap: no torque_loop_gain_rad_s_per_nm in {rt_file}")
+    k_t = np.array([float(v) for v in m.group(1).split(",")])
+    k_h = np.asarray(contract_driver.STIFFNESS, dtype=float)
+    k_t_new = k_t * k_h_sim / k_h
+    rt = rt.replace(m.group(0), "torque_loop_gain_rad_s_per_nm: ["
+                    + ", ".join(f"{v:.4g}" for v in k_t_new) + "]")
+    rt += "    oil_stiffness_nm_rad: [" + ", ".join(f"{v:.4g}" for v in k_h) + "]\n"
+    rt_file.write_text(rt)
+    return cfg
+
+
+def run_one(work: Path, name: str, lockstep: bool, valve: str | None, hold_s: float,
+            config: Path | None) -> dict:
+    """One graph: hold, then the excavation path with feedback only. ``valve`` None =
+    valve_sim."""
+    from excavator_control.nodes.qos import STATUS
+    from excavator_msgs.msg import TaskSpaceTracking
+
+    g = RosGraph(work / name, cwd=work)
+    res: dict = {"name": name, "mode": "lockstep" if lockstep else "realtime"}
+    try:
+        args = ["excavator_launch", f"lockstep:={'true' if lockstep else 'false'}",
+                "record:=false", f"driver:={'sim' if valve is None else 'external'}"]
+        if config is not None:
+            args.append(f"config_dir:={config}")
+        launch = g.start(args, name="launch")
+        drv = None
+        if valve is not None:
+            spec, _, lat = valve.partition("+")
+            drv = g.start([sys.executable, str(DRIVER), *(["--lockstep"] if lockstep else []),
+                           "--valve", spec, "--latency-ms", lat or "0"], name="contract_driver")
+        probe = g.probe("swap_probe")
+        track = probe.subscribe("/osc/tracking", TaskSpaceTracking, STATUS, maxlen=None)
+        if not probe.spin_until(lambda: len(track) > 50, 120.0):
+            res["error"] = "no /osc/tracking: " + g.outputs()[-2000:]
+            return res
+        # the hold: the measured tip over hold_s of the controller's own (stamp) time
+        probe.spin_for(1.0)
+        n0 = len(track)
+
+        def span_s() -> float:
+            s = track[n0:]
+            if len(s) < 2:
+                return 0.0
+            a, b = s[0].header.stamp, s[-1].header.stamp
+            return (b.sec - a.sec) + (b.nanosec - a.nanosec) * 1e-9
+
+        probe.spin_until(lambda: span_s() >= hold_s, 120.0)
+        poses = np.array([m.actual_pose[:2] for m in track[n0:]])
+        res["hold_mm"] = float(np.max(np.linalg.norm(poses - poses[0], axis=1))) * 1e3
+        t0 = time.monotonic()
+        r = subprocess.run([console_script("excavator_goal"), "excavation", "--mode", "none",
+                            "--approach", "--json", "--timeout", "600"], cwd=work,
+                           env=dict(os.environ, **g.env), capture_output=True, text=True,
+                           timeout=900)
+        res["goal_wall_s"] = time.monotonic() - t0
+        try:
+            out = json.loads(r.stdout.strip().splitlines()[-1])
+        except (IndexError, json.JSONDecodeError):
+            out = {"status": f"exit {r.returncode}", "message": r.stderr[-300:]}
+        res["status"] = out.get("status")
+        result = out.get("result") or {}
+        res["rms_mm"] = float(result.get("rms_tip_error_m", math.nan)) * 1e3
+        res["message"] = result.get("message", out.get("message", ""))
+        if drv is not None:
+            drv.stop(timeout=10)
+        launch.stop(timeout=30)
+    finally:
+        g.close()
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--modes", nargs="+", default=["lockstep", "realtime"],
+                    choices=("lockstep", "realtime"))
+    ap.add_argument("--valves", nargs="+", default=DEFAULT_VALVES,
+                    help="contract_driver valves: first:HZ or second:HZ:ZETA, +N = N ms latency")
+    ap.add_argument("--hold-s", type=float, default=3.0)
+    a = ap.parse_args(argv)
+    load0 = os.getloadavg()[0]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_swap_") as d:
+        work = Path(d)
+        cfg = calibrated_config(work)
+        for mode in a.modes:
+            ls = mode == "lockstep"
+            rows.append(run_one(work, f"{mode}_valve_sim", ls, None, a.hold_s, None))
+            print(json.dumps(rows[-1]), flush=True)
+            for v in a.valves:
+                rows.append(run_one(work, f"{mode}_{v.replace(':', '_')}", ls, v, a.hold_s, cfg))
+                print(json.dumps(rows[-1]), flush=True)
+    print(f"\nload average {load0:.2f} -> {os.getloadavg()[0]:.2f}")
+    print(f"{'mode':9} {'driver / valve':22} {'hold mm':>8} {'fb RMS mm':>10} {'x sim':>6}  status")
+    for mode in a.modes:
+        base = next((r for r in rows if r["mode"] == mode and r["name"].endswith("valve_sim")),
+                    {})
+        for r in (r for r in rows if r["mode"] == mode):
+            ratio = r.get("rms_mm", math.nan) / base.get("rms_mm", math.nan)
+            label = "valve_sim" if r is base else "contract " + r["name"].split("_", 1)[1]
+            print(f"{mode:9} {label:22} {r.get('hold_mm', math.nan):8.2f} "
+                  f"{r.get('rms_mm', math.nan):10.1f} {ratio:6.2f}  {r.get('status')} "
+                  f"{r.get('message', r.get('error', ''))[:60]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
