@@ -26,8 +26,6 @@ import argparse
 import json
 import math
 import os
-import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -41,38 +39,11 @@ for p in (ROOT / "src", ROOT / "tests"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
+from contract_driver import calibrated_config  # noqa: E402
 from ros_helpers import RosGraph, console_script  # noqa: E402
 
 DRIVER = ROOT / "tests" / "contract_driver.py"
 DEFAULT_VALVES = ["first:160", "first:30", "second:40:0.5+4", "second:100:0.9+2"]
-
-
-def calibrated_config(work: Path) -> Path:
-    """config/ with the real-time / external-driver k_t scaled to the contract driver's oil
-    columns (same loop bandwidth k_h k_t) and its oil stiffness declared."""
-    import yaml
-
-    import contract_driver
-
-    cfg = work / "config_contract_driver"
-    if cfg.exists():
-        return cfg
-    shutil.copytree(ROOT / "config", cfg)
-    hi = yaml.safe_load((ROOT / "config" / "hardware_interface.yaml").read_text())
-    k_h_sim = np.asarray(hi["/**"]["ros__parameters"]["oil_stiffness_nm_rad"], dtype=float)
-    rt_file = cfg / "hardware_interface_realtime.yaml"
-    rt = rt_file.read_text()
-    m = re.search(r"torque_loop_gain_rad_s_per_nm: \[([^\]]+)\]", rt)
-    if m is None:
-        raise SystemExit(f"bench_swap: no torque_loop_gain_rad_s_per_nm in {rt_file}")
-    k_t = np.array([float(v) for v in m.group(1).split(",")])
-    k_h = np.asarray(contract_driver.STIFFNESS, dtype=float)
-    k_t_new = k_t * k_h_sim / k_h
-    rt = rt.replace(m.group(0), "torque_loop_gain_rad_s_per_nm: ["
-                    + ", ".join(f"{v:.4g}" for v in k_t_new) + "]")
-    rt += "    oil_stiffness_nm_rad: [" + ", ".join(f"{v:.4g}" for v in k_h) + "]\n"
-    rt_file.write_text(rt)
-    return cfg
 
 
 def run_one(work: Path, name: str, lockstep: bool, valve: str | None, hold_s: float,
@@ -148,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_swap_") as d:
         work = Path(d)
-        cfg = calibrated_config(work)
+        cfg = calibrated_config(work / "config_contract_driver")
         for mode in a.modes:
             ls = mode == "lockstep"
             rows.append(run_one(work, f"{mode}_valve_sim", ls, None, a.hold_s, None))
@@ -162,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
         base = next((r for r in rows if r["mode"] == mode and r["name"].endswith("valve_sim")),
                     {})
         for r in (r for r in rows if r["mode"] == mode):
-            ratio = r.get("rms_mm", math.nan) / base.get("rms_mm", math.nan)
+            ok = r.get("status") == "succeeded" and base.get("status") == "succeeded"
+            ratio = r["rms_mm"] / base["rms_mm"] if ok else math.nan
             label = "valve_sim" if r is base else "contract " + r["name"].split("_", 1)[1]
             print(f"{mode:9} {label:22} {r.get('hold_mm', math.nan):8.2f} "
                   f"{r.get('rms_mm', math.nan):10.1f} {ratio:6.2f}  {r.get('status')} "

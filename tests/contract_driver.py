@@ -50,6 +50,38 @@ BACK_PRESSURE_PA = 2.0e6
 COMMAND_TIMEOUT_S = 0.05
 
 
+def calibrated_config(cfg: Path) -> Path:
+    """A copy of config/ at ``cfg`` calibrated to this driver's machine, as
+    docs/driver_contract.md section 5 asks of a machine's integrator: the hardware interface's
+    valve-robust loop (hardware_interface_realtime.yaml, applied with driver:=external) keeps
+    its bandwidth k_h k_t with this machine's oil columns (k_t scaled by valve_sim's k_h over
+    ours), and declares our oil stiffness. Returns ``cfg`` (made once)."""
+    import re
+    import shutil
+
+    import yaml
+
+    if cfg.exists():
+        return cfg
+    root = Path(__file__).resolve().parents[1]
+    shutil.copytree(root / "config", cfg)
+    hi = yaml.safe_load((root / "config" / "hardware_interface.yaml").read_text())
+    k_h_sim = np.asarray(hi["/**"]["ros__parameters"]["oil_stiffness_nm_rad"], dtype=float)
+    rt_file = cfg / "hardware_interface_realtime.yaml"
+    rt = rt_file.read_text()
+    m = re.search(r"torque_loop_gain_rad_s_per_nm: \[([^\]]+)\]", rt)
+    if m is None:
+        raise ValueError(f"no torque_loop_gain_rad_s_per_nm in {rt_file}")
+    k_t = np.array([float(v) for v in m.group(1).split(",")])
+    k_h = np.asarray(STIFFNESS, dtype=float)
+    k_t_new = k_t * k_h_sim / k_h
+    rt = rt.replace(m.group(0), "torque_loop_gain_rad_s_per_nm: ["
+                    + ", ".join(f"{v:.4g}" for v in k_t_new) + "]")
+    rt += "    oil_stiffness_nm_rad: [" + ", ".join(f"{v:.4g}" for v in k_h) + "]\n"
+    rt_file.write_text(rt)
+    return cfg
+
+
 class Arm:
     """Link + cylinder state of the three joints; :meth:`step` integrates DT."""
 

@@ -65,3 +65,86 @@ def test_goal_succeeds_with_an_external_lockstep_driver(tmp_path: Path) -> None:
         assert launch.stop(timeout=30) == 0, launch.output()[-3000:]
     finally:
         g.close()
+
+
+_BASELINE: dict[str, float] = {}
+
+
+def _valve_sim_feedback_only_rms() -> float:
+    """valve_sim's excavation RMS with feedback only, offline (= the lockstep graph's, within
+    a few %: tests/test_e4_live.py), m."""
+    if "rms" not in _BASELINE:
+        from excavator_sim.core.experiments import load_setup, run_case
+
+        setup = load_setup(ROOT / "config")
+        r = run_case(setup, "E4_feedback_only", setup.excavation, "none")
+        _BASELINE["rms"] = float(r.metrics["rms_tip_error_m"])
+    return _BASELINE["rms"]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_contract_driver_with_a_slow_second_order_valve_holds_and_tracks(
+    tmp_path: Path, lockstep: bool
+) -> None:
+    """Issue 13: a driver that is not valve_sim (its own arm model, oil columns ~12x softer),
+    with the hardest valve of the class (second order 40 Hz, damping 0.5, + 4 ms), the hardware
+    interface calibrated to it as the contract says (k_t for 12.5 Hz with its k_h): the hold
+    stays within 5 mm and the excavation path with feedback only (after the approach move)
+    within 1.5x of valve_sim's RMS. Real time: skipped, saying so, when the loaded machine
+    stalls the loop into a fault."""
+    import time
+
+    import contract_driver
+    from excavator_control.nodes.qos import STATUS
+    from excavator_msgs.msg import TaskSpaceTracking
+
+    base = _valve_sim_feedback_only_rms()
+    cfg = contract_driver.calibrated_config(tmp_path / "config")
+    g = ros_helpers.RosGraph(tmp_path, cwd=tmp_path)
+    try:
+        launch = g.start(["excavator_launch", "driver:=external",
+                          f"lockstep:={'true' if lockstep else 'false'}", "record:=false",
+                          f"config_dir:={cfg}"], name="launch")
+        drv = g.start([sys.executable, str(DRIVER), *(["--lockstep"] if lockstep else []),
+                       "--valve", "second:40:0.5", "--latency-ms", "4"], name="contract_driver")
+        probe = g.probe("swap_probe")
+        track = probe.subscribe("/osc/tracking", TaskSpaceTracking, STATUS, maxlen=None)
+        assert probe.spin_until(lambda: len(track) > 100, 120.0), g.outputs()[-3000:]
+        n0 = len(track)
+
+        def stamp_span() -> float:
+            s = track[n0:]
+            return (ros_helpers.stamp_ns(s[-1]) - ros_helpers.stamp_ns(s[0])) * 1e-9 if s else 0.0
+
+        assert probe.spin_until(lambda: stamp_span() >= 2.0, 60.0), g.outputs()[-3000:]
+        xy = np.array([m.actual_pose[:2] for m in track[n0:]])
+        hold_mm = float(np.max(np.linalg.norm(xy - xy[0], axis=1))) * 1e3
+        t0 = time.monotonic()
+        goal = subprocess.run(
+            [ros_helpers.console_script("excavator_goal"), "excavation", "--mode", "none",
+             "--approach", "--json", "--timeout", "300"],
+            cwd=tmp_path, env=g.env, capture_output=True, text=True, timeout=360,
+        )
+        out = json.loads(goal.stdout.strip().splitlines()[-1]) if goal.stdout.strip() else {}
+        res = out.get("result") or {}
+        rms = float(res.get("rms_tip_error_m", float("nan")))
+        print(f"\ncontract_driver, second-order 40 Hz zeta 0.5 + 4 ms, "
+              f"{'lockstep' if lockstep else 'real time'}: hold {hold_mm:.2f} mm over "
+              f"{stamp_span():.1f} s; excavation feedback only {out.get('status')}: RMS "
+              f"{rms * 1e3:.1f} mm = {rms / base:.2f}x valve_sim's {base * 1e3:.1f} mm "
+              f"({time.monotonic() - t0:.0f} s wall with the approach)")
+        msg = str(res.get("message", "")) + goal.stderr[-500:]
+        if (not lockstep and out.get("status") != "succeeded"
+                and any(k in msg for k in ("hardware fault", "stale"))
+                and ros_helpers.machine_overloaded()[0]):
+            pytest.skip(f"real time: the loop stalled into a fault ({msg[:160]}; "
+                        f"{ros_helpers.machine_overloaded()[1]})")
+        assert hold_mm <= 5.0, hold_mm
+        assert out.get("status") == "succeeded", (goal.stdout[-1500:] + goal.stderr[-1500:]
+                                                  + launch.output()[-2000:])
+        assert rms <= 1.5 * base, (rms, base)
+        assert drv.running and launch.running, g.outputs()[-3000:]
+    finally:
+        g.close()
