@@ -36,6 +36,7 @@ ROS-free: used by the nodes, the cacher, the experiments, the tools and the test
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import os
 import re
@@ -148,7 +149,12 @@ class DuplicateKeyError(yaml.YAMLError):
         super().__init__(f"duplicate key {key!r} on line {line} (first on line {first_line})")
 
 
-class UniqueKeyLoader(yaml.SafeLoader):
+#: libyaml's parser when PyYAML was built with it (5-10x faster on trajectory files: a goal's
+#: validation parses one while the controller runs), else the pure-Python one
+_BaseSafeLoader: type[yaml.SafeLoader] = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class UniqueKeyLoader(_BaseSafeLoader):  # type: ignore[valid-type,misc]
     """SafeLoader that refuses duplicate mapping keys (PyYAML silently keeps the last one)."""
 
 
@@ -165,7 +171,7 @@ def _construct_mapping(
         if first is not None:
             raise DuplicateKeyError(key, key_node.start_mark.line + 1, first.line + 1)
         seen[key] = key_node.start_mark
-    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep)
 
 
 UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
@@ -191,8 +197,9 @@ def parse_yaml(
     except UnicodeDecodeError as exc:
         raise error(f"cannot read {what}: not UTF-8 text ({exc})", file=src) from exc
     try:
-        loader = UniqueKeyLoader(text)
-        loader.name = src  # YAML marks name the file
+        stream = io.StringIO(text)
+        stream.name = src  # YAML marks name the file (both parsers)
+        loader = UniqueKeyLoader(stream)
         try:
             return loader.get_single_data()
         finally:
