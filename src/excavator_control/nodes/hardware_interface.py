@@ -43,7 +43,6 @@ early_stop_handlers("hardware_interface")  # a Ctrl-C during the imports below s
 
 import sys
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -56,6 +55,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from excavator_control.core.hardware import CommandRejected, HardwareCore, HardwareParams
+from excavator_control.core.hardware_config import HardwareInterfaceParams
+from excavator_control.core.lockstep import LockstepAnswers
 from excavator_control.core.safety import LoopMonitor, SafetyParams
 from excavator_control.node_kit.common import (
     ERROR,
@@ -78,44 +79,6 @@ from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
 __all__ = ["HardwareInterface", "HardwareInterfaceParams", "main"]
 
 TORQUE_TOPIC = "/joint_torque_command"
-#: lockstep: a reading stamped within this of the controller's hold time is its next cycle's
-#: (stamps are ns; the controller's due test has a 1 ns tolerance), ns
-_HOLD_TOL_NS = 1000
-#: lockstep: the longest a command may stand, ns (one cycle of osc_controller at its lowest
-#: rate_hz, 1 Hz); a command stamped further ahead waits on every reading as before
-_MAX_HOLD_NS = 1_000_000_000
-
-
-@dataclass(frozen=True)
-class HardwareInterfaceParams:
-    """Node-level parameters of ``hardware_interface`` (besides :class:`HardwareParams`).
-
-    Attributes:
-        lockstep: answer each reading only once the controller has answered its joint state
-            (use with valve_sim ``time_mode: lockstep`` and ``use_sim_time: true``).
-        lockstep_wait_s: lockstep: wall time to wait for the controller's answer, s.
-        lockstep_sensor_timeout_s: lockstep: no reading for this much wall time = sensor
-            timeout (sim time stops with the sim, so ``sensor_timeout_s`` cannot see it), s.
-        check_rate_hz: rate of the watchdog / sensor-timeout check (wall clock), Hz; also the
-            rate of the neutral ValveCommands sent while the sensors are stale.
-        diagnostics_rate_hz: ``/diagnostics`` rate (wall clock), Hz.
-    """
-
-    lockstep: bool = False
-    lockstep_wait_s: float = 0.5
-    lockstep_sensor_timeout_s: float = 2.0
-    check_rate_hz: float = 100.0
-    diagnostics_rate_hz: float = 2.0
-
-    def __post_init__(self) -> None:
-        for name in ("lockstep_wait_s", "check_rate_hz", "diagnostics_rate_hz"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
-        if not self.lockstep_sensor_timeout_s > self.lockstep_wait_s:
-            raise ValueError(
-                f"lockstep_sensor_timeout_s: must be > lockstep_wait_s = {self.lockstep_wait_s}, "
-                f"got {self.lockstep_sensor_timeout_s}"
-            )
 
 
 class HardwareInterface(Node):
@@ -147,9 +110,7 @@ class HardwareInterface(Node):
         self._gaps_over = {10: 0, 20: 0, 50: 0}
         self.counters = {
             "readings": 0, "readings_rejected": 0, "reading_gaps": 0, "duplicate_readings": 0,
-            "torque_commands": 0, "lockstep_answers": 0, "lockstep_wait_timeouts": 0,
-            "lockstep_immediate": 0, "lockstep_unmatched": 0, "lockstep_dropped": 0,
-            "lockstep_held": 0,
+            "torque_commands": 0,
             "neutral_keepalives": 0, "monitor_trips": 0,
         }
         self.last_reading_reject = ""
@@ -159,11 +120,8 @@ class HardwareInterface(Node):
         self._last_reading_wall: float | None = None
         self._stamp_offset_s = float("nan")
         self._sim_t = 0.0  # lockstep: the latest reading's time (sim time), s
-        self._pending: tuple[int, float] | None = None  # lockstep: (stamp ns, wall deadline)
-        #: lockstep: the controller's last command stands for readings stamped before this
-        #: (its header.stamp when after its state_stamp), ns; None = wait on every reading
-        self._hold_until_ns: int | None = None
-        self._answered_ns: int | None = None
+        #: lockstep: which reading to answer when (core/lockstep.py)
+        self.lockstep = LockstepAnswers(p.lockstep_wait_s)
         self._last_cmd_msg: ValveCommand | None = None
         self._last_js: JointState | None = None
         self._stale = True
@@ -250,9 +208,9 @@ class HardwareInterface(Node):
             self.counters["duplicate_readings"] += 1
             self._last_reading_wall = self._wall()
             if p.lockstep:
-                if self._answered_ns == stamp_ns and self._last_cmd_msg is not None:
+                if self.lockstep.answered_ns == stamp_ns and self._last_cmd_msg is not None:
                     self.pub_cmd.publish(self._last_cmd_msg)
-                elif self._pending is not None and self._last_js is not None:
+                elif self.lockstep.pending is not None and self._last_js is not None:
                     self.pub_js.publish(self._last_js)
             return
         try:
@@ -312,28 +270,15 @@ class HardwareInterface(Node):
         self.pub_js.publish(js)
         self._last_js = js
         if p.lockstep:
-            if self._pending is not None:
-                self.counters["lockstep_dropped"] += 1  # the sim moved on without our answer
-            self._pending = (stamp_ns, w + p.lockstep_wait_s)
-            if self._hold_until_ns is not None and stamp_ns < self._hold_until_ns - _HOLD_TOL_NS:
-                self.counters["lockstep_held"] += 1  # the controller's command stands
-                self._answer_pending()
-            elif self._torque_publishers() == 0:
-                self.counters["lockstep_immediate"] += 1
+            if self.lockstep.reading(stamp_ns, w, self._torque_publishers):
                 self._answer_pending()
 
     # -- torque commands -----------------------------------------------------------------
     def _on_torque(self, msg: JointTorqueCommand) -> None:
         if self.params.lockstep:
-            st_ns = time_to_ns(msg.state_stamp)
-            if self._pending is None or st_ns != self._pending[0]:
-                self.counters["lockstep_unmatched"] += 1
-                if st_ns == self._answered_ns:
-                    # a command for a reading answered without it (a controller started
-                    # meanwhile): not applied, but its hold time is the controller's schedule
-                    self._note_hold(msg, st_ns)
+            if not self.lockstep.command(time_to_ns(msg.state_stamp),
+                                         time_to_ns(msg.header.stamp)):
                 return
-            self._note_hold(msg, st_ns)
         self.counters["torque_commands"] += 1
         try:
             now = self._now()
@@ -357,12 +302,6 @@ class HardwareInterface(Node):
         if self.params.lockstep:
             self._answer_pending()
 
-    def _note_hold(self, msg: JointTorqueCommand, state_ns: int) -> None:
-        """Lockstep: until when ``msg`` (answering the state at ``state_ns``) stands."""
-        hold = time_to_ns(msg.header.stamp)
-        # a header stamp on another clock (a controller stamping wall time) is no hold time
-        self._hold_until_ns = hold if 0 < hold - state_ns <= _MAX_HOLD_NS else None
-
     def _note_command_gap(self) -> None:
         w = self._wall()
         if self._cmd_rx_wall is not None:
@@ -375,10 +314,9 @@ class HardwareInterface(Node):
 
     def _answer_pending(self) -> None:
         """Lockstep: answer the pending reading with the spool command for its time."""
-        if self._pending is None:
+        stamp_ns = self.lockstep.take()
+        if stamp_ns is None:
             return
-        stamp_ns, _ = self._pending
-        self._pending = None
         t = stamp_ns * 1e-9
         u = self.core.compute_spool(t)
         est = self.core.estimate
@@ -391,8 +329,7 @@ class HardwareInterface(Node):
         self._note_fault()
         st = ns_to_time(stamp_ns)
         self._publish_spool(u, st, stamp=st)
-        self._answered_ns = stamp_ns
-        self.counters["lockstep_answers"] += 1
+        self.lockstep.answered(stamp_ns)
 
     def _torque_publishers(self) -> int:
         """Publishers of the torque topic (lockstep: answer at once when there are none);
@@ -408,10 +345,10 @@ class HardwareInterface(Node):
         w = self._wall()
         p = self.params
         if p.lockstep:
-            if self._pending is not None and w >= self._pending[1]:
-                self.counters["lockstep_wait_timeouts"] += 1
+            pending = self.lockstep.pending
+            if pending is not None and self.lockstep.expired(w):
                 self._log.log("lockstep_wait", "lockstep: no JointTorqueCommand for state_stamp "
-                              f"{self._pending[0] * 1e-9:.3f} s within {p.lockstep_wait_s:g} s: "
+                              f"{pending[0] * 1e-9:.3f} s within {p.lockstep_wait_s:g} s: "
                               "answering with the last command", w)
                 self._answer_pending()
             stale = (self._last_reading_wall is None
@@ -514,9 +451,7 @@ class HardwareInterface(Node):
         cvals.update(command_gap_p50_s=g50, command_gap_p99_s=g99, command_gap_max_s=gmax,
                      **{f"command_gaps_over_{ms}ms": n for ms, n in self._gaps_over.items()})
         if self.params.lockstep:
-            for k in ("lockstep_answers", "lockstep_wait_timeouts", "lockstep_immediate",
-                      "lockstep_unmatched", "lockstep_dropped", "lockstep_held"):
-                cvals[k] = self.counters[k]
+            cvals.update(self.lockstep.counters)
         clevel = WARN if core.last_reject_reason and core.counters["rejected"] else OK
         cmsg = f"last rejected: {core.last_reject_reason}" if clevel == WARN else "ok"
         cmds = diagnostic_status("hardware_interface: commands", clevel, cmsg, cvals)
