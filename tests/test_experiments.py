@@ -129,3 +129,23 @@ def test_e5_stiction_leaves_a_steady_state_error(exp):
         res[k] = err.mean()
     assert res["E5_none"] == max(res.values())
     assert res["E5_none"] < 0.03  # the step settles within 3 cm (issue 3)
+
+
+def test_parallel_run_gives_the_serial_results(exp):
+    """excavator_experiments' default on 2+ CPUs (E1+E5 beside E2-E4 in two processes): the
+    same cases, bit for bit, as the serial run (here E4 and E5, one in each process)."""
+    import numpy as np
+
+    from excavator_sim.core.experiments import run_all_parallel
+
+    setup = load_setup(config_dir())
+    par = run_all_parallel(setup, gain_limit=False, margin=False, only=("E4", "E5"), workers=2)
+    names = [k for k in exp["cases"] if k.startswith(("E4", "E5"))]
+    assert list(par["cases"]) == names
+    for k in names:
+        assert par["cases"][k].metrics == exp["cases"][k].metrics, k
+        for a, arr in exp["cases"][k].arrays.items():
+            assert np.array_equal(par["cases"][k].arrays[a], arr), (k, a)
+    for e in ("E4", "E5"):
+        assert par["summary"][e] == {kk: v for kk, v in exp["summary"][e].items()
+                                     if kk != "gain_limit_hz"}, e

@@ -390,6 +390,75 @@ def run_all(
     return {"cases": cases, "summary": summary}
 
 
+#: the two halves :func:`run_all_parallel` runs side by side (similar wall time each): E1 and
+#: E5 (with E1's online margin and E4's gain-limit search, which needs no E4 case), and E2-E4
+#: (they share the caches)
+PARALLEL_GROUPS = (("E1", "E5"), ("E2", "E3", "E4"))
+
+
+def _run_group(setup: Setup, group: tuple[str, ...], gain_limit: bool, margin: bool,
+               t0: float) -> dict:
+    """One worker of :func:`run_all_parallel`: :func:`run_all` on ``group`` (its margin if
+    ``margin``), then the gain-limit search if ``gain_limit`` (``res["gain_limit_hz"]``);
+    progress printed with the time since ``t0`` (the parent's time.perf_counter)."""
+    import time
+
+    def say(msg: str) -> None:
+        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", flush=True)
+
+    res = run_all(setup, progress=say, gain_limit=False, margin=margin, only=group)
+    if gain_limit:
+        say("gain limit search (feedback only)")
+        assert setup.excavation is not None  # run_all checked it
+        res["gain_limit_hz"] = find_gain_limit(setup, setup.excavation)
+    return res
+
+
+def run_all_parallel(
+    setup: Setup,
+    gain_limit: bool = True,
+    margin: bool = True,
+    only: tuple[str, ...] | None = None,
+    workers: int = 2,
+    t0: float | None = None,
+) -> dict:
+    """:func:`run_all` with the experiments in :data:`PARALLEL_GROUPS` run in two processes
+    (``workers`` >= 2; each case is deterministic and independent of the other group, so the
+    results are those of :func:`run_all`, bit for bit). Progress goes to stdout, stamped with
+    the time since ``t0``."""
+    import multiprocessing
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+
+    only = tuple(EXPERIMENTS) if only is None else tuple(only)
+    start = time.perf_counter() if t0 is None else t0
+    groups = [tuple(e for e in g if e in only) for g in PARALLEL_GROUPS]
+    if workers < 2 or not all(groups):
+        def say(msg: str) -> None:
+            print(f"[{time.perf_counter() - start:6.1f} s] {msg}", flush=True)
+
+        return run_all(setup, progress=say, gain_limit=gain_limit, margin=margin, only=only)
+    want_gain = gain_limit and "E4" in only
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process with threads
+    with ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+        futs = [pool.submit(_run_group, setup, groups[0], want_gain, margin and "E1" in only,
+                            start),
+                pool.submit(_run_group, setup, groups[1], False, False, start)]
+        parts = [f.result() for f in futs]
+    cases: dict[str, CaseResult] = {}
+    for part in parts:
+        cases.update(part["cases"])
+    # the serial order (E1 .. E5, as run_all inserts them)
+    order = {e: i for i, e in enumerate(EXPERIMENTS)}
+    cases = dict(sorted(cases.items(), key=lambda kv: order.get(kv[0][:2], 99)))
+    summary = summarize(cases)
+    if "online_margin" in parts[0]["summary"].get("E1", {}) and "E1" in summary:
+        summary["E1"]["online_margin"] = parts[0]["summary"]["E1"]["online_margin"]
+    if want_gain and "E4" in summary:
+        summary["E4"]["gain_limit_hz"] = parts[0]["gain_limit_hz"]
+    return {"cases": cases, "summary": summary}
+
+
 def find_gain_limit(
     setup: Setup, trajectory: TaskTrajectory, lo: float = 3.0, hi: float = 12.0, iters: int = 4
 ) -> dict[str, Any]:

@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import replace
@@ -54,7 +55,7 @@ from excavator_sim.core.experiments import (
     EXPERIMENTS,
     FRICTION_SCALES,
     load_setup,
-    run_all,
+    run_all_parallel,
 )
 
 #: osc_controller.yaml keys the offline chain uses (the rest are the node's).
@@ -467,6 +468,13 @@ def main(argv: list[str] | None = None) -> int:
         "--no-gain-limit", action="store_true", help="skip the gain-limit bisection (faster)"
     )
     ap.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="processes: 2 runs E1+E5 beside E2-E4 (the same results); 1 = one process "
+        "(default: 2 on a machine with 2 or more CPUs)",
+    )
+    ap.add_argument(
         "--mass-scale", type=float, default=1.0, help="scale the plant's masses (T6 sensitivity)"
     )
     ap.add_argument(
@@ -498,11 +506,12 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    res = run_all(
-        setup,
-        progress=lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", flush=True),
-        gain_limit=not a.no_gain_limit,
-        only=a.only,
+    jobs = a.jobs if a.jobs is not None else (2 if (os.cpu_count() or 1) >= 2 else 1)
+    if jobs < 1:
+        print(f"excavator_experiments: --jobs must be >= 1, got {jobs}", file=sys.stderr)
+        return 2
+    res = run_all_parallel(
+        setup, gain_limit=not a.no_gain_limit, only=a.only, workers=jobs, t0=t0
     )
     wall = time.perf_counter() - t0
     meta = {
