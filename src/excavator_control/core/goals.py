@@ -89,6 +89,7 @@ class GoalPlanner:
         self.start_tolerance_m = float(start_tolerance_m)
         self.start_tolerance_deg = float(start_tolerance_deg)
         self._tables: OrderedDict[tuple, Any] = OrderedDict()
+        self._trajectories: OrderedDict[tuple, Any] = OrderedDict()  # named, validated
         self._tables_lock = threading.Lock()
 
     def validate(self, req: GoalRequest) -> tuple[Any, str, Any]:
@@ -123,12 +124,25 @@ class GoalPlanner:
                         f"unknown trajectory '{name}' (available in {self.traj_dir}: "
                         f"{', '.join(available) or 'none'})"
                     )
-                traj = load_trajectory(self.traj_dir / f"{name}.yaml")
+                path = self.traj_dir / f"{name}.yaml"
+                st = path.stat()
+                key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+                with self._tables_lock:
+                    traj = self._trajectories.get(key)
+                if traj is None:  # parsed and checked once per file version
+                    traj = load_trajectory(path)
+                    validate_trajectory(traj, self.kin, self.speed_limits, elbow=self.elbow)
+                    with self._tables_lock:
+                        self._trajectories[key] = traj
+                        while len(self._trajectories) > TABLE_CACHE_SIZE:
+                            self._trajectories.popitem(last=False)
             else:
                 traj = from_waypoints(req.waypoints, name="inline")
-            validate_trajectory(traj, self.kin, self.speed_limits, elbow=self.elbow)
+                validate_trajectory(traj, self.kin, self.speed_limits, elbow=self.elbow)
         except (TrajectoryError, OverflowError) as exc:
             raise GoalRejected(str(exc) or repr(exc)) from None
+        except OSError as exc:  # (the file went away between the listing and the read)
+            raise GoalRejected(f"{exc.filename or name}: {exc.strerror or exc}") from None
         return traj
 
     def load_table(self, table_path: str, traj: Any) -> Any:
