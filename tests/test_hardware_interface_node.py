@@ -291,8 +291,10 @@ def test_joint_states_at_the_sensor_rate_with_correct_decoding(ros_graph: RosGra
     assert js.last.effort[0] > 500.0
     # a ValveCommand per reading, answering it (sensor_stamp), neutral without torque commands
     assert len(vc) >= 0.5 * len(rd)
+    # (pairs with the readings the probe's best-effort reader took: enough of them, not a
+    # share, as above)
     answered = [m for m in vc if stamp_ns(m.sensor_stamp) in by_stamp]
-    assert len(answered) >= 0.5 * len(vc)
+    assert len(answered) >= 100, (len(answered), len(vc))
     assert all(list(m.spool) == [0.0, 0.0, 0.0] for m in vc)
 
 

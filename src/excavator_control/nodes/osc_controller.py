@@ -247,14 +247,17 @@ class OscController(Node):
     def _on_stale(self, st: State) -> None:
         """Realtime: no fresh joint state: command nothing, abort the goal (once)."""
         self.counters["stale_cycles"] += 1
-        self.mon.commanding = False
         if self.mon.stale_reported:
+            self.mon.commanding = False
             return
         self.mon.stale_reported = True
         reason = (f"joint states stale (none for {time.monotonic() - st.wall:.3f} s > "
                   f"joint_state_timeout_s {self.params.joint_state_timeout_s:g} s): not commanding")
-        self.get_logger().error(reason)
+        # the reason first: /osc/status (another thread) must not report the fault with the
+        # previous event as its message
         self.mon.last_event = reason
+        self.mon.commanding = False
+        self.get_logger().error(reason)
         self._abort_active(st.q, f"aborted: {reason}")
 
     def _abort_active(self, q: np.ndarray | None, message: str) -> None:
@@ -287,8 +290,8 @@ class OscController(Node):
             # nothing (the hardware interface's watchdog makes the machine safe), keep running
             self.counters["step_errors"] += 1
             self._effort = None
-            self.mon.commanding = False
             self.mon.last_event = f"control law failed on the joint state: {exc!r}"
+            self.mon.commanding = False  # (after the reason, as in _on_stale)
             self._log.log("step", f"{self.mon.last_event}; not commanding", time.monotonic())
             return False
         self._stepped_ns = st.stamp_ns
