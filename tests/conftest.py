@@ -67,5 +67,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     ``-m "not nodes"``: scripts/test.sh's two phases)."""
     seen: dict[Path, bool] = {}
     for item in items:
-        if _starts_nodes(Path(str(item.path)), seen):
+        # a module may say it itself: STARTS_NODES = False for one that uses ros_helpers only
+        # to run short-lived tools on their own domain (no graph, nothing timed)
+        own = getattr(getattr(item, "module", None), "STARTS_NODES", None)
+        starts = own if own is not None else _starts_nodes(Path(str(item.path)), seen)
+        if starts:
             item.add_marker(pytest.mark.nodes)

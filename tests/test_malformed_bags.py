@@ -18,6 +18,10 @@ import pytest
 
 import ros_helpers
 
+#: tests/conftest.py: the tools run on their own domain, no graph and nothing timed: these
+#: tests may share the CPU (the test command's first phase)
+STARTS_NODES = False
+
 REPO = Path(__file__).resolve().parents[1]
 REF_BAG = REPO / "bags" / "reference" / "excavation_cached_4s"
 
