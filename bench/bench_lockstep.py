@@ -193,15 +193,16 @@ def main(argv: list[str] | None = None) -> int:
         work = Path(d)
         load0 = os.getloadavg()[0]
         floor = run_floor(work, args.duration, args.executor)
-        graphs = {v: run_graph(work, args.duration, args.goal, _variant_args(work, v),
-                               args.launch_file, name=v)
-                  for v in args.variants}
+        # a list, not a dict: a variant named twice (A B A B) is measured twice, interleaved
+        graphs = [(v, run_graph(work, args.duration, args.goal, _variant_args(work, v),
+                                args.launch_file, name=f"{v}_{i}"))
+                  for i, v in enumerate(args.variants)]
         load1 = os.getloadavg()[0]
     print(f"load average {load0:.2f} -> {load1:.2f}")
     print(f"floor (lockstep protocol, no work): {floor['steps_per_s']:.0f} steps/s = "
           f"{floor['rtf']:.2f}x real time; CPU % of a core "
           + " / ".join(f"{k} {v:.0f}" for k, v in floor["cpu"].items()))
-    for name, graph in graphs.items():
+    for name, graph in graphs:
         print(f"graph {name}, hold: {graph['hold_rtf']:.2f}x real time (min report "
               f"{graph['hold_min']:.2f}), {graph['hold_rtf'] / floor['rtf']:.2f} of the floor; "
               "CPU % of a core " + " / ".join(f"{k} {v:.0f}" for k, v in graph["cpu"].items()))
