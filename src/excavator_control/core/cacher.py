@@ -200,16 +200,23 @@ class _Presampled:
         return self._traj.sample_many(ts_s)
 
 
-def warm_up(model: ModelParams, arm: ArmParams, spec: CacheSpec) -> None:
-    """Load the compiled kernels (numba's on-disk cache: ~0.5-1 s once per process) with one
-    step of the model and the law as :func:`cache_trajectory` builds them, so that a table's
-    reported speed is the forward simulation's, not the process's start-up."""
+def _model_and_law(model: ModelParams, arm: ArmParams,
+                   spec: CacheSpec) -> tuple[ModelSim, ControllerCore]:
+    """The simple model and the simulated controller of ``spec``."""
     sim = ModelSim(
         model, arm, step_s=spec.step_s, compliant=spec.compliant and model.compliance.enabled
     )
     ctrl = ControllerCore(
         arm, model, spec.gains, np.asarray(arm.joint_effort_limit_nm), settle_s=spec.settle_s
     )
+    return sim, ctrl
+
+
+def warm_up(model: ModelParams, arm: ArmParams, spec: CacheSpec) -> None:
+    """Load the compiled kernels (numba's on-disk cache: ~0.5-1 s once per process) with one
+    step of the model and the law as :func:`cache_trajectory` builds them, so that a table's
+    reported speed is the forward simulation's, not the process's start-up."""
+    sim, ctrl = _model_and_law(model, arm, spec)
     q0 = 0.5 * (np.radians(arm.joint_lower_deg) + np.radians(arm.joint_upper_deg))
     s = sim.initial_state(q0)
     sim.step(s, ctrl.step(0.0, s.q, s.qd).out.effort, 1.0 / spec.rate_hz)
@@ -234,12 +241,7 @@ def cache_trajectory(
     kin = arm.kinematics()
     x0 = np.asarray(trajectory.sample(0.0)[0], dtype=float)
     q0 = kin.ik(x0, elbow=as_elbow(spec.elbow))
-    sim = ModelSim(
-        model, arm, step_s=spec.step_s, compliant=spec.compliant and model.compliance.enabled
-    )
-    ctrl = ControllerCore(
-        arm, model, spec.gains, np.asarray(arm.joint_effort_limit_nm), settle_s=spec.settle_s
-    )
+    sim, ctrl = _model_and_law(model, arm, spec)
     s = sim.initial_state(q0)
     dt = 1.0 / spec.rate_hz
     duration = float(trajectory.end_time_s) + spec.settle_s

@@ -18,6 +18,7 @@ import math
 import re
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -58,6 +59,31 @@ class GoalRequest:
         return self.trajectory_name.strip() or f"inline ({len(self.waypoints)} waypoints)"
 
 
+class _FileCache:
+    """The last ``size`` objects loaded from files, per file version (resolved path, size,
+    mtime) and ``extra`` key; thread-safe (goals are validated off the control thread)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: OrderedDict[tuple, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, path: Path, extra: tuple, load: Callable[[Path], Any]) -> Any:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns, *extra)
+        with self._lock:
+            obj = self._items.get(key)
+            if obj is not None:
+                self._items.move_to_end(key)
+                return obj
+        obj = load(path)
+        with self._lock:
+            self._items[key] = obj
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+        return obj
+
+
 class GoalPlanner:
     """Validation of goals against the machine, the trajectory library and the tables.
 
@@ -88,9 +114,8 @@ class GoalPlanner:
         self.rate_hz = float(rate_hz)
         self.start_tolerance_m = float(start_tolerance_m)
         self.start_tolerance_deg = float(start_tolerance_deg)
-        self._tables: OrderedDict[tuple, Any] = OrderedDict()
-        self._trajectories: OrderedDict[tuple, Any] = OrderedDict()  # named, validated
-        self._tables_lock = threading.Lock()
+        self._tables = _FileCache(TABLE_CACHE_SIZE)
+        self._trajectories = _FileCache(TABLE_CACHE_SIZE)  # named, parsed and validated
 
     def validate(self, req: GoalRequest) -> tuple[Any, str, Any]:
         """(trajectory, mode, table or None) for ``req``; GoalRejected with the reason.
@@ -124,18 +149,8 @@ class GoalPlanner:
                         f"unknown trajectory '{name}' (available in {self.traj_dir}: "
                         f"{', '.join(available) or 'none'})"
                     )
-                path = self.traj_dir / f"{name}.yaml"
-                st = path.stat()
-                key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
-                with self._tables_lock:
-                    traj = self._trajectories.get(key)
-                if traj is None:  # parsed and checked once per file version
-                    traj = load_trajectory(path)
-                    validate_trajectory(traj, self.kin, self.speed_limits, elbow=self.elbow)
-                    with self._tables_lock:
-                        self._trajectories[key] = traj
-                        while len(self._trajectories) > TABLE_CACHE_SIZE:
-                            self._trajectories.popitem(last=False)
+                traj = self._trajectories.get(self.traj_dir / f"{name}.yaml", (),
+                                              self._load_checked)
             else:
                 traj = from_waypoints(req.waypoints, name="inline")
                 validate_trajectory(traj, self.kin, self.speed_limits, elbow=self.elbow)
@@ -143,6 +158,11 @@ class GoalPlanner:
             raise GoalRejected(str(exc) or repr(exc)) from None
         except OSError as exc:  # (the file went away between the listing and the read)
             raise GoalRejected(f"{exc.filename or name}: {exc.strerror or exc}") from None
+        return traj
+
+    def _load_checked(self, path: Path) -> Any:
+        traj = load_trajectory(path)
+        validate_trajectory(traj, self.kin, self.speed_limits, elbow=self.elbow)
         return traj
 
     def load_table(self, table_path: str, traj: Any) -> Any:
@@ -154,25 +174,14 @@ class GoalPlanner:
             else:
                 self.library.refresh()
                 path = self.library.find(traj.content_hash, self.model_hash, self.controller_hash)
-            st = path.stat()
-            key = (str(path.resolve()), st.st_size, st.st_mtime_ns, traj.content_hash)
-            with self._tables_lock:
-                table = self._tables.get(key)
-                if table is not None:
-                    self._tables.move_to_end(key)
-            if table is None:
-                table = load_table(
-                    path,
-                    expect_trajectory_hash=traj.content_hash,
-                    expect_model_hash=self.model_hash,
-                    expect_controller_hash=self.controller_hash,
-                    expect_joint_names=self.names,
-                    expect_min_end_time_s=traj.end_time_s,
-                )
-                with self._tables_lock:
-                    self._tables[key] = table
-                    while len(self._tables) > TABLE_CACHE_SIZE:
-                        self._tables.popitem(last=False)
+            table = self._tables.get(path, (traj.content_hash,), lambda p: load_table(
+                p,
+                expect_trajectory_hash=traj.content_hash,
+                expect_model_hash=self.model_hash,
+                expect_controller_hash=self.controller_hash,
+                expect_joint_names=self.names,
+                expect_min_end_time_s=traj.end_time_s,
+            ))
         except TableError as exc:
             raise GoalRejected(str(exc)) from None
         except OSError as exc:
