@@ -56,14 +56,10 @@ from std_srvs.srv import Trigger
 
 from excavator_control.core.hardware import CommandRejected, HardwareCore, HardwareParams
 from excavator_control.core.hardware_config import HardwareInterfaceParams
+from excavator_control.core.interface_figures import InterfaceFigures
 from excavator_control.core.lockstep import LockstepAnswers
 from excavator_control.core.safety import LoopMonitor, SafetyParams
 from excavator_control.node_kit.common import (
-    ERROR,
-    OK,
-    WARN,
-    RateMeter,
-    StatsWindow,
     ThrottledLog,
     diagnostic_array,
     diagnostic_status,
@@ -102,23 +98,11 @@ class HardwareInterface(Node):
         self._system_clock = not (self.get_parameter("use_sim_time").value or p.lockstep)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._log = ThrottledLog(self.get_logger(), period_s=1.0)
-        self._rate = RateMeter(window_s=2.0)
-        #: gaps between receipts of valid torque commands (what the watchdog sees; wall
-        #: clock), s: the last 4000 (~20 s at 200 Hz) and counts above 10/20/50 ms since start
-        self._cmd_gaps = StatsWindow(4000)
-        self._cmd_rx_wall: float | None = None
-        self._gaps_over = {10: 0, 20: 0, 50: 0}
-        self.counters = {
-            "readings": 0, "readings_rejected": 0, "reading_gaps": 0, "duplicate_readings": 0,
-            "torque_commands": 0,
-            "neutral_keepalives": 0, "monitor_trips": 0,
-        }
-        self.last_reading_reject = ""
-        self._last_seq: int | None = None
+        #: receipts, counters and the /diagnostics statuses (core/interface_figures.py)
+        self.figures = InterfaceFigures()
+        self.counters = self.figures.counters
         self._last_stamp_ns: int | None = None
         self._last_stamp_msg = TimeMsg()
-        self._last_reading_wall: float | None = None
-        self._stamp_offset_s = float("nan")
         self._sim_t = 0.0  # lockstep: the latest reading's time (sim time), s
         #: lockstep: which reading to answer when (core/lockstep.py)
         self.lockstep = LockstepAnswers(p.lockstep_wait_s)
@@ -126,7 +110,6 @@ class HardwareInterface(Node):
         self._last_js: JointState | None = None
         self._stale = True
         self._timeout_reported = False
-        self._had_readings = False
         self._fault_seen = ""
         self._last_spool = np.zeros(3)
         self._latched_by_monitor = False
@@ -196,17 +179,15 @@ class HardwareInterface(Node):
 
     # -- sensors -------------------------------------------------------------------------
     def _reject_reading(self, reason: str) -> None:
-        self.counters["readings_rejected"] += 1
-        self.last_reading_reject = reason
+        self.figures.reading_rejected(reason)
         self._log.log("reading:" + reason[:12], f"SensorReading rejected: {reason}", self._wall())
 
     def _on_reading(self, msg: SensorReading) -> None:
         p = self.params
         stamp_ns = time_to_ns(msg.header.stamp)
-        if stamp_ns == self._last_stamp_ns and msg.sequence == self._last_seq:
+        if stamp_ns == self._last_stamp_ns and msg.sequence == self.figures.last_seq:
             # a re-sent reading (lockstep: the sim repeats an unanswered one)
-            self.counters["duplicate_readings"] += 1
-            self._last_reading_wall = self._wall()
+            self.figures.duplicate_reading(self._wall())
             if p.lockstep:
                 if self.lockstep.answered_ns == stamp_ns and self._last_cmd_msg is not None:
                     self.pub_cmd.publish(self._last_cmd_msg)
@@ -249,19 +230,13 @@ class HardwareInterface(Node):
             self._publish_spool(u, msg.header.stamp)
             self._note_fault()
         w = self._wall()
-        self.counters["readings"] += 1
-        self._rate.tick(w)
-        if self._last_seq is not None and msg.sequence > self._last_seq + 1:
-            self.counters["reading_gaps"] += msg.sequence - self._last_seq - 1
-        self._last_seq = msg.sequence
+        self.figures.reading_accepted(w, msg.sequence)
         self._last_stamp_ns = stamp_ns
         self._last_stamp_msg = msg.header.stamp
-        self._last_reading_wall = w
-        self._had_readings = True
         if p.lockstep:
             self._sim_t = t
         else:
-            self._stamp_offset_s = self._now() - t
+            self.figures.stamp_offset_s = self._now() - t
         js = self._js_msg  # prepared: joint names set once
         js.header.stamp = msg.header.stamp
         js.position = est.position.tolist()
@@ -294,23 +269,13 @@ class HardwareInterface(Node):
                     raise CommandRejected(str(exc)) from None
             self.core.set_command(now, list(msg.joint_names),
                                   np.asarray(msg.effort, dtype=float))
-            self._note_command_gap()
+            self.figures.command_accepted(self._wall())
         except CommandRejected as exc:
             reason = str(exc)
             self._log.log("torque:" + reason[:12], f"JointTorqueCommand rejected: {reason}",
                           self._wall())
         if self.params.lockstep:
             self._answer_pending()
-
-    def _note_command_gap(self) -> None:
-        w = self._wall()
-        if self._cmd_rx_wall is not None:
-            gap = w - self._cmd_rx_wall
-            self._cmd_gaps.add(gap)
-            for ms in self._gaps_over:
-                if gap > ms * 1e-3:
-                    self._gaps_over[ms] += 1
-        self._cmd_rx_wall = w
 
     def _answer_pending(self) -> None:
         """Lockstep: answer the pending reading with the spool command for its time."""
@@ -351,8 +316,8 @@ class HardwareInterface(Node):
                               f"{pending[0] * 1e-9:.3f} s within {p.lockstep_wait_s:g} s: "
                               "answering with the last command", w)
                 self._answer_pending()
-            stale = (self._last_reading_wall is None
-                     or w - self._last_reading_wall > p.lockstep_sensor_timeout_s)
+            last = self.figures.last_reading_wall
+            stale = last is None or w - last > p.lockstep_sensor_timeout_s
         else:
             now = self._now()
             self.core.check_timeouts(now)
@@ -362,7 +327,7 @@ class HardwareInterface(Node):
             stale = self.core.sensors_stale(now)
         if stale:
             self.monitor.restart()
-            if not self._timeout_reported and self._had_readings:
+            if not self._timeout_reported and self.figures.had_readings:
                 self._timeout_reported = True
                 self.core.counters["sensor_timeouts"] += 1
                 self.get_logger().error("sensor timeout: no SensorReading on /valve/sensors; "
@@ -393,69 +358,14 @@ class HardwareInterface(Node):
 
     # -- diagnostics ---------------------------------------------------------------------
     def _on_diagnostics(self) -> None:
-        w = self._wall()
-        core = self.core
-        now = self._now()
-        hp = self.hw_params
-        # watchdog
-        age = core.command_age(now)
-        if core.fault:
-            wd = diagnostic_status("hardware_interface: watchdog", ERROR, core.fault,
-                                   {"command_age_s": -1.0 if age is None else age,
-                                    "watchdog_timeout_s": hp.watchdog_timeout_s,
-                                    "watchdog_trips": core.counters["watchdog_trips"],
-                                    "monitor_trips": self.counters["monitor_trips"]})
-        else:
-            msg = "no torque command yet: neutral" if age is None else "commands fresh"
-            wd = diagnostic_status("hardware_interface: watchdog", OK, msg,
-                                   {"command_age_s": -1.0 if age is None else age,
-                                    "watchdog_timeout_s": hp.watchdog_timeout_s,
-                                    "watchdog_trips": core.counters["watchdog_trips"],
-                                    "monitor_trips": self.counters["monitor_trips"]})
-        # sensors
-        if self._stale:
-            level = ERROR if self._had_readings else WARN
-            smsg = "sensor timeout: spool neutral" if self._had_readings else "no SensorReading yet"
-        else:
-            level, smsg = OK, "ok"
-        svals = {
-            "reading_rate_hz": self._rate.rate(w),
-            "readings": self.counters["readings"],
-            "last_sequence": -1 if self._last_seq is None else self._last_seq,
-            "reading_gaps": self.counters["reading_gaps"],
-            "readings_rejected": self.counters["readings_rejected"],
-            "last_reading_reject": self.last_reading_reject,
-            "duplicate_readings": self.counters["duplicate_readings"],
-            "stamp_offset_s": self._stamp_offset_s,
-            "last_reading_wall_age_s": (-1.0 if self._last_reading_wall is None
-                                        else w - self._last_reading_wall),
-            "sensor_timeouts": core.counters["sensor_timeouts"],
-            "sensor_timeout_s": hp.sensor_timeout_s,
-            "implausible_readings": self.monitor.counters["implausible"],
-            "stale_stamps": self.monitor.counters["stale_stamps"],
-        }
-        sens = diagnostic_status("hardware_interface: sensors", level, smsg, svals)
-        # commands
-        cvals: dict[str, Any] = {
-            "mode": "lockstep" if self.params.lockstep else "realtime",
-            "spool": self._last_spool.tolist(),
-            "torque_commands": self.counters["torque_commands"],
-            "torque_rejected": core.counters["rejected"],
-            "last_reject_reason": core.last_reject_reason,
-            "torque_saturated": core.counters["saturated"],
-            "soft_limited": core.counters["soft_limited"],
-            "speed_governed": core.counters["speed_governed"],
-            "neutral_keepalives": self.counters["neutral_keepalives"],
-        }
-        g50, g99, gmax = self._cmd_gaps.stats()
-        cvals.update(command_gap_p50_s=g50, command_gap_p99_s=g99, command_gap_max_s=gmax,
-                     **{f"command_gaps_over_{ms}ms": n for ms, n in self._gaps_over.items()})
-        if self.params.lockstep:
-            cvals.update(self.lockstep.counters)
-        clevel = WARN if core.last_reject_reason and core.counters["rejected"] else OK
-        cmsg = f"last rejected: {core.last_reject_reason}" if clevel == WARN else "ok"
-        cmds = diagnostic_status("hardware_interface: commands", clevel, cmsg, cvals)
-        self.pub_diag.publish(diagnostic_array(self.get_clock().now().to_msg(), [wd, sens, cmds]))
+        statuses = self.figures.statuses(
+            self._wall(), self._now(), self.core, self.monitor, stale=self._stale,
+            last_spool=self._last_spool,
+            lockstep_counters=self.lockstep.counters if self.params.lockstep else None)
+        self.pub_diag.publish(diagnostic_array(
+            self.get_clock().now().to_msg(),
+            [diagnostic_status(name, level, message, values)
+             for name, level, message, values in statuses]))
 
     # -- shutdown ------------------------------------------------------------------------
     def safe_stop(self) -> None:

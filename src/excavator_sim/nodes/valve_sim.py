@@ -314,10 +314,15 @@ class ValveSim(Node):
 
     # -- diagnostics ---------------------------------------------------------------------
     def _on_diagnostics(self) -> None:
+        # Built under the lock, published outside it: /diagnostics is reliable, and a reliable
+        # publish can block (~1 s when a peer has died); the integration thread must not wait
+        # for it behind the lock (the command timeout runs on that thread:
+        # docs/driver_contract.md section 7).
         with self._lock:
-            self._publish_diagnostics()
+            msg = self._diagnostics_message()
+        self.pub_diag.publish(msg)
 
-    def _publish_diagnostics(self) -> None:
+    def _diagnostics_message(self) -> DiagnosticArray:
         w = self._wall()
         d = self.driver
         p = self.params
@@ -392,7 +397,7 @@ class ValveSim(Node):
             stamp = ns_to_time(self.t_ns)
         else:
             stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(diagnostic_array(stamp, [status]))
+        return diagnostic_array(stamp, [status])
 
     # -- shutdown ------------------------------------------------------------------------
     def safe_stop(self) -> None:
