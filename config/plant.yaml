@@ -3,14 +3,14 @@
 # Units are in the key names; arrays are per joint (boom, arm, bucket), joint-equivalent
 # (torques N m at the joint, angles rad) unless the key says otherwise.
 #
-# WHY THIS FRICTION REGIME (DESIGN.md §2): the paper's behaviours need friction that dominates
+# WHY THIS FRICTION REGIME (docs/model.md "The friction regime"): the paper's behaviours need friction that dominates
 # inertia ("passive stability ... due to high friction") and, at once, a lightly damped ~3 Hz
 # mode that caps feedback gains. Both hold when the friction sits on the ACTUATOR side of the
 # compliance spring (piston seals, oil, valve flow losses) and the link side is damped only by
 # the spring's own zeta. Values are set relative to the link-side inertia M_jj at the Fig. 11
 # step pose (16.3/-52.3/-84.0 deg: M_jj = 231, 20.0, 1.35 kg m^2):
 #   actuator inertia  I_a ~ 0.2 M_jj,  actuator viscous friction  b ~ 34 M_jj (1/s).
-# DESIGN.md's quick study (direct torque input, no sensing chain) found b ~ 50 M_jj. With our
+# A quick study (direct torque input, no sensing chain) found b ~ 50 M_jj. With our
 # chain (0.1 deg encoders, 80 Hz velocity filter, 100 Hz inner torque loop, 45 Hz valves,
 # 200 Hz controller) the margin of the online loop is set by b: its slowest oscillation (the
 # boom on its 2.5 Hz compliance) has a small-signal growth rate (docs/model.md, "Online

@@ -13,7 +13,7 @@ Use it from a test module (``tests/`` is on ``sys.path`` under pytest)::
         readings = probe.subscribe("/valve/sensors", SensorReading, SENSOR)
         assert probe.spin_until(lambda: len(readings) >= 10, timeout=10), sim.output()
 
-What it guarantees (DESIGN.md §5 "Isolation", §7 "Tests"):
+What it guarantees (README "Tests"):
 
 - **Isolation.** Each :class:`RosGraph` gets its own ``ROS_DOMAIN_ID`` in 1..120, derived from
   the pid and a counter and then reserved with a lock file (so concurrent test processes on the

@@ -1,4 +1,4 @@
-"""The paper's experiments E1-E5 as tests (offline, deterministic; DESIGN.md §2).
+"""The paper's experiments E1-E5 as tests (offline, deterministic; docs/experiments_results.md).
 
 One run of all cases per session (about 1-2 minutes on 2 cores); each test asserts one
 experiment's behaviour with margins. Figures of the same runs: `excavator_experiments`.

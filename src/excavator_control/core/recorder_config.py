@@ -27,8 +27,8 @@ __all__ = [
     "topic_status",
 ]
 
-#: The topics of the graph (DESIGN.md §3) with their types and the reliability their
-#: publishers offer, recorded by default (subscribed at start-up).
+#: The topics of the graph (README "Running the graph", docs/bags.md) with their types and the
+#: reliability their publishers offer, recorded by default (subscribed at start-up).
 DEFAULT_TOPICS: tuple[str, ...] = (
     "/valve/command excavator_msgs/msg/ValveCommand reliable",
     "/valve/sensors excavator_msgs/msg/SensorReading best_effort",

@@ -1,6 +1,6 @@
 """Shared helpers of the nodes: a safe ``main()`` runner, time conversions, diagnostics.
 
-:func:`run_node` is the ``main()`` of every node (DESIGN.md §7)::
+:func:`run_node` is the ``main()`` of every node (README, 'Running the graph')::
 
     def main(args=None) -> int:
         return run_node(HardwareInterface, args)

@@ -1,10 +1,10 @@
 """ROS parameters <-> frozen parameter dataclasses (the ROS side of ``core.config``).
 
 Each component's parameters are a frozen dataclass (SI units in field names, validated in
-``__post_init__``; DESIGN.md §7). :func:`declare_dataclass` declares one ROS parameter per field
-(default = the field's default), maps the rclpy values to plain Python values and builds the
-dataclass with THE converter of ``core.config`` (``convert_value``, then the dataclass's own
-validation): the same rules as every YAML file of the project.
+``__post_init__``; README 'Configuration files'). :func:`declare_dataclass` declares one ROS
+parameter per field (default = the field's default), maps the rclpy values to plain Python
+values and builds the dataclass with THE converter of ``core.config`` (``convert_value``, then
+the dataclass's own validation): the same rules as every YAML file of the project.
 
 Rules (``core.config`` module docstring has the full list):
 

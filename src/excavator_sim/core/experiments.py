@@ -1,4 +1,4 @@
-"""The paper's experiments E1-E5 (DESIGN.md §2), offline and deterministic.
+"""The paper's experiments E1-E5 (docs/experiments_results.md), offline and deterministic.
 
 Every case runs the full chain of the live graph in lockstep order
 (:func:`excavator_sim.core.closed_loop.run_closed_loop`): the plant of ``config/plant.yaml``,

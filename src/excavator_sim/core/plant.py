@@ -1,7 +1,7 @@
 """The reference plant of ``valve_sim``: servo valves, oil column, actuators, compliance, links.
 
-Per joint, joint-space equivalent (DESIGN.md §4); all arrays have shape (3,) = boom, arm,
-bucket:
+Per joint, joint-space equivalent (docs/model.md "The plant, per joint"); all arrays have
+shape (3,) = boom, arm, bucket:
 
 - spool, first order with saturation:   ``dx_s/dt = (sat(u) - x_s) / T_v``
 - load torque from flow (oil column):   ``dtau_h/dt = k_h (k_q x_s - omega_a)``, bounded by the
