@@ -15,17 +15,18 @@ export PYTHONDONTWRITEBYTECODE=1
 CACHE="$(mktemp -d)"
 trap 'rm -rf "$CACHE"' EXIT
 PYTEST=(python -m pytest -o cache_dir="$CACHE" --timeout="${PYTEST_TIMEOUT:-300}")
-# Two phases. 1: the tests that start no ROS node, on every core (pytest-xdist, a module's
-# tests in one worker: its module fixtures are built once). 2: the tests that start nodes
-# (tests/conftest.py marks them "nodes"), one at a time: a real-time graph never shares the CPU
-# with another test. TEST_WORKERS=1 runs phase 1 in this process too.
+# Two phases. 1: the tests that start no ROS node and those that start only lockstep graphs
+# (marked "lockstep": sim time, nothing judged on the wall clock), on every core (pytest-xdist,
+# a module's tests in one worker: its module fixtures are built once). 2: the tests that start
+# real-time nodes (tests/conftest.py marks every node test "nodes"), one at a time: a real-time
+# graph never shares the CPU with another test. TEST_WORKERS=1 runs phase 1 in this process.
 WORKERS="${TEST_WORKERS:-auto}"
 if [ "$WORKERS" = "1" ]; then PAR=(); else PAR=(-n "$WORKERS" --dist loadfile); fi
-echo "test.sh: phase 1 of 2: tests that start no ROS node (workers: $WORKERS)" >&2
-"${PYTEST[@]}" "${PAR[@]}" --durations=15 -m "not nodes" "$@" < /dev/null
+echo "test.sh: phase 1 of 2: tests that start no ROS node or only lockstep graphs (workers: $WORKERS)" >&2
+"${PYTEST[@]}" "${PAR[@]}" --durations=15 -m "not nodes or lockstep" "$@" < /dev/null
 rc1=$?
-echo "test.sh: phase 2 of 2: tests that start ROS nodes, one at a time" >&2
-"${PYTEST[@]}" --durations=25 -m nodes "$@" < /dev/null
+echo "test.sh: phase 2 of 2: tests that start real-time ROS nodes, one at a time" >&2
+"${PYTEST[@]}" --durations=25 -m "nodes and not lockstep" "$@" < /dev/null
 rc2=$?
 # pytest's exit code 5 = no test collected (a phase whose tests were all deselected): a
 # failure only when both phases collected nothing

@@ -44,6 +44,7 @@ def _goal(g: ros_helpers.RosGraph, cwd: Path, *args: str) -> subprocess.Complete
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
+@pytest.mark.lockstep
 def test_approach_then_goal_succeeds_in_lockstep(tmp_path: Path) -> None:
     g = ros_helpers.RosGraph(tmp_path / "graph", cwd=tmp_path)
     try:

@@ -24,6 +24,9 @@ from excavator_control.core.cacher import CacherParams, run_batch
 from excavator_control.core.paths import config_dir
 from excavator_sim.core.experiments import load_setup, make_cache, run_case
 
+#: lockstep graphs only (sim time): scripts/test.sh runs them beside the ROS-free tests
+pytestmark = pytest.mark.lockstep
+
 REPO = Path(__file__).resolve().parents[1]
 
 

@@ -37,6 +37,7 @@ def start_tip() -> tuple[float, float, float]:
 
 @pytest.mark.slow
 @pytest.mark.timeout(400)
+@pytest.mark.lockstep
 def test_goal_succeeds_with_an_external_lockstep_driver(tmp_path: Path) -> None:
     g = ros_helpers.RosGraph(tmp_path, cwd=tmp_path)
     try:
@@ -86,7 +87,10 @@ def _valve_sim_feedback_only_rms() -> float:
 @pytest.mark.timeout(400)
 @pytest.mark.parametrize(
     ("lockstep", "valve", "latency_ms"),
-    [(True, "second:40:0.5", "4"), (False, "first:30", "0")],
+    [
+        pytest.param(True, "second:40:0.5", "4", marks=pytest.mark.lockstep),
+        (False, "first:30", "0"),
+    ],
     ids=["lockstep-2nd40z05+4ms", "realtime-1st30"],
 )
 def test_contract_driver_on_a_slow_valve_holds_and_tracks(

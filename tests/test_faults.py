@@ -265,6 +265,7 @@ def ls_faults(tmp_path_factory):
         g.close()
 
 
+@pytest.mark.lockstep
 class TestLockstepFaults:
     def test_controller_sigkill_mid_goal_then_reset_recover_and_goal(self, ls_faults) -> None:
         g, p, probe, w = ls_faults

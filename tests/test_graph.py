@@ -417,6 +417,7 @@ def _sim_time(clock) -> float:
     return stamp_ns(clock.last.clock) * 1e-9 if clock else 0.0
 
 
+@pytest.mark.lockstep
 class TestLockstepGraph:
     """Tests on one lockstep graph (the arm at the step pose); it ends with the class."""
 
@@ -592,6 +593,7 @@ def _lockstep_run(tmp: Path, plant: Path, answer: str = "due") -> dict:
         g.close()
 
 
+@pytest.mark.lockstep
 def test_lockstep_runs_are_deterministic(tmp_path: Path) -> None:
     """Two fresh graphs, the same goal at the same sim time: bit-identical. The second runs the
     controller's older lockstep protocol (``lockstep_answer: every``: the HI waits on every

@@ -20,6 +20,9 @@ import pytest
 import ros_helpers
 from excavator_control.core import analysis
 
+#: a lockstep graph only (sim time): scripts/test.sh runs it beside the ROS-free tests
+pytestmark = pytest.mark.lockstep
+
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)

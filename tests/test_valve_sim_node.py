@@ -311,6 +311,7 @@ def test_lockstep_waits_for_the_graph_and_publishes_clock(ros_graph: RosGraph) -
 
 
 @pytest.mark.slow
+@pytest.mark.lockstep
 def test_lockstep_same_commands_give_identical_sensor_streams(tmp_path: Path) -> None:
     def spool(k: int) -> tuple[float, float, float]:
         return (0.3 * math.sin(k / 40.0), -0.2 * math.cos(k / 25.0), 0.4 if (k // 60) % 2 else -0.4)

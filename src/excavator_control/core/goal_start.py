@@ -44,7 +44,10 @@ def goal_start_check(
 
     - ``/osc/tracking``: the first sample's ``time_from_start_s`` exceeds
       ``START_TOLERANCE_PERIODS`` control periods, or recording of the topic began after the
-      acceptance;
+      acceptance (from ``/recorder/status``). (That the first tracking sample was *received*
+      after the acceptance is not evidence: a busy recorder receives it late, and in lockstep
+      its receive time is sim time that went on meanwhile: +50 ms measured, with the sample at
+      ``time_from_start`` 6 ms.)
     - the action feedback: its recording began after the acceptance (from ``/recorder/status``
       in the bag: when the recorder first reported the topic "recording"; in a bag without
       it, the goal's first feedback is later than ``FEEDBACK_LATE_S`` in the goal);
@@ -77,7 +80,6 @@ def goal_start_check(
             if st.message == "recording":
                 recording_since.setdefault(str(st.name), log_ns)
     have_rec_status = RECORDER_STATUS in bt.topics
-    tr_first = min(log_of_stamp.values(), default=None)
     have_status = ACTION_STATUS in bt.topics
     have_fb = ACTION_FEEDBACK in bt.topics
     out = []
@@ -107,8 +109,6 @@ def goal_start_check(
             entry["first_status_offset_s"] = (first_status[u][0] - acc) * 1e-9
             if u not in started:
                 missing.append(ACTION_STATUS)
-            if tr_first is not None and tr_first > acc and TRACKING not in missing:
-                missing.append(TRACKING)
             if u in first_fb_of:
                 entry["first_feedback_offset_s"] = (first_fb_of[u] - acc) * 1e-9
             if have_rec_status:
