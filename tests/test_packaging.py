@@ -317,3 +317,23 @@ def test_colcon_build(tmp_path):
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.strip().startswith(str(site)), proc.stdout
+
+
+def test_readme_layout_names_every_module() -> None:
+    """README's layout table names every module under src/ (by file name, its backticked
+    stem, or a backticked glob such as ``bag_*.py``), so a newcomer finds each part from it."""
+    import fnmatch
+    import re
+
+    text = (REPO_ROOT / "README.md").read_text()
+    layout = text[text.index("## Layout") : text.index("## Dependencies and why")]
+    globs = re.findall(r"`([^`]*\*[^`]*)`", layout)
+    missing = []
+    for p in sorted((REPO_ROOT / "src").rglob("*.py")):
+        if p.name in ("__init__.py", "__main__.py"):
+            continue
+        named = p.name in layout or f"`{p.stem}`" in layout
+        if named or any(fnmatch.fnmatch(p.name, g) for g in globs):
+            continue
+        missing.append(str(p.relative_to(REPO_ROOT)))
+    assert not missing, f"README 'Layout' does not name: {missing}"
