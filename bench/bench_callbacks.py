@@ -73,24 +73,41 @@ def main(argv: list[str] | None = None) -> int:
     ctl = OscController(context=ctx)
     js = JointState(name=["boom", "arm", "bucket"], position=q0.tolist(), velocity=[0.0] * 3,
                     effort=[0.0] * 3)
-    times, cyc = [], []
+
+    class _TimedPublisher:
+        """The command publisher, noting when (thread CPU time) the command is handed over."""
+
+        def __init__(self, pub) -> None:
+            self.pub, self.at = pub, None
+
+        def publish(self, m) -> None:
+            self.at = time.thread_time()
+            self.pub.publish(m)
+
+    timed = ctl.pub_cmd = _TimedPublisher(ctl.pub_cmd)
+    times, cyc, to_cmd = [], [], []
     for k in range(args.n):
         t = time.time_ns()
         js.header.stamp.sec, js.header.stamp.nanosec = divmod(t, 1_000_000_000)
         c0 = ctl.counters["cycles"]
+        timed.at = None
         w0 = time.thread_time()
         ctl._on_joint_state(js)
         if hasattr(ctl, "_on_control_timer") and ctl.counters["cycles"] == c0 and k % 2 == 0:
             pass
         dt = time.thread_time() - w0
         (cyc if ctl.counters["cycles"] > c0 else times).append(dt)
+        if ctl.counters["cycles"] > c0 and timed.at is not None:
+            to_cmd.append(timed.at - w0)
         time.sleep(0.0005)
     a = np.array(times[50:]) * 1e6
     c = np.array(cyc[20:]) * 1e6
     nan = float("nan")
     print(f"osc_controller joint state, no cycle: p50 {np.median(a) if len(a) else nan:.1f}"
           f" us; with a control cycle: p50 {np.median(c) if len(c) else nan:.1f} us, "
-          f"p99 {np.percentile(c, 99) if len(c) else nan:.1f} us (n = {len(c)})")
+          f"p99 {np.percentile(c, 99) if len(c) else nan:.1f} us (n = {len(c)}); the command "
+          f"handed to DDS after p50 {np.median(np.array(to_cmd[20:]) * 1e6) if to_cmd else nan:.1f}"
+          " us of it")
     ctl.destroy_node()
     rclpy.shutdown(context=ctx)
     return 0

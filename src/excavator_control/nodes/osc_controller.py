@@ -193,9 +193,11 @@ class OscController(Node):
             self.mon.stale_reported = False
             self.get_logger().info("joint states back: commanding again")
         lockstep = self.params.lockstep
+        cs = None
         if self.cycle.due(st.stamp_ns * 1e-9):
             self.mon.account_cycle(st.wall, st.stamp_ns)
-            if not self._step(st):
+            cs = self._step(st)
+            if cs is None:
                 return
         elif not lockstep:
             return  # between cycles the hardware interface keeps the latest command
@@ -211,6 +213,8 @@ class OscController(Node):
         else:  # the time up to which this command stands: the next cycle's due time
             stamp = ns_to_time(round(self.cycle.next_due_s * 1e9))
         self._publish_command(stamp, msg.header.stamp)
+        if cs is not None:  # the command first: tracking is for the record, not for the loop
+            self._publish_tracking(cs, st)
         self.mon.finish_cycle(time.perf_counter() - w0)
 
     def _stamp_msg(self, ns: int | None) -> TimeMsg:
@@ -229,13 +233,17 @@ class OscController(Node):
         if self.mon.stale_reported:
             self.mon.stale_reported = False
             self.get_logger().info("joint states back: commanding again")
+        cs = None
         if st.stamp_ns == self._stepped_ns:
             self.counters["repeated_states"] += 1  # no new state since the last cycle: re-send
         else:
             self.mon.account_cycle(w0, st.stamp_ns)
-            if not self._step(st):
+            cs = self._step(st)
+            if cs is None:
                 return
         self._publish_command(self._stamp_msg(None), self._stamp_msg(st.stamp_ns))
+        if cs is not None:  # the command first: tracking is for the record, not for the loop
+            self._publish_tracking(cs, st)
         self.mon.finish_cycle(time.perf_counter() - w0)
 
     def _on_watch(self) -> None:
@@ -278,8 +286,9 @@ class OscController(Node):
             self._abort_active(self.state.q if self.state else None,
                                f"aborted: hardware fault: {fault}")
 
-    def _step(self, st: State) -> bool:
-        """One control step on ``st``; False (nothing commanded) if the law failed."""
+    def _step(self, st: State) -> ControlStep | None:
+        """One control step on ``st`` (the caller publishes the command, then the step's
+        tracking); None (nothing commanded) if the law failed."""
         try:
             with self.lock:
                 cs = self.core.step(st.stamp_ns * 1e-9, st.q, st.qd)
@@ -293,12 +302,11 @@ class OscController(Node):
             self.mon.last_event = f"control law failed on the joint state: {exc!r}"
             self.mon.commanding = False  # (after the reason, as in _on_stale)
             self._log.log("step", f"{self.mon.last_event}; not commanding", time.monotonic())
-            return False
+            return None
         self._stepped_ns = st.stamp_ns
         self.counters["cycles"] += 1
         self.mon.commanding = True
-        self._publish_tracking(cs, st)
-        return True
+        return cs
 
     def _publish_command(self, stamp: TimeMsg, state_stamp: TimeMsg) -> None:
         if self._effort is None:
