@@ -226,6 +226,9 @@ class StateGate:
                  stamp_tolerance_s: float, max_jump_s: float) -> None:
         self._lo = np.asarray(lower_rad, dtype=float) - margin_rad
         self._hi = np.asarray(upper_rad, dtype=float) + margin_rad
+        #: the bounds as Python floats: the check of a plausible state (every joint state)
+        #: costs ~2 us with them against ~24 us with numpy reductions on 3 elements
+        self._bounds = tuple(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
         self.tol = float(stamp_tolerance_s)
         self.max_jump = float(max_jump_s)
         self._last: float | None = None
@@ -233,16 +236,12 @@ class StateGate:
     def check(self, t: float, q: np.ndarray, qd: np.ndarray, now: float | None) -> None:
         """Raise ValueError with the reason when the state at stamp ``t`` (s) must not be
         acted on; ``now`` = the node's clock (realtime) or None (lockstep)."""
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            raise ValueError(f"non-finite position {q.tolist()} / velocity {qd.tolist()}")
-        bad = (q < self._lo) | (q > self._hi)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise ValueError(
-                f"implausible position: joint {i} at {math.degrees(q[i]):.1f} deg, outside its "
-                f"range {math.degrees(self._lo[i]):.1f}..{math.degrees(self._hi[i]):.1f} deg "
-                "(limits + margin)"
-            )
+        ql = q.tolist()
+        plausible = len(ql) == len(self._bounds) and all(
+            lo <= v <= hi for v, (lo, hi) in zip(ql, self._bounds, strict=True)
+        )  # (NaN fails the comparison)
+        if not (plausible and all(map(math.isfinite, qd.tolist()))):
+            self._diagnose(q, qd)
         if now is not None:
             d = t - now
             if abs(d) > self.tol:
@@ -256,6 +255,22 @@ class StateGate:
                 f"(more than {self.max_jump:g} s)"
             )
         self._last = t
+
+    def _diagnose(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """The reason a state failed the check (always raises ValueError)."""
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            raise ValueError(f"non-finite position {q.tolist()} / velocity {qd.tolist()}")
+        bad = (q < self._lo) | (q > self._hi)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"implausible position: joint {i} at {math.degrees(q[i]):.1f} deg, outside its "
+                f"range {math.degrees(self._lo[i]):.1f}..{math.degrees(self._hi[i]):.1f} deg "
+                "(limits + margin)"
+            )
+        raise ValueError(
+            f"{q.size} positions for {len(self._bounds)} joints: {q.tolist()} / {qd.tolist()}"
+        )
 
 
 class CycleClock:

@@ -133,9 +133,13 @@ class LoopMonitor:
         self._vosc = np.asarray(p.joint_velocity_limit_rad_s, dtype=float) * (
             p.oscillation_speed_fraction)
         self._tol = p.stamp_tolerance_s
+        # the same bounds as Python floats: the checks of a plausible reading (every one, at
+        # the sensor rate) cost a few us with them against tens of us with numpy on 3 values
+        self._bounds = tuple(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
+        self._vmax_l = self._vmax.tolist()
         self._t: deque[float] = deque()  # reading times in the rate window, s
         self._lat: deque[float] = deque()  # answer latencies in the rate window, s
-        self._u: deque[np.ndarray] = deque()  # spool commands in the oscillation window
+        self._u: deque[list[float]] = deque()  # joint velocities in the oscillation window
         self._tu: deque[float] = deque()
         self._t0: float | None = None  # first reading of the current stream, s
         self._n = 0
@@ -156,6 +160,13 @@ class LoopMonitor:
     def check_reading(self, q: np.ndarray, p_a: np.ndarray, p_b: np.ndarray) -> None:
         """Raise ValueError when decoded angles (rad) or pressures (Pa) are implausible
         (non-finite values included)."""
+        pmin, pmax = self.p.pressure_min_pa, self.p.pressure_max_pa
+        if (
+            all(lo <= v <= hi for v, (lo, hi) in zip(q.tolist(), self._bounds, strict=True))
+            and all(pmin <= v <= pmax for v in p_a.tolist())
+            and all(pmin <= v <= pmax for v in p_b.tolist())
+        ):  # (NaN fails every comparison)
+            return
         bad = ~((q >= self._lo) & (q <= self._hi))
         if bad.any():
             self.counters["implausible"] += 1
@@ -192,8 +203,9 @@ class LoopMonitor:
         latency from the reading's stamp to that command (s, None if unknown). Returns a
         fault text, or "" while the loop is healthy."""
         p = self.p
-        over = np.abs(velocity) > self._vmax
-        if over.any():
+        vl = velocity.tolist()
+        if any(abs(v) > m for v, m in zip(vl, self._vmax_l, strict=True)):
+            over = np.abs(velocity) > self._vmax
             i = int(np.flatnonzero(over)[0])
             return self._fault(
                 f"overspeed: '{self.names[i]}' at {velocity[i]:+.2f} rad/s, limit "
@@ -230,7 +242,7 @@ class LoopMonitor:
                         f"loop degraded: median latency reading -> valve command {med * 1e3:.1f}"
                         f" ms over the last {w:g} s > {p.max_answer_latency_s * 1e3:g} ms"
                     )
-        self._u.append(np.array(velocity, dtype=float))
+        self._u.append(vl)
         self._tu.append(t)
         while self._tu and self._tu[0] < t - p.oscillation_window_s:
             self._tu.popleft()
