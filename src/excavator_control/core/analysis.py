@@ -211,7 +211,8 @@ def split_goals(tr: Tracking) -> list[Goal]:
 
 
 def _rms(a: np.ndarray, axis: int = 0) -> np.ndarray:
-    return np.sqrt(np.mean(np.square(a), axis=axis))
+    rms: np.ndarray = np.sqrt(np.mean(np.square(a), axis=axis))
+    return rms
 
 
 def goal_metrics(

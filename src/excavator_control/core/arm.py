@@ -289,15 +289,18 @@ class ArmModel:
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space mass matrix M(q), kg m^2, (3,3), symmetric."""
         M = self._pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
+        M_sym: np.ndarray = np.triu(M) + np.triu(M, 1).T
+        return M_sym
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """Gravity torques g(q), N m, (3,)."""
-        return self._pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+        g: np.ndarray = self._pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+        return g
 
     def bias(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Coriolis/centrifugal plus gravity, v(q, qd) + g(q), N m, (3,)."""
-        return self._pin.nonLinearEffects(self.model, self.data, q, qd).copy()
+        v: np.ndarray = self._pin.nonLinearEffects(self.model, self.data, q, qd).copy()
+        return v
 
     def dynamics_terms(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(M, v + g)``: what the plant integrator needs each sub-step."""

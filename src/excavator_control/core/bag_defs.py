@@ -75,7 +75,8 @@ def _parse(text: str, type_name: str) -> dict[str, Any]:
     from rosbags.typesys import get_types_from_msg
 
     try:
-        return get_types_from_msg(text, type_name)
+        types: dict[str, Any] = get_types_from_msg(text, type_name)
+        return types
     except Exception as exc:  # noqa: BLE001 - rosbags raises various parse errors
         raise MessageDefinitionError(f"{type_name}: cannot parse definition: {exc}") from exc
 
@@ -274,6 +275,7 @@ def compute_type_hash(type_name: str, msgdef: str) -> str:
     full = normalize_type(type_name)
     try:
         store.register(get_types_from_msg(msgdef, full))
-        return store.hash_rihs01(full)
+        rihs: str = store.hash_rihs01(full)
+        return rihs
     except Exception as exc:  # noqa: BLE001 - rosbags raises various parse errors
         raise MessageDefinitionError(f"{type_name}: cannot parse definition: {exc}") from exc

@@ -232,7 +232,7 @@ def load_metadata(bag_dir: str | os.PathLike[str]) -> dict[str, Any]:
         raise BagError(f"{path}: invalid YAML ({first})") from exc
     if not isinstance(data, dict) or not isinstance(data.get("rosbag2_bagfile_information"), dict):
         raise BagError(f"{path}: no 'rosbag2_bagfile_information' mapping")
-    info = data["rosbag2_bagfile_information"]
+    info: dict[str, Any] = data["rosbag2_bagfile_information"]
     for key in ("topics_with_message_count", "relative_file_paths", "files"):
         if info.get(key) is not None and not isinstance(info[key], list):
             raise BagError(f"{path}: '{key}' must be a list, got {type(info[key]).__name__}")

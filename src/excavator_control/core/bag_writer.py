@@ -126,7 +126,7 @@ class McapFileWriter:
     def add_channel(
         self, schema_id: int, topic: str, encoding: str, metadata: Mapping[str, str]
     ) -> int:
-        cid = self._w.register_channel(
+        cid: int = self._w.register_channel(
             topic=topic, message_encoding=encoding, schema_id=schema_id, metadata=dict(metadata)
         )
         self._seq[cid] = 0

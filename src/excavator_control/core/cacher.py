@@ -162,7 +162,7 @@ DEFAULT_CACHE_SPEC = CacheSpec()
 _DEFAULT = DEFAULT_CACHE_SPEC.settings()
 
 
-def controller_description(spec: CacheSpec, model: ModelParams) -> dict:
+def controller_description(spec: CacheSpec, model: ModelParams) -> dict[str, Any]:
     """JSON-able description of the simulated controller and of how the model was simulated
     (hashed into the table): gains, rate, and the springs actually used."""
     springs = spec.compliant and model.compliance.enabled
@@ -335,7 +335,7 @@ class CacherParams:
         return CacheSpec.from_settings(vars(self))
 
 
-def trajectory_files(params: CacherParams) -> list:
+def trajectory_files(params: CacherParams) -> list[Path]:
     """The trajectory files a job covers (names resolved, folder listed), sorted for a batch."""
 
     from .errors import ConfigError

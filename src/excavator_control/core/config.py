@@ -341,7 +341,7 @@ def convert_value(
     raise _fail(file, key, f"unsupported field type {tp}")
 
 
-def _required(f: dataclasses.Field, complete: bool) -> bool:
+def _required(f: dataclasses.Field[Any], complete: bool) -> bool:
     """Must a file / mapping name this field? (module docstring: files are complete)"""
     no_default = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
     if no_default:
@@ -443,7 +443,7 @@ def to_mapping(obj: Any) -> Any:
 
 
 def check_joint_vector(
-    name: str, v: tuple, *, positive: bool = False, nonneg: bool = False, n: int = 3
+    name: str, v: tuple[float, ...], *, positive: bool = False, nonneg: bool = False, n: int = 3
 ) -> None:
     """Validate a per-joint parameter in a dataclass's ``__post_init__``: ``n`` values (boom,
     arm, bucket), optionally all > 0 or all >= 0. Raises ValueError naming the field."""

@@ -27,30 +27,40 @@ from __future__ import annotations
 
 import math
 import os
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
     from .arm import ArmParams
 
-try:  # pragma: no cover - exercised by the import itself
-    if os.environ.get("EXCAVATOR_NO_NUMBA", "") not in ("", "0"):
-        raise ImportError("EXCAVATOR_NO_NUMBA is set")
-    from numba import njit
+    _F = TypeVar("_F", bound=Callable[..., Any])
 
-    AVAILABLE = True
-except ImportError:  # pragma: no cover - only without numba
-    AVAILABLE = False
+    # numba has no type hints: its njit would be Any and make every kernel untyped. As the
+    # type checker sees it, ``@njit(...)`` keeps the kernel's signature.
+    AVAILABLE: bool
 
-    def njit(*args, **kwargs):
-        def deco(f):
-            return f
+    def njit(*args: Any, **kwargs: Any) -> Callable[[_F], _F]: ...
 
-        if len(args) == 1 and callable(args[0]) and not kwargs:
-            return args[0]
-        return deco
+else:
+    try:  # pragma: no cover - exercised by the import itself
+        if os.environ.get("EXCAVATOR_NO_NUMBA", "") not in ("", "0"):
+            raise ImportError("EXCAVATOR_NO_NUMBA is set")
+        from numba import njit
+
+        AVAILABLE = True
+    except ImportError:  # pragma: no cover - only without numba
+        AVAILABLE = False
+
+        def njit(*args: Any, **kwargs: Any) -> Any:
+            def deco(f: Any) -> Any:
+                return f
+
+            if len(args) == 1 and callable(args[0]) and not kwargs:
+                return args[0]
+            return deco
 
 
 __all__ = [
@@ -96,7 +106,17 @@ def arm_consts(params: ArmParams) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 @njit(cache=True, fastmath=False)
-def rigid_body(q, qd, consts, inertia, g0, M, bias, grav, want_split):  # pragma: no cover - jit
+def rigid_body(
+    q: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    consts: NDArray[np.float64],
+    inertia: NDArray[np.float64],
+    g0: float,
+    M: NDArray[np.float64],
+    bias: NDArray[np.float64],
+    grav: NDArray[np.float64],
+    want_split: bool,
+) -> None:  # pragma: no cover - jit
     """Fill ``M`` (3,3), ``bias`` (3,) and ``grav`` (3,) at ``(q, qd)``.
 
     ``want_split``: ``bias`` = ``C qd`` only (True) or ``C qd + g`` (False, pinocchio's
@@ -176,7 +196,14 @@ def rigid_body(q, qd, consts, inertia, g0, M, bias, grav, want_split):  # pragma
 
 
 @njit(cache=True)
-def terms_all(q, qd, consts, inertia, g0, out):  # pragma: no cover - jit
+def terms_all(
+    q: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    consts: NDArray[np.float64],
+    inertia: NDArray[np.float64],
+    g0: float,
+    out: NDArray[np.float64],
+) -> None:  # pragma: no cover - jit
     """All terms of :meth:`ArmModel.terms` into ``out`` (6, 3): rows 0 pose, 1-3 ``J``,
     4 ``J̇ q̇``, 5 unused; and separately ``M``/``v``/``g`` via :func:`rigid_body`."""
     L0 = consts[0, 0]
@@ -216,7 +243,9 @@ def terms_all(q, qd, consts, inertia, g0, out):  # pragma: no cover - jit
 
 
 @njit(cache=True)
-def solve3(A, b, x):  # pragma: no cover - jit
+def solve3(
+    A: NDArray[np.float64], b: NDArray[np.float64], x: NDArray[np.float64]
+) -> None:  # pragma: no cover - jit
     """Solve ``A x = b`` (3x3) by Gaussian elimination with partial pivoting (what LAPACK's
     gesv does, up to rounding). ``A`` and ``b`` are not modified."""
     a = A.copy()
@@ -249,7 +278,7 @@ def solve3(A, b, x):  # pragma: no cover - jit
 
 
 @njit(cache=True)
-def inv3(A, out):  # pragma: no cover - jit
+def inv3(A: NDArray[np.float64], out: NDArray[np.float64]) -> None:  # pragma: no cover - jit
     """Inverse of a 3x3 matrix by the adjugate; raises ZeroDivisionError when singular."""
     a, b, c = A[0, 0], A[0, 1], A[0, 2]
     d, e, f = A[1, 0], A[1, 1], A[1, 2]
@@ -273,8 +302,22 @@ def inv3(A, out):  # pragma: no cover - jit
 
 @njit(cache=True)
 def model_substeps(
-    q, qd, th, om, tau, n, h, I, b, K, D, compliant, consts, inertia, g0
-):  # pragma: no cover - jit
+    q: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    th: NDArray[np.float64],
+    om: NDArray[np.float64],
+    tau: NDArray[np.float64],
+    n: int,
+    h: float,
+    I: NDArray[np.float64],
+    b: NDArray[np.float64],
+    K: NDArray[np.float64],
+    D: NDArray[np.float64],
+    compliant: bool,
+    consts: NDArray[np.float64],
+    inertia: NDArray[np.float64],
+    g0: float,
+) -> None:  # pragma: no cover - jit
     """``n`` sub-steps of ``h`` of :meth:`model.ModelSim.step` (in place on q, qd, th, om)."""
     M = np.empty((3, 3))
     bias = np.empty(3)
@@ -318,7 +361,9 @@ def model_substeps(
 
 
 @njit(cache=True)
-def _mv(A, x):  # pragma: no cover - jit
+def _mv(
+    A: NDArray[np.float64], x: NDArray[np.float64]
+) -> NDArray[np.float64]:  # pragma: no cover - jit
     """``A @ x`` for 3x3 by 3 (no BLAS)."""
     y = np.empty(3)
     for i in range(3):
@@ -328,25 +373,25 @@ def _mv(A, x):  # pragma: no cover - jit
 
 @njit(cache=True)
 def osc_law(
-    mode,
-    q,
-    qd,
-    x_d,
-    xd_d,
-    xdd_d,
-    ff_in,
-    I,
-    b,
-    kp,
-    kd,
-    emax,
-    feedback,
-    grav_comp,
-    consts,
-    inertia,
-    g0,
-    out,
-):  # pragma: no cover - jit
+    mode: int,
+    q: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    x_d: NDArray[np.float64],
+    xd_d: NDArray[np.float64],
+    xdd_d: NDArray[np.float64],
+    ff_in: NDArray[np.float64],
+    I: NDArray[np.float64],
+    b: NDArray[np.float64],
+    kp: NDArray[np.float64],
+    kd: NDArray[np.float64],
+    emax: NDArray[np.float64],
+    feedback: bool,
+    grav_comp: bool,
+    consts: NDArray[np.float64],
+    inertia: NDArray[np.float64],
+    g0: float,
+    out: NDArray[np.float64],
+) -> bool:  # pragma: no cover - jit
     """The OSC law of :class:`osc.OscLaw` (mode codes :data:`MODE_CODES`) into ``out`` (6, 3):
     rows effort (clipped), effort_ff, effort_fb, pose, velocity, error. Returns True when the
     output was clipped."""

@@ -141,7 +141,8 @@ def stribeck_curve(v: np.ndarray, p: FrictionParams) -> np.ndarray:
     fc = np.asarray(p.coulomb_nm)
     fs = np.asarray(p.static_nm)
     vs = np.asarray(p.stribeck_velocity_rad_s)
-    return fc + (fs - fc) * np.exp(-((v / vs) ** 2))
+    g: np.ndarray = fc + (fs - fc) * np.exp(-((v / vs) ** 2))
+    return g
 
 
 def friction_torque(
@@ -166,13 +167,15 @@ def friction_torque(
         return out
     if m == "stribeck":
         eps = np.asarray(p.smoothing_velocity_rad_s)
-        return out + stribeck_curve(v, p) * np.tanh(v / eps)
+        tau: np.ndarray = out + stribeck_curve(v, p) * np.tanh(v / eps)
+        return tau
     if m == "lugre":
         if z is None or zdot is None:
             raise ValueError("friction_torque: LuGre needs the bristle state z and its rate zdot")
-        return (
+        tau_lugre: np.ndarray = (
             out + np.asarray(p.lugre_sigma0_nm_rad) * z + np.asarray(p.lugre_sigma1_nm_s_rad) * zdot
         )
+        return tau_lugre
     # cylinder (eq. 10)
     c = p.cylinder
     assert c is not None
@@ -196,7 +199,8 @@ def friction_torque(
     visc = np.where(vc >= 0, np.asarray(c.x5_extend_n_s_m), np.asarray(c.x5_retract_n_s_m)) * vc
     # the direction's level, blended by s, times tanh: zero at v = 0 and always opposing motion
     force = np.tanh(vc / eps) * (s * f_ext + (1.0 - s) * f_ret) + visc
-    return out + r * force
+    tau_cyl: np.ndarray = out + r * force
+    return tau_cyl
 
 
 def lugre_update(

@@ -12,10 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from .analysis import (
-    ACTION_FEEDBACK,
-    ACTION_STATUS,
     FEEDBACK_LATE_S,
-    RECORDER_STATUS,
     START_TOLERANCE_PERIODS,
     TRACKING,
     BagTopics,
@@ -23,6 +20,7 @@ from .analysis import (
     Tracking,
     stamp_ns,
 )
+from .analysis_topics import ACTION_FEEDBACK, ACTION_STATUS, RECORDER_STATUS
 
 __all__ = ["goal_start_check"]
 

@@ -65,10 +65,10 @@ class _FileCache:
 
     def __init__(self, size: int) -> None:
         self.size = size
-        self._items: OrderedDict[tuple, Any] = OrderedDict()
+        self._items: OrderedDict[tuple[Any, ...], Any] = OrderedDict()
         self._lock = threading.Lock()
 
-    def get(self, path: Path, extra: tuple, load: Callable[[Path], Any]) -> Any:
+    def get(self, path: Path, extra: tuple[Any, ...], load: Callable[[Path], Any]) -> Any:
         st = path.stat()
         key = (str(path.resolve()), st.st_size, st.st_mtime_ns, *extra)
         with self._lock:

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .config import check_joint_vector as _v3
 from .safety import SafetyParams
@@ -204,7 +205,7 @@ class FlowObserver:
         w_o = 2.0 * math.pi * np.asarray(bw, dtype=float)
         #: spectral density of beta's random walk, (rad/s)^2 / s
         self.q = w_o**4 * self.R * nominal_dt_s
-        self._cmds: list[tuple[float, np.ndarray]] = []
+        self._cmds: list[tuple[float, NDArray[np.float64]]] = []
         self.initialised = False
 
     def reset(self, t: float, q: np.ndarray, tau_h: np.ndarray) -> None:

@@ -150,7 +150,8 @@ def segments(js: JointStates, max_gap_s: float = 0.05, source: str = "") -> list
 def _savgol(x: np.ndarray, n: int, order: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
     from scipy.signal import savgol_filter
 
-    return savgol_filter(x, n, order, deriv=deriv, delta=delta, axis=0, mode="interp")
+    y: np.ndarray = savgol_filter(x, n, order, deriv=deriv, delta=delta, axis=0, mode="interp")
+    return y
 
 
 def _window(dt: float, window_s: float, order: int) -> int:

@@ -113,7 +113,7 @@ def task_error(x_des: ArrayLike, x: ArrayLike) -> NDArray[np.float64]:
     """
     xd = np.asarray(x_des, dtype=float)
     xa = np.asarray(x, dtype=float)
-    e = xd - xa
+    e: NDArray[np.float64] = xd - xa
     e[..., 2] = angle_difference(xd[..., 2], xa[..., 2])
     return e
 
@@ -363,7 +363,8 @@ class PlanarArmKinematics:
         xa = np.asarray(x, dtype=float)
         if xa.shape != (3,):
             raise ValueError(f"ik: expected a pose of shape (3,), got {xa.shape}")
-        return self.ik_many(xa[None, :], elbow)[0]
+        q: NDArray[np.float64] = self.ik_many(xa[None, :], elbow)[0]
+        return q
 
     def ik_many(self, xs: ArrayLike, elbow: Elbow = "down") -> NDArray[np.float64]:
         """Vectorised :meth:`ik` for poses of shape ``(N, 3)``; returns ``(N, 3)``.

@@ -90,7 +90,7 @@ class ModelParams:
             )
         return replace(self, **changes)
 
-    def identity(self, arm: ArmParams) -> dict:
+    def identity(self, arm: ArmParams) -> dict[str, Any]:
         """JSON-able identity of the model for matching feedforward tables: rigid body,
         actuator inertia and (scaled) viscous friction. The springs are not part of it: whether
         a cache was simulated with them is a property of the cache (its controller record)."""

@@ -67,13 +67,14 @@ class TaskGains:
     @property
     def kd(self) -> np.ndarray:
         """2 zeta (2 pi f_n) per axis, 1/s (eq. 4)."""
-        return (
+        kd: np.ndarray = (
             2.0
             * np.asarray(self.damping_ratio)
             * 2.0
             * math.pi
             * np.asarray(self.natural_frequency_hz)
         )
+        return kd
 
 
 @dataclass

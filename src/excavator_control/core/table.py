@@ -69,7 +69,8 @@ def _json_copy(d: Mapping[str, Any], what: str) -> dict[str, Any]:
         raise ValueError(f"FeedforwardTable.{what}: expected a mapping, got {type(d).__name__}")
     try:
         canonical_json(d)
-        return json.loads(json.dumps(d, default=_np_default, allow_nan=False))
+        out: dict[str, Any] = json.loads(json.dumps(d, default=_np_default, allow_nan=False))
+        return out
     except (TypeError, ValueError) as exc:
         raise ValueError(f"FeedforwardTable.{what}: {exc}") from exc
 
@@ -376,7 +377,8 @@ class FeedforwardTable:
         pos = np.clip(ts * self.rate_hz, 0.0, float(n - 1))
         i0 = np.minimum(np.floor(pos).astype(np.intp), n - 2)
         frac = (pos - i0).reshape((-1,) + (1,) * (values.ndim - 1))
-        return values[i0] * (1.0 - frac) + values[i0 + 1] * frac
+        interp: NDArray[np.float64] = values[i0] * (1.0 - frac) + values[i0 + 1] * frac
+        return interp
 
     def effort_at(self, t_s: float) -> NDArray[np.float64]:
         """Efforts at trajectory time ``t_s`` (s), N m, shape ``(n_joints,)``.
@@ -390,7 +392,8 @@ class FeedforwardTable:
         t = float(t_s)
         if not math.isfinite(t):
             raise ValueError(f"effort_at: time must be finite, got {t_s!r}")
-        return self._interp(self.effort_nm, np.array([t]))[0]
+        effort: NDArray[np.float64] = self._interp(self.effort_nm, np.array([t]))[0]
+        return effort
 
     def effort_many(self, ts_s: ArrayLike) -> NDArray[np.float64]:
         """Vectorised :meth:`effort_at`: times ``(M,)`` s -> efforts ``(M, n_joints)`` N m."""

@@ -136,7 +136,7 @@ def _npy_bytes(a: NDArray[Any]) -> bytes:
 
 
 def _write_payload(
-    f: IO[bytes], metadata: Mapping[str, Any], arrays: Mapping[str, NDArray]
+    f: IO[bytes], metadata: Mapping[str, Any], arrays: Mapping[str, NDArray[Any]]
 ) -> None:
     """Write the ZIP archive to an open binary file (split out so tests can inject failures)."""
     meta = np.array(json.dumps(metadata, sort_keys=True, ensure_ascii=False, allow_nan=False))

@@ -168,7 +168,7 @@ class TrajectoryInfeasibleError(TrajectoryError):
         self.joint_name = joint_name
         self.value = value
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[Any, ...]:
         return (
             _rebuild_infeasible,
             (
@@ -183,7 +183,15 @@ class TrajectoryInfeasibleError(TrajectoryError):
         )
 
 
-def _rebuild_infeasible(message, file, key, time_s, kind, joint_name, value):
+def _rebuild_infeasible(
+    message: str,
+    file: str | None,
+    key: str | None,
+    time_s: float,
+    kind: str,
+    joint_name: str | None,
+    value: float,
+) -> TrajectoryInfeasibleError:
     return TrajectoryInfeasibleError(
         message, file=file, key=key, time_s=time_s, kind=kind, joint_name=joint_name, value=value
     )
@@ -328,12 +336,14 @@ class MinimumJerkTrajectory:
     @property
     def initial_pose(self) -> NDArray[np.float64]:
         """First waypoint pose, shape ``(3,)``."""
-        return self._p[0].copy()
+        pose: NDArray[np.float64] = self._p[0].copy()
+        return pose
 
     @property
     def final_pose(self) -> NDArray[np.float64]:
         """Last waypoint pose, shape ``(3,)``."""
-        return self._p[-1].copy()
+        pose: NDArray[np.float64] = self._p[-1].copy()
+        return pose
 
     def canonical(self) -> dict[str, Any]:
         return {
