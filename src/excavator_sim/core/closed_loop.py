@@ -69,17 +69,18 @@ class LoopObserver:
 class RunLog:
     """Logged signals at the control rate. Arrays (N, 3) unless noted; ``t`` (N,) s."""
 
-    t: list = field(default_factory=list)
-    x_d: list = field(default_factory=list)
-    x_true: list = field(default_factory=list)  # true tip pose from the plant
-    x_meas: list = field(default_factory=list)  # tip pose from measured (quantised) angles
-    error: list = field(default_factory=list)  # controller's error (x_d - x_meas)
-    effort: list = field(default_factory=list)
-    effort_ff: list = field(default_factory=list)
-    effort_fb: list = field(default_factory=list)
-    tau_h: list = field(default_factory=list)
-    q_true: list = field(default_factory=list)
-    spool: list = field(default_factory=list)
+    t: list[float] = field(default_factory=list)
+    x_d: list[np.ndarray] = field(default_factory=list)
+    x_true: list[np.ndarray] = field(default_factory=list)  # true tip pose from the plant
+    # tip pose from measured (quantised) angles
+    x_meas: list[np.ndarray] = field(default_factory=list)
+    error: list[np.ndarray] = field(default_factory=list)  # controller's error (x_d - x_meas)
+    effort: list[np.ndarray] = field(default_factory=list)
+    effort_ff: list[np.ndarray] = field(default_factory=list)
+    effort_fb: list[np.ndarray] = field(default_factory=list)
+    tau_h: list[np.ndarray] = field(default_factory=list)
+    q_true: list[np.ndarray] = field(default_factory=list)
+    spool: list[np.ndarray] = field(default_factory=list)
     result: GoalResult | None = None
     diverged: bool = False
     diverged_reason: str = ""

@@ -132,12 +132,12 @@ class CaseResult:
     """One run: its name, metrics (JSON-able) and logged arrays."""
 
     name: str
-    metrics: dict
+    metrics: dict[str, Any]
     arrays: dict[str, np.ndarray]
     log: RunLog
 
 
-def _tip_metrics(a: dict[str, np.ndarray], bound_m: float, log: RunLog) -> dict:
+def _tip_metrics(a: dict[str, np.ndarray], bound_m: float, log: RunLog) -> dict[str, Any]:
     e = a["x_d"] - a["x_true"]
     e[:, 2] = (e[:, 2] + math.pi) % (2 * math.pi) - math.pi
     n = np.hypot(e[:, 0], e[:, 1])
@@ -254,7 +254,7 @@ def step_metrics(
     after = t >= ts
     frac = (x - x0) / span
 
-    def first(cond):
+    def first(cond: np.ndarray) -> float:
         idx = np.nonzero(after & cond)[0]
         return float(t[idx[0]] - ts) if idx.size else float("nan")
 
@@ -318,7 +318,7 @@ def run_all(
     gain_limit: bool = True,
     margin: bool = True,
     only: tuple[str, ...] | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Run E1-E5 (``only``: just these, e.g. ``("E1", "E4")``); return ``{"cases": {name:
     CaseResult}, "summary": {...}}``. ``margin`` adds the online loop's small-signal growth
     rates (:func:`online_margin`) to the E1 summary."""
@@ -332,7 +332,7 @@ def run_all(
     if exc is None or stp is None:
         raise ValueError("run_all: the setup needs its excavation and step trajectories")
 
-    def run(name, *args, **kw):
+    def run(name: str, *args: Any, **kw: Any) -> CaseResult:
         say(name)
         cases[name] = run_case(setup, name, *args, **kw)
         return cases[name]
@@ -397,7 +397,7 @@ PARALLEL_GROUPS = (("E1", "E5"), ("E2", "E3", "E4"))
 
 
 def _run_group(setup: Setup, group: tuple[str, ...], gain_limit: bool, margin: bool,
-               t0: float) -> dict:
+               t0: float) -> dict[str, Any]:
     """One worker of :func:`run_all_parallel`: :func:`run_all` on ``group`` (its margin if
     ``margin``), then the gain-limit search if ``gain_limit`` (``res["gain_limit_hz"]``);
     progress printed with the time since ``t0`` (the parent's time.perf_counter)."""
@@ -421,7 +421,7 @@ def run_all_parallel(
     only: tuple[str, ...] | None = None,
     workers: int = 2,
     t0: float | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """:func:`run_all` with the experiments in :data:`PARALLEL_GROUPS` run in two processes
     (``workers`` >= 2; each case is deterministic and independent of the other group, so the
     results are those of :func:`run_all`, bit for bit). Progress goes to stdout, stamped with
@@ -466,7 +466,7 @@ def find_gain_limit(
     unstable ``hi`` (both checked first). Returns the bracket found."""
     zeta = setup.live_gains.damping_ratio[0]
 
-    def stable(fn):
+    def stable(fn: float) -> Any:
         return run_case(
             setup, f"gain_{fn:.2f}", trajectory, "none", gains=TaskGains.uniform(fn, zeta)
         ).metrics["stable"]
@@ -486,10 +486,10 @@ def find_gain_limit(
     return {"stable_hz": lo, "unstable_hz": hi, "bracketed": True}
 
 
-def summarize(cases: dict[str, CaseResult]) -> dict:
+def summarize(cases: dict[str, CaseResult]) -> dict[str, Any]:
     """Verdicts of E1-E5 from the case metrics."""
     m = {k: v.metrics for k, v in cases.items()}
-    out: dict = {}
+    out: dict[str, Any] = {}
     if "E1_online_1.0" in m:
         out["E1"] = {
             f"{fs:.1f}": {
@@ -636,7 +636,7 @@ def small_signal_growth(
     return float(np.polyfit(starts[use] + 0.25, np.log(np.maximum(peaks[use], 1e-12)), 1)[0])
 
 
-def online_margin(setup: Setup, scales: tuple[float, ...] = (1.0, 1.1)) -> dict:
+def online_margin(setup: Setup, scales: tuple[float, ...] = (1.0, 1.1)) -> dict[str, Any]:
     """:func:`small_signal_growth` of mode ``online`` at :data:`MARGIN_POSES` for each
     friction scale: ``{"1.0": [rate per pose], ...}`` (1/s) and the poses."""
     return {

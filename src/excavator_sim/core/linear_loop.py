@@ -43,8 +43,9 @@ ideal piston-velocity sensor), the task-space PD still on the published (link) v
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.linalg import expm
@@ -86,10 +87,12 @@ class LinearResult:
     n_states: int
 
 
-_KALMAN_CACHE: dict = {}
+_KALMAN_CACHE: dict[tuple[Any, ...], tuple[np.ndarray, np.ndarray]] = {}
 
 
-def _steady_kalman(R: np.ndarray, q: np.ndarray, dt: float, n: int = 20000) -> tuple:
+def _steady_kalman(
+    R: np.ndarray, q: np.ndarray, dt: float, n: int = 20000
+) -> tuple[np.ndarray, np.ndarray]:
     """Steady-state gains (K1, K2) of :class:`FlowObserver`'s covariance recursion, (3,) each."""
     key = (tuple(R), tuple(q), dt)
     if key in _KALMAN_CACHE:
@@ -125,7 +128,7 @@ def _controller_jacobians(
     x_d = ctrl.arm_model.tip_pose(q0)
     z = np.zeros(3)
 
-    def tau(q, qd):
+    def tau(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         return law.compute(mode, q, qd, x_d, z, z, np.zeros(3)).effort
 
     hq, hv = 1e-6, 1e-5
@@ -247,7 +250,7 @@ def linearise_loop(
     if r >= T - 1e-12:
         m_lat, r = m_lat + 1, 0.0
 
-    def disc(tau):
+    def disc(tau: float) -> tuple[np.ndarray, np.ndarray]:
         Mx = np.zeros((npl + 3, npl + 3))
         Mx[:npl, :npl] = A * tau
         Mx[:npl, npl:] = B * tau
@@ -259,7 +262,7 @@ def linearise_loop(
     # --- hardware interface ------------------------------------------------------------
     kt = np.asarray(hw.torque_loop_gain_rad_s_per_nm, dtype=float)
     kq_hi = np.asarray(hw.flow_gain_rad_s, dtype=float)
-    obs = []
+    obs: list[dict[str, Any]] = []
     if hw.flow_observer:
         for bw in (hw.observer_bandwidth_hz, hw.feedforward_observer_bandwidth_hz):
             fo = FlowObserver(hw, bw)
@@ -307,7 +310,8 @@ def linearise_loop(
             ctrl_at.append(k)
             nxt += 1.0 / setup.control_rate_hz
     S = np.eye(n)
-    ubuf = lambda i: S[ib + 3 * (i - 1) : ib + 3 * i]  # noqa: E731  u_{k-i}, i >= 1
+    # u_{k-i}, i >= 1
+    ubuf: Callable[[int], np.ndarray] = lambda i: S[ib + 3 * (i - 1) : ib + 3 * i]  # noqa: E731
     for k in range(N):
         yq = S[iq]
         ytau = S[ith]

@@ -244,12 +244,14 @@ class Plant:
 
     def torque_from_pressures(self, p_a: np.ndarray, p_b: np.ndarray) -> np.ndarray:
         """Hydraulic torque (N m) from chamber pressures (Pa)."""
-        return (p_a * self._A - p_b * self._B) * self._r
+        tau_h: np.ndarray = (p_a * self._A - p_b * self._B) * self._r
+        return tau_h
 
     def spring_torque(self, s: PlantState) -> np.ndarray:
         """Torque through the compliance springs, N m (``tau_h`` minus friction when rigid)."""
         if self.compliant:
-            return self.K * (s.theta_a - s.q) + self.D * (s.omega_a - s.qd)
+            tau_s: np.ndarray = self.K * (s.theta_a - s.q) + self.D * (s.omega_a - s.qd)
+            return tau_s
         return s.tau_h.copy()
 
     def energy(self, s: PlantState) -> float:

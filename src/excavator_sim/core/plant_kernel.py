@@ -16,6 +16,7 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from excavator_control.core.fastdyn import AVAILABLE, njit, rigid_body, solve3
 
@@ -110,7 +111,15 @@ def pack_params(plant: Plant) -> np.ndarray:
 
 
 @njit(cache=True)
-def _friction(model, vel, tau_h, z, h, P, tau_nl):  # pragma: no cover - jit
+def _friction(
+    model: int,
+    vel: NDArray[np.float64],
+    tau_h: NDArray[np.float64],
+    z: NDArray[np.float64],
+    h: float,
+    P: NDArray[np.float64],
+    tau_nl: NDArray[np.float64],
+) -> None:  # pragma: no cover - jit
     """Non-viscous friction torque (the reference's ``friction_torque(..., include_viscous=
     False)``) into ``tau_nl``; advances the LuGre state ``z`` in place."""
     for i in range(3):
@@ -162,8 +171,18 @@ def _friction(model, vel, tau_h, z, h, P, tau_nl):  # pragma: no cover - jit
 
 @njit(cache=True)
 def plant_substeps(
-    X, u_sat, a_valve, n, h, compliant, model, P, consts, inertia, g0
-):  # pragma: no cover - jit
+    X: NDArray[np.float64],
+    u_sat: NDArray[np.float64],
+    a_valve: NDArray[np.float64],
+    n: int,
+    h: float,
+    compliant: bool,
+    model: int,
+    P: NDArray[np.float64],
+    consts: NDArray[np.float64],
+    inertia: NDArray[np.float64],
+    g0: float,
+) -> None:  # pragma: no cover - jit
     """``n`` sub-steps of ``h`` on the state ``X`` (7, 3), in place: rows q, qd, theta_a,
     omega_a, tau_h, spool, z (the order of :class:`plant.PlantState`)."""
     q = X[0]

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .plant import Plant, PlantState
 from .sensors import SensorModel
@@ -136,7 +137,7 @@ class SimDriver:
         #: overspeed / load-holding valves)
         self.speed_limit = np.asarray(plant.arm_params.joint_velocity_limit_rad_s, dtype=float)
         self._speed_limit_l = self.speed_limit.tolist()
-        self._order_cache: dict[tuple[str, ...], np.ndarray | str] = {}
+        self._order_cache: dict[tuple[str, ...], NDArray[np.intp] | str] = {}
         self.saturated_per_joint = [0] * len(self.names)
         self.last_reject_reason = ""
         #: the applied spool on the driver's own stamps (steps given ``t``): the start of the
@@ -172,7 +173,7 @@ class SimDriver:
             raise CommandInvalid(f"non-finite spool {vals}")
         return u[order]
 
-    def _name_order(self, names: list[str]) -> np.ndarray | str:
+    def _name_order(self, names: list[str]) -> NDArray[np.intp] | str:
         """Index array taking a command's joint order to the plant's, or the reason it is
         refused."""
         unknown = [n for n in names if n not in self._index]

@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .plant import Plant, PlantParams, PlantState
 
@@ -89,7 +90,7 @@ class ValveStage:
             E = _expm(M)
             self._Ad, self._Bd = E[:2, :2], E[:2, 2]
         self.x = np.zeros((2, 3))  # spool position, rate per joint
-        self._cmds: list[tuple[float, np.ndarray]] = []
+        self._cmds: list[tuple[float, NDArray[np.float64]]] = []
 
     def reset(self, spool: np.ndarray | None = None) -> None:
         self.x = np.zeros((2, 3))
