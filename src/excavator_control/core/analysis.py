@@ -52,8 +52,11 @@ from .analysis_topics import (
     load_topics,
     stamp_ns,
 )
+from .goal_start import FEEDBACK_LATE_S, START_TOLERANCE_PERIODS, goal_start_check
 
 __all__ = [
+    "FEEDBACK_LATE_S",
+    "START_TOLERANCE_PERIODS",
     "AnalysisError",
     "BagAnalysis",
     "BagTopics",
@@ -76,12 +79,6 @@ __all__ = [
     "stamp_ns",
 ]
 
-#: without the recorder's status in the bag: a goal's first feedback later than this in the
-#: goal (s; 5 periods of the 10 Hz feedback) means the feedback's start was not recorded
-FEEDBACK_LATE_S = 0.5
-#: a goal's first tracking sample may be this late in the goal (control periods) and still
-#: count as its first (the first cycle after acceptance)
-START_TOLERANCE_PERIODS = 2.5
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
@@ -532,6 +529,3 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
     }
     return BagAnalysis(str(path), name, tr, goals, metrics)
 
-
-# the goal start check lives in its own module (it uses the types above)
-from .goal_start import goal_start_check  # noqa: E402

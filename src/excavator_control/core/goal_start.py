@@ -9,20 +9,28 @@ last 12.0 of 13 s. Such a goal is flagged instead of being reported as the goal.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .analysis import (
-    FEEDBACK_LATE_S,
-    START_TOLERANCE_PERIODS,
+from .analysis_topics import (
+    ACTION_FEEDBACK,
+    ACTION_STATUS,
+    RECORDER_STATUS,
     TRACKING,
     BagTopics,
-    Goal,
-    Tracking,
     stamp_ns,
 )
-from .analysis_topics import ACTION_FEEDBACK, ACTION_STATUS, RECORDER_STATUS
 
-__all__ = ["goal_start_check"]
+if TYPE_CHECKING:  # (analysis imports this module: no import of it at run time)
+    from .analysis import Goal, Tracking
+
+__all__ = ["FEEDBACK_LATE_S", "START_TOLERANCE_PERIODS", "goal_start_check"]
+
+#: without the recorder's status in the bag: a goal's first feedback later than this in the
+#: goal (s; 5 periods of the 10 Hz feedback) means the feedback's start was not recorded
+FEEDBACK_LATE_S = 0.5
+#: a goal's first tracking sample may be this late in the goal (control periods) and still
+#: count as its first (the first cycle after acceptance)
+START_TOLERANCE_PERIODS = 2.5
 
 
 def _uuid(goal_id: Any) -> bytes:

@@ -373,9 +373,10 @@ class HardwareCore:
             raise ValueError(
                 f"sensor reading: time went backwards or repeated (dt = {t - self._t_sensor:.6f} s)"
             )
-        if self._observer is not None:
-            self._vf = self._observer.update(t, q, tau)
-            self.feedforward_velocity = self._ff_observer.update(t, q, tau)
+        obs, ff = self._observer, self._ff_observer
+        if obs is not None and ff is not None:
+            self._vf = obs.update(t, q, tau)
+            self.feedforward_velocity = ff.update(t, q, tau)
             vf = self._vf.copy()
         elif self._xf is None or self._t_sensor is None:
             self._xf = q.copy()
@@ -404,6 +405,7 @@ class HardwareCore:
         # holding it biased a ramp's velocity low (0.8 % at 30 Hz, 11 % at 100 Hz)
         q0s = (self.estimate.position if self.estimate is not None else q).tolist()
         qs = q.tolist()
+        assert self._xf is not None  # (set at the first reading, before any _track)
         xs = self._xf.tolist()
         vs = self._vf.tolist()
         fr = [(i + 1) / n for i in range(n)]
@@ -543,16 +545,18 @@ class HardwareCore:
     def _output(self, t: float, u: np.ndarray) -> np.ndarray:
         self._u = u
         self._t_u = t
-        if self._observer is not None:
-            self._observer.note_command(t, u)
-            self._ff_observer.note_command(t, u)
+        obs, ff = self._observer, self._ff_observer
+        if obs is not None and ff is not None:
+            obs.note_command(t, u)
+            ff.note_command(t, u)
         return u.copy()
 
     def neutral(self) -> np.ndarray:
         """The safe output (spool neutral), and forget the previous output."""
         self._u = np.zeros(3)
-        if self._observer is not None:
+        obs, ff = self._observer, self._ff_observer
+        if obs is not None and ff is not None:
             t = self._t_u if self._t_u is not None else 0.0
-            self._observer.note_command(t, self._u)
-            self._ff_observer.note_command(t, self._u)
+            obs.note_command(t, self._u)
+            ff.note_command(t, self._u)
         return self._u.copy()

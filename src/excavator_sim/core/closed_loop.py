@@ -84,6 +84,8 @@ class RunLog:
     result: GoalResult | None = None
     diverged: bool = False
     diverged_reason: str = ""
+    #: the plant's state at the end of the run (None until it ends)
+    final_state: PlantState | None = None
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.__dict__.items() if isinstance(v, list)}
@@ -202,5 +204,5 @@ def run_closed_loop(
         log.spool.append(u)
         obs.spool_commanded(k, t, u)
         s = plant.step(s, u, dt) if valve is None else valve.advance(plant, s, t, u, dt)
-    log.final_state = s  # type: ignore[attr-defined]
+    log.final_state = s
     return log

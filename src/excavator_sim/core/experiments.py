@@ -29,28 +29,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
-from excavator_control.core.arm import ArmParams
-from excavator_control.core.cacher import CacheSpec, cache_trajectory
-from excavator_control.core.controller import ControllerCore
-from excavator_control.core.errors import TrajectoryError
-from excavator_control.core.hardware import HardwareParams
-from excavator_control.core.kinematics import PlanarArmKinematics
-from excavator_control.core.model import ModelParams, load_model_params
 from excavator_control.core.osc import TaskGains
-from excavator_control.core.table import FeedforwardTable
-from excavator_control.core.trajectory import StepTrajectory, TaskTrajectory, load_trajectory
+from excavator_control.core.trajectory import StepTrajectory
 
-from .closed_loop import RunLog, run_closed_loop
-from .plant import Plant, PlantParams, load_plant_params
-
-if TYPE_CHECKING:
-    from .valves import ValveVariant
+from .experiments_cases import CaseResult, Setup, load_setup, make_cache, run_case, with_plant
+from .experiments_margin import MARGIN_POSES, find_gain_limit, online_margin, small_signal_growth
 
 __all__ = [
     "Setup",
@@ -71,6 +59,7 @@ __all__ = [
     "MARGIN_POSES",
     "small_signal_growth",
     "online_margin",
+    "with_plant",
 ]
 
 FRICTION_SCALES = (0.9, 1.0, 1.1)
@@ -81,162 +70,6 @@ E5_RISE_RATIO = 0.85
 E5_SETTLE_RATIO = 0.5
 #: E1: seconds the goal holds the excavation path's end pose (online mode) after the path.
 E1_HOLD_S = 5.0
-
-
-@dataclass
-class Setup:
-    """Everything an experiment needs (loaded once)."""
-
-    plant: PlantParams
-    plant_arm: ArmParams
-    model: ModelParams
-    model_arm: ArmParams
-    hardware: HardwareParams
-    live_gains: TaskGains = field(default_factory=lambda: TaskGains.uniform(3.0, 0.7))
-    control_rate_hz: float = 200.0
-    sensor_rate_hz: float = 500.0
-    cache_rate_hz: float = 500.0
-    excavation: TaskTrajectory | None = None  # load_setup: config/trajectories/excavation.yaml
-    step: StepTrajectory | None = None  # load_setup: step_x.yaml
-    stability_bound_m: float = 0.10
-    #: a valve variant in front of the plant (excavator_sim.core.valves); None = plant.yaml's
-    valve: ValveVariant | None = None
-
-    def kinematics(self) -> PlanarArmKinematics:
-        a = self.plant_arm
-        return a.kinematics()
-
-
-def load_setup(config_dir: str | Path, hardware: HardwareParams | None = None) -> Setup:
-    """Load plant, model and trajectories from a config directory."""
-    c = Path(config_dir)
-    pp, parm = load_plant_params(c / "plant.yaml")
-    mp, marm = load_model_params(c / "model.yaml")
-    step_path = c / "trajectories" / "step_x.yaml"
-    step = load_trajectory(step_path)
-    if not isinstance(step, StepTrajectory):
-        raise TrajectoryError("E5 needs a step trajectory (type: step)", file=step_path)
-    return Setup(
-        plant=pp,
-        plant_arm=parm,
-        model=mp,
-        model_arm=marm,
-        hardware=hardware or HardwareParams(),
-        excavation=load_trajectory(c / "trajectories" / "excavation.yaml"),
-        step=step,
-    )
-
-
-@dataclass
-class CaseResult:
-    """One run: its name, metrics (JSON-able) and logged arrays."""
-
-    name: str
-    metrics: dict[str, Any]
-    arrays: dict[str, np.ndarray]
-    log: RunLog
-
-
-def _tip_metrics(a: dict[str, np.ndarray], bound_m: float, log: RunLog) -> dict[str, Any]:
-    e = a["x_d"] - a["x_true"]
-    e[:, 2] = (e[:, 2] + math.pi) % (2 * math.pi) - math.pi
-    n = np.hypot(e[:, 0], e[:, 1])
-    max_err = float(n.max()) if n.size else float("nan")
-    # oscillation: RMS of the error's change between control periods, scaled to m/s
-    dt = float(np.median(np.diff(a["t"]))) if len(a["t"]) > 2 else 1.0
-    osc = float(np.sqrt(np.mean(np.diff(n) ** 2)) / dt) if n.size > 2 else 0.0
-    stable = (not log.diverged) and max_err <= bound_m
-    return {
-        "rms_tip_error_m": float(np.sqrt(np.mean(n**2))),
-        "max_tip_error_m": max_err,
-        "rms_error": [float(v) for v in np.sqrt(np.mean(e**2, axis=0))],
-        "max_abs_error": [float(v) for v in np.abs(e).max(axis=0)],
-        "final_error": [float(v) for v in e[-1]],
-        "error_rate_rms_m_s": osc,
-        "stable": bool(stable),
-        "diverged": bool(log.diverged),
-        "diverged_reason": log.diverged_reason,
-        "duration_s": float(a["t"][-1]) if len(a["t"]) else 0.0,
-    }
-
-
-def run_case(
-    setup: Setup,
-    name: str,
-    trajectory: TaskTrajectory,
-    mode: str,
-    *,
-    friction_scale: float = 1.0,
-    table: FeedforwardTable | None = None,
-    gains: TaskGains | None = None,
-    feedback: bool = True,
-    settle_s: float = 1.0,
-) -> CaseResult:
-    """Run one case on the plant; the model's friction scaled by ``friction_scale``."""
-    from excavator_control.core.hardware import HardwareCore
-
-    stage = None
-    if setup.valve is not None:
-        from .valves import ValveStage, transparent_valve
-
-        plant = Plant(transparent_valve(setup.plant), setup.plant_arm)
-        stage = ValveStage(setup.valve, setup.plant.step_s)
-    else:
-        plant = Plant(setup.plant, setup.plant_arm)
-    hw = HardwareCore(setup.hardware)
-    model = setup.model.with_(friction_scale=setup.model.friction_scale * friction_scale)
-    ctrl = ControllerCore(
-        setup.model_arm,
-        model,
-        gains or setup.live_gains,
-        np.asarray(setup.model_arm.joint_effort_limit_nm),
-        settle_s=settle_s,
-        feedback=feedback,
-    )
-    q0 = setup.kinematics().ik(np.asarray(trajectory.sample(0.0)[0]))
-    duration = float(trajectory.end_time_s) + settle_s
-    log = run_closed_loop(
-        plant,
-        hw,
-        ctrl,
-        duration,
-        trajectory=trajectory,
-        mode=mode,
-        table=table,
-        q0=q0,
-        sensor_rate_hz=setup.sensor_rate_hz,
-        control_rate_hz=setup.control_rate_hz,
-        divergence_m=max(0.5, 3 * setup.stability_bound_m),
-        valve=stage,
-    )
-    a = log.arrays()
-    m = _tip_metrics(a, setup.stability_bound_m, log)
-    m.update(
-        {
-            "mode": mode,
-            "friction_scale": friction_scale,
-            "feedback": feedback,
-            "gains_hz": list((gains or setup.live_gains).natural_frequency_hz),
-        }
-    )
-    return CaseResult(name, m, a, log)
-
-
-def make_cache(
-    setup: Setup,
-    trajectory: TaskTrajectory,
-    *,
-    fn_hz: float = 3.0,
-    zeta: float = 0.7,
-    compliant: bool = True,
-    friction_scale: float = 1.0,
-) -> FeedforwardTable:
-    """Cache ``trajectory`` on the model (friction scaled) under a ``fn_hz`` simulated OSC."""
-    spec = CacheSpec(
-        TaskGains.uniform(fn_hz, zeta), rate_hz=setup.cache_rate_hz, compliant=compliant
-    )
-    model = setup.model.with_(friction_scale=setup.model.friction_scale * friction_scale)
-    return cache_trajectory(model, setup.model_arm, trajectory, spec)
 
 
 def step_metrics(
@@ -459,33 +292,6 @@ def run_all_parallel(
     return {"cases": cases, "summary": summary}
 
 
-def find_gain_limit(
-    setup: Setup, trajectory: TaskTrajectory, lo: float = 3.0, hi: float = 12.0, iters: int = 4
-) -> dict[str, Any]:
-    """Bisection on the feedback-only natural frequency between a stable ``lo`` and an
-    unstable ``hi`` (both checked first). Returns the bracket found."""
-    zeta = setup.live_gains.damping_ratio[0]
-
-    def stable(fn: float) -> Any:
-        return run_case(
-            setup, f"gain_{fn:.2f}", trajectory, "none", gains=TaskGains.uniform(fn, zeta)
-        ).metrics["stable"]
-
-    if not stable(lo) or stable(hi):
-        return {
-            "stable_hz": lo if stable(lo) else None,
-            "unstable_hz": hi if not stable(hi) else None,
-            "bracketed": False,
-        }
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        if stable(mid):
-            lo = mid
-        else:
-            hi = mid
-    return {"stable_hz": lo, "unstable_hz": hi, "bracketed": True}
-
-
 def summarize(cases: dict[str, CaseResult]) -> dict[str, Any]:
     """Verdicts of E1-E5 from the case metrics."""
     m = {k: v.metrics for k, v in cases.items()}
@@ -583,71 +389,3 @@ def _spread(paths: list[np.ndarray]) -> float:
         for j in range(i + 1, len(ps)):
             best = max(best, float(np.max(np.hypot(*(ps[i] - ps[j]).T))))
     return best
-
-
-#: Poses (x m, y m, theta deg) where :func:`online_margin` probes the online loop: the step's
-#: start (Fig. 11) and the excavation path's start.
-MARGIN_POSES = ((1.90, -0.40, -120.0), (2.20, -0.30, -90.0))
-
-
-def small_signal_growth(
-    setup: Setup,
-    pose: tuple[float, float, float],
-    friction_scale: float = 1.0,
-    mode: str = "online",
-    step_m: float = 0.002,
-    duration_s: float = 6.0,
-) -> float:
-    """Growth rate (1/s) of the closed loop's slowest oscillation around ``pose``.
-
-    The stability margin of online compensation, without the nonlinearities that hide it:
-    the plant's friction is made purely viscous (no Coulomb/stiction to stop a small
-    oscillation) and the encoders are made fine (1e6 counts/rad, no pressure noise); a
-    ``step_m`` step in x starts the motion and the envelope of the tip error (maxima over
-    0.5 s windows from 1.5 s on, fitted in log) gives the rate: < 0 decays, > 0 grows. Windows
-    where the error exceeds 3 cm are left out (saturation would flatten the fit). A run that
-    diverges returns ``inf``.
-    """
-
-    fine = (1.0e6, 1.0e6, 1.0e6)
-    p = setup.plant
-    s = replace(
-        setup,
-        plant=replace(
-            p,
-            friction=replace(p.friction, model="viscous"),
-            sensors=replace(p.sensors, encoder_counts_per_rad=fine, pressure_noise_std_pa=0.0),
-        ),
-        hardware=replace(setup.hardware, encoder_counts_per_rad=fine),
-    )
-    x, y, th = pose[0], pose[1], math.radians(pose[2])
-    trj = StepTrajectory("margin_probe", (x, y, th), (x + step_m, y, th), 0.5, duration_s)
-    r = run_case(s, "margin_probe", trj, mode, friction_scale=friction_scale, settle_s=0.0)
-    a = r.arrays
-    t = a["t"]
-    if r.metrics["diverged"] or t[-1] < duration_s - 0.1:
-        return float("inf")
-    e = np.hypot(*(a["x_d"][:, :2] - a["x_true"][:, :2]).T)
-    starts = np.arange(1.5, duration_s - 0.49, 0.5)
-    peaks = np.array([e[(t >= w) & (t < w + 0.5)].max() for w in starts])
-    use = peaks < 0.03
-    if use.sum() < 3:
-        use[:3] = True
-    return float(np.polyfit(starts[use] + 0.25, np.log(np.maximum(peaks[use], 1e-12)), 1)[0])
-
-
-def online_margin(setup: Setup, scales: tuple[float, ...] = (1.0, 1.1)) -> dict[str, Any]:
-    """:func:`small_signal_growth` of mode ``online`` at :data:`MARGIN_POSES` for each
-    friction scale: ``{"1.0": [rate per pose], ...}`` (1/s) and the poses."""
-    return {
-        "poses": [list(p) for p in MARGIN_POSES],
-        "growth_per_s": {
-            f"{fs:.1f}": [small_signal_growth(setup, p, fs) for p in MARGIN_POSES]
-            for fs in scales
-        },
-    }
-
-
-def with_plant(setup: Setup, **changes: Any) -> Setup:
-    """Copy of ``setup`` with PlantParams fields replaced (sensitivity studies)."""
-    return replace(setup, plant=replace(setup.plant, **changes))

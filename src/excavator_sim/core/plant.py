@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -345,7 +346,7 @@ class Plant:
                 else:
                     tau_nl = friction_torque(vel, fp, include_viscous=False)
             else:
-                tau_nl = 0.0
+                tau_nl = np.zeros(3)  # (x - 0 is x, bit for bit: the same results)
             M, bias = arm.dynamics_terms(q, qd)
             if self.compliant:
                 # both sides feel the spring stretch of the start of the sub-step (symplectic
@@ -372,7 +373,7 @@ class Plant:
             th, om = q.copy(), qd.copy()
         return PlantState(s.t + dt, q, qd, th, om, tau_h, xs, z)
 
-    def with_params(self, **changes) -> Plant:
+    def with_params(self, **changes: Any) -> Plant:
         """A new plant with some PlantParams fields replaced."""
         return Plant(replace(self.params, **changes), self.arm_params)
 
