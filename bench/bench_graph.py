@@ -174,7 +174,10 @@ class Recorder:
 def inner_loop(msgs: dict) -> np.ndarray:
     """The hardware interface's inner loop latency (s): each ValveCommand's header stamp (when
     it was computed) minus the stamp of the reading it answers."""
-    return np.array([(stamp_ns(v) - stamp_ns(v.sensor_stamp)) * 1e-9 for v in msgs["valve"]])
+    # (a neutral keep-alive sent before the HI's first reading carries sensor_stamp 0: it
+    # answers no reading)
+    return np.array([(stamp_ns(v) - stamp_ns(v.sensor_stamp)) * 1e-9 for v in msgs["valve"]
+                     if stamp_ns(v.sensor_stamp) > 0])
 
 
 def latency(msgs: dict) -> tuple[np.ndarray, np.ndarray]:
