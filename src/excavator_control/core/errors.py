@@ -25,10 +25,9 @@ Defined next to their code, also under ``ExcavatorError``: ``core.bag_meta.BagEr
 ``MessageDefinitionError``), ``core.analysis_topics.AnalysisError``,
 ``core.identification_data.IdentificationError``, ``core.goals.GoalRejected``,
 ``core.trajectory_motion.TrajectoryInfeasibleError``, ``nodes.params.ParameterError``,
-``tools.goal.UsageError``, ``tools.launch.errors.LaunchError``. Still plain ``ValueError``s
-(their modules are being changed elsewhere; issue 11): ``core.hardware.CommandRejected`` and
-``excavator_sim.core.sim_driver.CommandInvalid``, rejections of one command at run time that
-never reach ``run_node``.
+``tools.goal.UsageError``, ``tools.launch.errors.LaunchError``, and the run-time rejections
+of one message, ``core.hardware.CommandRejected`` and
+``excavator_sim.core.sim_driver.CommandInvalid`` (logged by the node, which goes on).
 """
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .config import check_joint_vector as _v3
+from .errors import ExcavatorError
 from .safety import SafetyParams
 
 __all__ = [
@@ -37,8 +38,9 @@ __all__ = [
 Vec3 = tuple[float, float, float]
 
 
-class CommandRejected(ValueError):
-    """A torque command was refused; ``str()`` is the logged reason."""
+class CommandRejected(ExcavatorError):
+    """A torque command was refused; ``str()`` is the logged reason (a run-time rejection of
+    one message: the node logs it and goes on; it never reaches ``run_node``)."""
 
 
 @dataclass(frozen=True)

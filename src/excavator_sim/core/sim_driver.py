@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from excavator_control.core.errors import ExcavatorError
+
 from .plant import Plant, PlantState
 from .sensors import SensorModel
 
@@ -98,8 +100,9 @@ class ValveSimParams:
             raise ValueError(f"max_catchup_steps: must be >= 1, got {self.max_catchup_steps}")
 
 
-class CommandInvalid(ValueError):
-    """A ValveCommand was refused; ``str()`` is the reason."""
+class CommandInvalid(ExcavatorError):
+    """A ValveCommand was refused; ``str()`` is the reason (a run-time rejection of one
+    message: the node logs it and goes on)."""
 
 
 class SimDriver:
