@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+import bag_readers
 import ros_helpers
 from excavator_control.core import analysis
 
@@ -78,10 +79,10 @@ def test_goal_recorded_from_its_first_sample(tmp_path: Path) -> None:
     # the first recorded /osc/tracking sample of the goal is its first control cycle
     assert st["time_from_start_first_s"] <= analysis.START_TOLERANCE_PERIODS * period, st
     assert 0.0 <= st["first_tracking_offset_s"] <= 0.5, st
-    # /osc/tracking was in the bag before the goal was accepted
-    first_tracking = min(t for t, _ in bt.get(analysis.TRACKING))
-    assert first_tracking <= st["accepted_log_ns"]
-    # and the recorder said "recording" for every goal topic before the acceptance
+    # (the bag's receive times do not order the hold's tracking samples against the
+    # acceptance: a recorder sharing the CPU receives them late, and in lockstep its clock is
+    # the sim's, which went on meanwhile; +50 ms measured. The evidence is the recorder's own
+    # status:) the recorder said "recording" for every goal topic before the acceptance
     since: dict[str, int] = {}
     for t, arr in bt.get(analysis.RECORDER_STATUS):
         for s in arr.status:
@@ -94,3 +95,7 @@ def test_goal_recorded_from_its_first_sample(tmp_path: Path) -> None:
         "/osc/status",
     ):
         assert since.get(topic, st["accepted_log_ns"] + 1) <= st["accepted_log_ns"], (topic, since)
+    # third-party readers open the freshly recorded bag with the same topics and counts
+    counts = bag_readers.metadata_counts(bag)
+    assert counts and bag_readers.rosbags_counts(bag) == counts
+    assert bag_readers.mcap_counts(bag) == counts
