@@ -287,6 +287,71 @@ def _approach(ns: argparse.Namespace, node: Any, spin_until: Any, follow: Any) -
     return None
 
 
+#: re-send a goal request unanswered for this long (s), with the same goal id
+RESEND_S = 2.0
+
+
+def send_goal_resending(client: Any, goal: Any, feedback_cb: Any, spin_until: Any,
+                        timeout_s: float, resend_s: float = RESEND_S) -> Any:
+    """Send ``goal`` and wait up to ``timeout_s`` for the answer: the goal handle (accepted or
+    not), or None when nothing answered.
+
+    A request unanswered for ``resend_s`` is sent again with the SAME goal id. Why: right
+    after a controller restart the dead server's endpoints linger in discovery, so the client
+    sees a server, but the new one may not have matched the client yet and a volatile
+    request is lost; re-sending is safe, because an action server accepts a goal id once
+    (rclpy refuses a duplicate id while that goal is known). If a re-send is refused while an
+    earlier request is still unanswered, that refusal can be the duplicate's (the first
+    request arrived, its answer was lost): the goal's feedback then shows it running, and a
+    handle for it is built; no feedback within ``resend_s`` means a real refusal.
+    """
+    import uuid
+
+    from rclpy.action.client import ClientGoalHandle
+    from unique_identifier_msgs.msg import UUID
+
+    goal_id = UUID(uuid=list(uuid.uuid4().bytes))
+    seen_feedback: list[bool] = [False]
+
+    def on_feedback(m: Any) -> None:
+        seen_feedback[0] = True
+        if feedback_cb is not None:
+            feedback_cb(m)
+
+    deadline = time.monotonic() + timeout_s
+    sends = [client.send_goal_async(goal, feedback_callback=on_feedback, goal_uuid=goal_id)]
+    next_send = time.monotonic() + resend_s
+    refused_at: float | None = None
+    while True:
+        answers = [f.result() for f in sends if f.done()]
+        accepted = [h for h in answers if h is not None and h.accepted]
+        if accepted:
+            return accepted[0]
+        now = time.monotonic()
+        if answers and len(answers) == len(sends):
+            return answers[0]  # every request answered: refused
+        if answers:  # a re-send refused, an earlier request unanswered: the duplicate's?
+            refused_at = refused_at if refused_at is not None else now
+            if seen_feedback[0]:
+                response = client._action_type.Impl.SendGoalService.Response(accepted=True)
+                return ClientGoalHandle(client, goal_id, response)
+            if now - refused_at >= resend_s:
+                return answers[0]
+        if now >= deadline:
+            return None
+        if refused_at is None and now >= next_send:
+            sends.append(client.send_goal_async(goal, feedback_callback=on_feedback,
+                                                goal_uuid=goal_id))
+            next_send = now + resend_s
+        n_done = len(answers)
+
+        def progressed(n: int = n_done) -> bool:
+            return sum(f.done() for f in sends) > n or seen_feedback[0]
+
+        wake = next_send if refused_at is None else refused_at + resend_s
+        spin_until(progressed, max(0.01, min(wake, deadline) - time.monotonic()))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console script ``excavator_goal``."""
     ns = parse_args(sys.argv[1:] if argv is None else argv)
@@ -378,17 +443,18 @@ def main(argv: list[str] | None = None) -> int:
             ready_deadline = time.monotonic() + ns.server_timeout
             while True:
                 t0 = time.monotonic()
-                send = client.send_goal_async(
+                goal_handle = send_goal_resending(
+                    client,
                     goal,
-                    feedback_callback=None
-                    if quiet
-                    else (lambda m: _print_feedback(m.feedback, ns.json)),
+                    None if quiet else (lambda m: _print_feedback(m.feedback, ns.json)),
+                    spin_until,
+                    ns.server_timeout,
                 )
-                if not spin_until(send.done, ns.server_timeout):
-                    print("excavator_goal: no answer to the goal request", file=sys.stderr)
+                if goal_handle is None:
+                    print("excavator_goal: no answer to the goal request (re-sent every "
+                          f"{RESEND_S:g} s for --server-timeout {ns.server_timeout:g} s)",
+                          file=sys.stderr)
                     return EXIT_TIMEOUT, None
-                goal_handle = send.result()
-                assert goal_handle is not None  # done, and this future is never canceled
                 if not goal_handle.accepted:
                     _print_result("rejected", None, ns.json)
                     print("excavator_goal: goal rejected by the controller (see its log / "

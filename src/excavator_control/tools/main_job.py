@@ -1,7 +1,7 @@
 """excavator_main_job: the whole graph on the simulator, one trajectory with cached compensation
 and once with feedback only, both recorded, analysed, summarised (the README's main job).
 
-    excavator_main_job [--trajectory excavation] [--realtime] [--out out/main_job]
+    excavator_main_job [--trajectory excavation] [--realtime] [--out out/main_job] [--jobs 2]
 
 Steps: (1) cache the trajectory if the table osc_controller would look up is missing
 (compensation_cacher); (2) for each mode, launch the graph with the recorder
@@ -11,7 +11,13 @@ the result does not depend on the machine's load), send the goal (excavator_goal
 stop the graph with SIGINT; (3) excavator_analyze on both bags; (4) print a summary with the
 bag and report paths. Exit code 0 only if both goals succeeded and the analysis ran.
 
-Runs on ROS_DOMAIN_ID from the environment, or a random private one (60-99) if unset, with
+In lockstep the two sessions run side by side (``--jobs 2``, the default): each graph is
+deterministic in sim time whatever the machine does meanwhile, and one lockstep graph keeps
+about one core busy. Each then has its own ROS domain (the first session's id and the next
+one). In real time (``--realtime``) they run one after the other: two real-time graphs must
+not share the CPU.
+
+Runs on ROS_DOMAIN_ID from the environment, or a random private one (60-98) if unset, with
 localhost-only discovery unless ROS_AUTOMATIC_DISCOVERY_RANGE is set.
 """
 
@@ -79,7 +85,7 @@ def table_present(trajectory: str, table_dir: Path) -> bool:
 def _env() -> dict:
     env = dict(os.environ)
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-    env.setdefault("ROS_DOMAIN_ID", str(random.Random().randint(60, 99)))
+    env.setdefault("ROS_DOMAIN_ID", str(random.Random().randint(60, 98)))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONUNBUFFERED"] = "1"
     return env
@@ -187,6 +193,9 @@ def _main(argv: list[str] | None = None) -> int:
     ap.add_argument("--table-dir", default="tables")
     ap.add_argument("--timeout", type=float, default=600.0,
                     help="per goal, s (default 600: lockstep runs as fast as the machine can)")
+    ap.add_argument("--jobs", type=int, choices=(1, 2), default=2,
+                    help="lockstep: run the two sessions side by side (2, default) or one after "
+                    "the other (1); real time always runs them one after the other")
     a = ap.parse_args(argv)
     a.lockstep = not a.realtime
     t0 = time.perf_counter()
@@ -214,20 +223,47 @@ def _main(argv: list[str] | None = None) -> int:
             _say("compensation_cacher failed")
             return 1
     results, bags = {}, {}
-    for mode, label in (("cached", "cached"), ("none", "feedback-only")):
+    runs = (("cached", "cached"), ("none", "feedback-only"))
+    clock = "lockstep" if a.lockstep else "real time"
+    base_domain = int(env["ROS_DOMAIN_ID"])
+    side_by_side = a.lockstep and a.jobs == 2 and base_domain < 232  # (ids 0-232)
+    errors: dict[str, str] = {}
+
+    def one(i: int, mode: str, label: str) -> None:
         session = f"{stamp}_{a.trajectory}_{label}"
-        clock = "lockstep" if a.lockstep else "real time"
-        _say(f"{label}: launching the graph ({clock}), recording bags/{session}/")
+        s_env = dict(env, ROS_DOMAIN_ID=str(base_domain + i)) if side_by_side else env
+        _say(f"{label}: launching the graph ({clock}, ROS_DOMAIN_ID {s_env['ROS_DOMAIN_ID']}), "
+             f"recording bags/{session}/")
         try:
             results[label] = run_session(
-                a.trajectory, mode, session, a.lockstep, table_dir, out / "logs", env, a.timeout
+                a.trajectory, mode, session, a.lockstep, table_dir, out / "logs", s_env,
+                a.timeout,
             )
         except (RuntimeError, subprocess.TimeoutExpired) as exc:
-            _say(str(exc))
-            return 1
+            errors[label] = str(exc)
+            return
         bags[label] = Path("bags") / session
         rms_mm = results[label].get("rms_tip_error_m", float("nan")) * 1000
         _say(f"{label}: RMS tip error {rms_mm:.1f} mm")
+
+    if side_by_side:
+        import threading
+
+        threads = [threading.Thread(target=one, args=(i, m, lab), name=lab)
+                   for i, (m, lab) in enumerate(runs)]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+    else:
+        for i, (m, lab) in enumerate(runs):
+            one(i, m, lab)
+            if errors:
+                break
+    if errors:
+        for label, text in errors.items():
+            _say(f"{label}: {text}")
+        return 1
     report = out / "report"
     ra = subprocess.run(
         [
@@ -273,7 +309,6 @@ def _main(argv: list[str] | None = None) -> int:
         _say("goal start not recorded: " + "; ".join(partial))
         return 1
     c, f = results["cached"], results["feedback-only"]
-    clock = "lockstep" if a.lockstep else "real time"
 
     def _row(name: str, r: dict) -> str:
         rms, mx = r["rms_tip_error_m"] * 1000, r["max_tip_error_m"] * 1000
