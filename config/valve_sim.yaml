@@ -59,3 +59,9 @@
     lock_memory: false
     # CPUs the process may run on, e.g. [1]; [] = any.
     cpu_affinity: []
+    # Python's GIL switch interval of the process, s (sys.setswitchinterval; Python's default
+    # 0.005): a thread waiting for the GIL gets it after about this long, so the callback thread
+    # does not wait behind another thread's Python work. At start-up the longest gap between
+    # the controller's torque commands was 22-25 ms with 0.0005 against 62-80 ms with 0.005
+    # (bench/bench_faults.py --only gaps, two pairs, load 2.3-2.7).
+    gil_switch_interval_s: 0.0005

@@ -10,6 +10,11 @@ arguments of the same names) and :func:`apply_realtime` applies them once the no
   priority; threads created later inherit it. 0 = normal scheduling (the default).
 - ``lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``, so no page fault stalls a cycle.
 - ``cpu_affinity``: the process's threads run only on these CPUs (empty = any).
+- ``gil_switch_interval_s``: Python's GIL switch interval in the process
+  (``sys.setswitchinterval``; Python's default 5 ms): a thread that waits for the GIL gets it
+  after at most about this long, so the callback thread does not wait behind another thread's
+  Python work (the controller's action thread validating a goal, loading tables) for 5 ms at
+  every GIL hand-over. Always applied (it needs no privilege).
 
 When the process may not do one of these (no ``CAP_SYS_NICE`` / ``RLIMIT_RTPRIO``, no
 ``CAP_IPC_LOCK`` / ``RLIMIT_MEMLOCK``, a CPU that does not exist), it logs ONE warning naming
@@ -27,6 +32,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,12 +51,14 @@ class RealtimeParams:
         thread_priority: SCHED_FIFO priority 1-99 of the process's threads; 0 = normal.
         lock_memory: lock the process's memory (mlockall) against paging.
         cpu_affinity: CPUs the process may run on (empty = any).
+        gil_switch_interval_s: ``sys.setswitchinterval`` of the process, s.
     """
 
     executor: str = "events"
     thread_priority: int = 0
     lock_memory: bool = False
     cpu_affinity: tuple[int, ...] = ()
+    gil_switch_interval_s: float = 0.0005
 
     def __post_init__(self) -> None:
         if self.executor not in EXECUTORS:
@@ -59,6 +67,11 @@ class RealtimeParams:
             raise ValueError(
                 f"thread_priority: must be 0 (normal) or a SCHED_FIFO priority 1-99, "
                 f"got {self.thread_priority}"
+            )
+        if not 1e-5 <= self.gil_switch_interval_s <= 0.1:
+            raise ValueError(
+                f"gil_switch_interval_s: must be within [1e-05, 0.1] s, "
+                f"got {self.gil_switch_interval_s}"
             )
         if any(c < 0 for c in self.cpu_affinity) or len(set(self.cpu_affinity)) != len(
             self.cpu_affinity
@@ -80,6 +93,7 @@ def apply_realtime(p: RealtimeParams, logger: Any | None = None) -> list[str]:
     once as one warning). Call after the node (and its threads) exist."""
     refused: list[str] = []
     done: list[str] = []
+    sys.setswitchinterval(p.gil_switch_interval_s)
     if p.cpu_affinity:
         cpus = set(p.cpu_affinity)
         try:
