@@ -29,8 +29,10 @@ __all__ = ["FEEDBACK_LATE_S", "START_TOLERANCE_PERIODS", "goal_start_check"]
 #: goal (s; 5 periods of the 10 Hz feedback) means the feedback's start was not recorded
 FEEDBACK_LATE_S = 0.5
 #: a goal's first tracking sample may be this late in the goal (control periods) and still
-#: count as its first (the first cycle after acceptance)
-START_TOLERANCE_PERIODS = 2.5
+#: count as its first: in real time on a loaded machine the goal's first cycle came 14 ms
+#: (2.8 periods at 200 Hz) after its start (measured in the main job); a recorder that
+#: joined late misses >= 1 s (the failure this check is for)
+START_TOLERANCE_PERIODS = 10.0
 
 
 def _uuid(goal_id: Any) -> bytes:
