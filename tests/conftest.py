@@ -40,6 +40,8 @@ def pytest_configure(config: pytest.Config) -> None:
 #: it imports from); scripts/test.sh runs those tests one at a time (no real-time graph shares
 #: the CPU with another), the others on all cores (pytest-xdist)
 _NODE_SIGNS = ("ros_helpers", "rclpy.init(")
+#: modules that take a minute or more of a worker (besides the lockstep-marked ones)
+_HEAVY_MODULES = {"test_packaging", "test_experiments", "test_identification"}
 
 
 def _starts_nodes(path: Path, seen: dict[Path, bool]) -> bool:
@@ -73,3 +75,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         starts = own if own is not None else _starts_nodes(Path(str(item.path)), seen)
         if starts:
             item.add_marker(pytest.mark.nodes)
+    # Long modules first: pytest-xdist hands out whole modules (--dist loadfile) in this
+    # order, so a minute-long module picked up last would run alone at the end while the
+    # other workers idle. Stable: the order within a module (and of the rest) is kept.
+    def module_of(it: pytest.Item) -> str:
+        return getattr(getattr(it, "module", None), "__name__", "")
+
+    heavy = {module_of(it) for it in items
+             if it.get_closest_marker("lockstep") is not None or module_of(it) in _HEAVY_MODULES}
+    items.sort(key=lambda it: 0 if module_of(it) in heavy else 1)
