@@ -17,20 +17,23 @@ def metadata_counts(bag: Path) -> dict[str, int]:
             for t in info["topics_with_message_count"]}
 
 
+def rosbags_typestore(reader):
+    """A rosbags typestore of exactly the types a bag embeds (every connection's definition)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.EMPTY)
+    for c in reader.connections:
+        store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+    return store
+
+
 def rosbags_counts(bag: Path) -> dict[str, int]:
     """Counts from rosbags, every message deserialised (types from the bag's definitions)."""
     from rosbags.rosbag2 import Reader
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    store = get_typestore(Stores.ROS2_KILTED)
     counts: dict[str, int] = {}
     with Reader(bag) as r:
-        types: dict = {}
-        for c in r.connections:
-            if c.msgdef.data and c.msgtype not in store.types:
-                types.update(get_types_from_msg(c.msgdef.data, c.msgtype))
-        # a definition's dependencies come with it (rosbag2's concatenated msgdef format)
-        store.register(types)
+        store = rosbags_typestore(r)
         for conn, _t, raw in r.messages():
             store.deserialize_cdr(raw, conn.msgtype)
             counts[conn.topic] = counts.get(conn.topic, 0) + 1

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import yaml
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+import bag_readers
 from excavator_control.core import analysis
 from excavator_control.tools import analyze
 from excavator_sim.tools.make_reference_bag import (
@@ -31,11 +31,9 @@ REF_BAG = REPO / "bags" / "reference" / "excavation_cached_4s"
 
 def raw_messages(bag: Path, topic: str) -> list:
     """Messages of one topic, decoded by rosbags from the bag's embedded definitions."""
-    store = get_typestore(Stores.EMPTY)
     out = []
     with Reader(bag) as reader:
-        for c in reader.connections:
-            store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+        store = bag_readers.rosbags_typestore(reader)
         conns = [c for c in reader.connections if c.topic == topic]
         for c, _t, raw in reader.messages(connections=conns):
             out.append(store.deserialize_cdr(raw, c.msgtype))

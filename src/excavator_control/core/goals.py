@@ -28,6 +28,7 @@ import numpy as np
 from .errors import ExcavatorError, TableError, TrajectoryError
 from .kinematics import PlanarArmKinematics, as_elbow, wrap_angle
 from .osc import MODES
+from .shapes import within
 from .table import TableLibrary, load_table
 from .trajectory import from_waypoints, load_trajectory, validate_trajectory
 
@@ -226,8 +227,7 @@ class StateGate:
                  stamp_tolerance_s: float, max_jump_s: float) -> None:
         self._lo = np.asarray(lower_rad, dtype=float) - margin_rad
         self._hi = np.asarray(upper_rad, dtype=float) + margin_rad
-        #: the bounds as Python floats: the check of a plausible state (every joint state)
-        #: costs ~2 us with them against ~24 us with numpy reductions on 3 elements
+        #: the bounds as Python floats for :func:`~.shapes.within` (every joint state)
         self._bounds = tuple(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
         self.tol = float(stamp_tolerance_s)
         self.max_jump = float(max_jump_s)
@@ -236,11 +236,7 @@ class StateGate:
     def check(self, t: float, q: np.ndarray, qd: np.ndarray, now: float | None) -> None:
         """Raise ValueError with the reason when the state at stamp ``t`` (s) must not be
         acted on; ``now`` = the node's clock (realtime) or None (lockstep)."""
-        ql = q.tolist()
-        plausible = len(ql) == len(self._bounds) and all(
-            lo <= v <= hi for v, (lo, hi) in zip(ql, self._bounds, strict=True)
-        )  # (NaN fails the comparison)
-        if not (plausible and all(map(math.isfinite, qd.tolist()))):
+        if not (within(q.tolist(), self._bounds) and all(map(math.isfinite, qd.tolist()))):
             self._diagnose(q, qd)
         if now is not None:
             d = t - now

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import check_joint_vector as _v3
+from .shapes import within
 
 __all__ = ["SafetyParams", "LoopMonitor"]
 
@@ -133,8 +134,7 @@ class LoopMonitor:
         self._vosc = np.asarray(p.joint_velocity_limit_rad_s, dtype=float) * (
             p.oscillation_speed_fraction)
         self._tol = p.stamp_tolerance_s
-        # the same bounds as Python floats: the checks of a plausible reading (every one, at
-        # the sensor rate) cost a few us with them against tens of us with numpy on 3 values
+        # the same bounds as Python floats for shapes.within (every reading, at the sensor rate)
         self._bounds = tuple(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
         self._vmax_l = self._vmax.tolist()
         self._t: deque[float] = deque()  # reading times in the rate window, s
@@ -162,7 +162,7 @@ class LoopMonitor:
         (non-finite values included)."""
         pmin, pmax = self.p.pressure_min_pa, self.p.pressure_max_pa
         if (
-            all(lo <= v <= hi for v, (lo, hi) in zip(q.tolist(), self._bounds, strict=True))
+            within(q.tolist(), self._bounds)
             and all(pmin <= v <= pmax for v in p_a.tolist())
             and all(pmin <= v <= pmax for v in p_b.tolist())
         ):  # (NaN fails every comparison)

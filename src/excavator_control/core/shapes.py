@@ -6,10 +6,10 @@ Dataclass fields hold per-joint values as ``Vec3``; :func:`triple` turns any thr
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import TypeVar
 
-__all__ = ["Vec3", "triple"]
+__all__ = ["Vec3", "triple", "within"]
 
 T = TypeVar("T")
 
@@ -23,3 +23,14 @@ def triple(values: Iterable[T]) -> tuple[T, T, T]:
     if len(items) != 3:
         raise ValueError(f"expected 3 values, got {len(items)}")
     return items[0], items[1], items[2]
+
+
+def within(values: Sequence[float], bounds: Sequence[tuple[float, float]]) -> bool:
+    """Whether every value lies in its ``(lo, hi)`` (as many values as bounds; NaN never does).
+
+    On Python floats (``array.tolist()``): for three joints a few us against tens of us for
+    numpy's reductions, so the per-message plausibility checks use it and numpy only to say
+    what failed."""
+    return len(values) == len(bounds) and all(
+        lo <= v <= hi for v, (lo, hi) in zip(values, bounds, strict=True)
+    )
