@@ -89,9 +89,6 @@ class InterfaceFigures:
                     self.gaps_over[ms] += 1
         self._cmd_rx_wall = wall_s
 
-    def reading_rate_hz(self, wall_s: float) -> float:
-        return self._rate.rate(wall_s)
-
     # -- /diagnostics --------------------------------------------------------------------
     def statuses(
         self,
