@@ -561,12 +561,17 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
     s = _subs(probe)
     assert probe.spin_until(lambda: s["rd"] and s["rd"].last.sequence > 50, 30), (
         ros_graph.outputs())
-    pub, send = _torque_publisher(probe)
     period = 7_000_000  # a "controller" at 1/7 ms: one cycle on every 3rd or 4th reading
     nxt = [0]
     answered: set[int] = set()
+    seen = [0]
+    pubs: list = []
 
     def on_js(m) -> None:
+        seen[0] += 1
+        if not pubs:
+            return
+        pub = pubs[0]
         t = stamp_ns(m)
         if t in answered or t >= nxt[0] - 1:  # due (or sent again): answer, stand until next
             answered.add(t)
@@ -580,7 +585,13 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
 
     from excavator_msgs.msg import JointTorqueCommand
 
+    # listening before the HI sees a torque publisher: from then on it waits for our answers
+    # (under load the subscription can match seconds after it is created, and a reading the
+    # HI waits on meanwhile would time out before the measured window)
     probe.subscribe("/joint_states", JointState, SENSOR, callback=on_js)
+    assert probe.spin_until(lambda: seen[0] > 0, 20), ros_graph.outputs()
+    pub, send = _torque_publisher(probe)
+    pubs.append(pub)
     assert probe.wait_matched(pub, 1, 10)
     probe.spin_for(0.5)
     s["vc"].clear()
