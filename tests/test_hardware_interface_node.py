@@ -557,8 +557,16 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
         sim_params={"time_mode": "lockstep", "lockstep_timeout_s": 2.0},
         hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 1.5},
     )
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from excavator_msgs.msg import ValveCommand
+
     probe = ros_graph.probe()
     s = _subs(probe)
+    # every valve command (COMMAND keeps the last 1: a lagging probe would keep each burst's
+    # newest, a held one, and see too many held)
+    s["vc"] = probe.subscribe("/valve/command", ValveCommand,
+                              QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     assert probe.spin_until(lambda: s["rd"] and s["rd"].last.sequence > 50, 30), (
         ros_graph.outputs())
     period = 7_000_000  # a "controller" at 1/7 ms: one cycle on every 3rd or 4th reading
@@ -593,17 +601,34 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
     pub, send = _torque_publisher(probe)
     pubs.append(pub)
     assert probe.wait_matched(pub, 1, 10)
-    probe.spin_for(0.5)
+
+    def counters() -> dict:
+        """The HI's lockstep counters from a /diagnostics array received after this call."""
+        n = s["dg"].received
+        assert probe.spin_until(lambda: s["dg"].received > n, 10), ros_graph.outputs()
+        st = _status(s["dg"], "commands")
+        return {kv.key: int(kv.value) for kv in st.values if kv.key.startswith("lockstep_")}
+
+    # The HI waits for answers from the moment it discovers our publisher, which can be before
+    # our writer has matched its reader (discovery is not symmetric): an answer sent in that
+    # moment is lost and that one wait ends after lockstep_wait_s (1.5 s), a start-up event
+    # of the protocol. Count from after it: one of our answers applied, then lockstep_wait_s.
+    assert probe.spin_until(
+        lambda: any(stamp_ns(m.sensor_stamp) in answered for m in s["vc"]), 20), (
+        ros_graph.outputs())
+    probe.spin_for(1.6)
+    before = counters()
     s["vc"].clear()
     probe.spin_for(1.5)
     vc = list(s["vc"])
+    after = counters()
+    delta = {k: after[k] - before.get(k, 0) for k in after}
     held = [m for m in vc if stamp_ns(m.sensor_stamp) not in answered]
-    assert len(vc) > 20 and held, (len(vc), len(held), hi.output())
+    assert len(vc) > 20 and held, (len(vc), len(held), delta, hi.output())
     # between two answered states, 2-3 readings held: about 2/3 of the steps
-    assert 0.4 <= len(held) / len(vc) <= 0.8, (len(held), len(vc))
-    st = _status(s["dg"], "commands")
-    vals = {kv.key: kv.value for kv in st.values}
-    assert int(vals["lockstep_held"]) > 0 and int(vals["lockstep_wait_timeouts"]) == 0, vals
+    assert 0.4 <= len(held) / len(vc) <= 0.8, (len(held), len(vc), delta)
+    assert delta["lockstep_held"] > 0 and delta["lockstep_wait_timeouts"] == 0, (
+        delta, before)
     wd = _status(s["dg"], "watchdog")
     assert wd is not None and _level(wd) == 0, wd
 

@@ -105,11 +105,13 @@ class GoalServer:
         w0 = time.perf_counter()
         try:
             traj, mode, table = c.planner.validate(req)
-            if c.state is None:
-                raise GoalRejected("no joint state received yet")
+            # a latched hardware fault first: it is the reason that does not pass by itself
+            # (a controller just started may know the fault before its first joint state)
             if c.faults.fault:
                 raise GoalRejected(f"hardware fault latched ({c.faults.fault}); clear it with "
                                    "/hardware_interface/reset (std_srvs/Trigger) first")
+            if c.state is None:
+                raise GoalRejected("no joint state received yet")
         except GoalRejected as exc:
             return self._reject(handle, str(exc))
         finally:
