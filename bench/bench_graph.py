@@ -108,9 +108,15 @@ class Recorder:
     """Raw (undeserialized) subscriptions on the probe: cheap enough at 500 Hz."""
 
     def __init__(self, probe) -> None:
-        from excavator_control.nodes.qos import COMMAND, STATUS
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from excavator_control.nodes.qos import STATUS
         from excavator_msgs.msg import ControllerStatus, JointTorqueCommand, ValveCommand
 
+        # every message, as a recorder keeps them (COMMAND keeps the last 1: a bench process
+        # that lags behind nodes at a raised priority would drop most valve commands and the
+        # graph latency would pair a torque command with a later valve command)
+        COMMAND = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         self.probe = probe
         self.raw = {"cmd": [], "valve": []}
         self.types = {"cmd": JointTorqueCommand, "valve": ValveCommand}

@@ -52,8 +52,9 @@
     # rclpy executor: events (EventsExecutor: about half the CPU per message, lower latency)
     # or single (SingleThreadedExecutor). EXCAVATOR_EXECUTOR=events|single overrides it.
     executor: events
-    # SCHED_FIFO priority 1-99 of the process's threads (0 = normal scheduling). Needs
-    # CAP_SYS_NICE or an RLIMIT_RTPRIO; refused -> one warning, normal scheduling.
+    # SCHED_FIFO priority 1-99 of the process's threads in real time (0 = normal scheduling;
+    # never applied in lockstep). Give the valve driver the same priority (docs/deployment.md).
+    # Needs CAP_SYS_NICE or an RLIMIT_RTPRIO; refused -> one warning, normal scheduling.
     thread_priority: 0
     # mlockall: no page faults in the loop (needs CAP_IPC_LOCK or RLIMIT_MEMLOCK).
     lock_memory: false

@@ -52,8 +52,9 @@ launch:
       name: thread_priority
       default: '0'
       description: >-
-        SCHED_FIFO priority (1-99) of valve_sim, hardware_interface and osc_controller; 0 -
-        normal scheduling. Refused (no privilege) - one warning, normal scheduling
+        SCHED_FIFO priority (1-99) of valve_sim, hardware_interface and osc_controller in real
+        time (never applied in lockstep); 0 - normal scheduling. Run an external valve driver
+        at the same priority. Refused (no privilege) - one warning, normal scheduling
         (docs/deployment.md).
   - arg:
       name: lock_memory

@@ -227,7 +227,8 @@ def run_node(
             If it has an ``rt_params`` attribute (a
             :class:`~excavator_control.node_kit.realtime.RealtimeParams`), its executor is used
             and its scheduling applied
-            (:func:`~excavator_control.node_kit.realtime.apply_realtime`).
+            (:func:`~excavator_control.node_kit.realtime.apply_realtime`; ``rt_lockstep``
+            true: the node runs on sim time, no SCHED_FIFO).
         args: command line (default ``sys.argv``), including ``--ros-args ...``.
         name: name for error messages (default: the factory's name).
 
@@ -280,14 +281,17 @@ def run_nodes(
         executor = make_executor(executor_name(rt))
         for node in nodes:
             executor.add_node(node)
-        if rt is not None:
-            apply_realtime(rt, nodes[0].get_logger())
         # everything built so far lives until shutdown: keep it out of the garbage
-        # collector's generations, so a full collection does not stall a cycle for ms
+        # collector's generations, so a full collection does not stall a cycle for ms (and
+        # collect before SCHED_FIFO: a CPU-bound FIFO thread holds its core against every
+        # other thread of its priority)
         import gc
 
         gc.collect()
         gc.freeze()
+        if rt is not None:
+            apply_realtime(rt, nodes[0].get_logger(),
+                           lockstep=bool(getattr(nodes[0], "rt_lockstep", False)))
         while not stop.event.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         if stop.signal_name:

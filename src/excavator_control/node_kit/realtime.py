@@ -7,7 +7,12 @@ arguments of the same names) and :func:`apply_realtime` applies them once the no
 
 - ``thread_priority`` > 0: every thread of the process (the executor thread that runs the
   callbacks, the DDS receive threads, a driver's tick thread) gets ``SCHED_FIFO`` at that
-  priority; threads created later inherit it. 0 = normal scheduling (the default).
+  priority; threads created later inherit it. 0 = normal scheduling (the default: at
+  SCHED_FIFO these nodes starve a valve driver that runs at normal priority, see
+  docs/deployment.md). **Not applied in lockstep**
+  (a node whose ``rt_lockstep`` is true): sim time has no deadlines, a lockstep graph runs as
+  fast as it can, and at SCHED_FIFO it would starve every normal process on the machine, the
+  recorder included.
 - ``lock_memory``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``, so no page fault stalls a cycle.
 - ``cpu_affinity``: the process's threads run only on these CPUs (empty = any).
 - ``gil_switch_interval_s``: Python's GIL switch interval in the process
@@ -33,7 +38,7 @@ import ctypes
 import ctypes.util
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 __all__ = ["EXECUTORS", "RealtimeParams", "apply_realtime", "make_executor", "executor_name"]
@@ -48,7 +53,8 @@ class RealtimeParams:
 
     Attributes:
         executor: ``events`` or ``single`` (rclpy executor of the node's callbacks).
-        thread_priority: SCHED_FIFO priority 1-99 of the process's threads; 0 = normal.
+        thread_priority: SCHED_FIFO priority 1-99 of the process's threads in real time; 0 =
+            normal.
         lock_memory: lock the process's memory (mlockall) against paging.
         cpu_affinity: CPUs the process may run on (empty = any).
         gil_switch_interval_s: ``sys.setswitchinterval`` of the process, s.
@@ -88,11 +94,18 @@ def _threads() -> list[int]:
         return [0]
 
 
-def apply_realtime(p: RealtimeParams, logger: Any | None = None) -> list[str]:
+def apply_realtime(p: RealtimeParams, logger: Any | None = None,
+                   lockstep: bool = False) -> list[str]:
     """Apply ``p`` to every thread of this process; returns what was refused (also logged
-    once as one warning). Call after the node (and its threads) exist."""
+    once as one warning). Call after the node (and its threads) exist. ``lockstep``: the node
+    runs on sim time; ``thread_priority`` is not applied (logged once)."""
     refused: list[str] = []
     done: list[str] = []
+    if lockstep and p.thread_priority > 0:
+        if logger is not None:
+            logger.info(f"lockstep: thread_priority {p.thread_priority} not applied (sim time "
+                        "has no deadlines; normal scheduling)")
+        p = replace(p, thread_priority=0)
     sys.setswitchinterval(p.gil_switch_interval_s)
     if p.cpu_affinity:
         cpus = set(p.cpu_affinity)

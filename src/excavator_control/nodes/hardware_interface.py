@@ -87,6 +87,7 @@ class HardwareInterface(Node):
         self.params = p = declare_dataclass(self, HardwareInterfaceParams)
         self.safety_params = declare_dataclass(self, SafetyParams)
         self.rt_params = declare_dataclass(self, RealtimeParams)
+        self.rt_lockstep = p.lockstep  # (no SCHED_FIFO on sim time: node_kit/realtime.py)
         reject_unknown_parameters(self)
         # core objects
         self.core = HardwareCore(self.hw_params, self.safety_params)

@@ -102,6 +102,7 @@ class OscController(Node):
         # parameters
         self.params = p = declare_dataclass(self, OscControllerParams)
         self.rt_params = declare_dataclass(self, RealtimeParams)
+        self.rt_lockstep = p.lockstep  # (no SCHED_FIFO on sim time: node_kit/realtime.py)
         reject_unknown_parameters(self)
         # core objects
         parts = build_controller(p)

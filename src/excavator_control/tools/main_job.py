@@ -2,6 +2,7 @@
 and once with feedback only, both recorded, analysed, summarised (the README's main job).
 
     excavator_main_job [--trajectory excavation] [--realtime] [--out out/main_job] [--jobs 2]
+                       [--launch-arg NAME:=VALUE ...]
 
 Steps: (1) cache the trajectory if the table osc_controller would look up is missing
 (compensation_cacher); (2) for each mode, launch the graph with the recorder
@@ -111,6 +112,7 @@ def run_session(
     log_dir: Path,
     env: dict,
     timeout_s: float,
+    launch_args: tuple[str, ...] = (),
 ) -> dict:
     """Launch the graph (recording), run one goal, stop. Returns the goal result dict."""
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -120,6 +122,7 @@ def run_session(
         f"session:={session}",
         f"lockstep:={'true' if lockstep else 'false'}",
         f"table_dir:={table_dir.resolve()}",
+        *launch_args,
     ]
     launch = subprocess.Popen(
         cmd, stdout=launch_log, stderr=subprocess.STDOUT, env=env, start_new_session=True
@@ -196,8 +199,16 @@ def _main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, choices=(1, 2), default=2,
                     help="lockstep: run the two sessions side by side (2, default) or one after "
                     "the other (1); real time always runs them one after the other")
+    ap.add_argument("--launch-arg", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a further excavator_launch argument for both sessions (repeatable), "
+                    "e.g. thread_priority:=0")
     a = ap.parse_args(argv)
     a.lockstep = not a.realtime
+    for arg in a.launch_arg:
+        name, sep, _ = arg.partition(":=")
+        if not sep or not name or name in ("session", "lockstep", "table_dir"):
+            ap.error(f"--launch-arg {arg!r}: expected NAME:=VALUE, NAME not session, lockstep "
+                     "or table_dir (the main job sets those)")
     t0 = time.perf_counter()
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = Path(a.out) / stamp
@@ -237,7 +248,7 @@ def _main(argv: list[str] | None = None) -> int:
         try:
             results[label] = run_session(
                 a.trajectory, mode, session, a.lockstep, table_dir, out / "logs", s_env,
-                a.timeout,
+                a.timeout, tuple(a.launch_arg),
             )
         except (RuntimeError, subprocess.TimeoutExpired) as exc:
             errors[label] = str(exc)

@@ -81,7 +81,7 @@ class ValveSim(Node):
         reject_unknown_parameters(self)
         plant_path = resolve_config_path(p.plant_file, key="plant_file")
         plant_params, arm_params = load_plant_params(plant_path)
-        self.lockstep = p.time_mode == "lockstep"
+        self.lockstep = self.rt_lockstep = p.time_mode == "lockstep"
         self.dt_ns = int(round(1e9 / p.sensor_rate_hz))
         self.dt = self.dt_ns * 1e-9
         self.true_every = max(1, int(round(p.sensor_rate_hz / p.true_state_rate_hz)))
