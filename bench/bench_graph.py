@@ -201,6 +201,21 @@ def latency(msgs: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.array(to_cmd), np.array(to_valve)
 
 
+def stamp_gaps(msgs: dict) -> str:
+    """Gaps between consecutive stamps of the torque and the valve commands: how often the
+    stream stopped (a stall of a node or of the transport), counted above 20 and 50 ms."""
+    out = []
+    for key, label in (("cmd", "torque"), ("valve", "valve")):
+        s = np.sort(np.array([stamp_ns(m) for m in msgs[key]], dtype=np.int64)) * 1e-9
+        if len(s) < 2:
+            out.append(f"{label} n/a")
+            continue
+        d = np.diff(s)
+        out.append(f"{label} > 20 ms: {int(np.sum(d > 0.02))}, > 50 ms: "
+                   f"{int(np.sum(d > 0.05))}, max {np.max(d) * 1e3:.1f} ms")
+    return "; ".join(out)
+
+
 def chatter(msgs: dict) -> np.ndarray:
     """RMS of the spool command's change between consecutive valve commands, per joint."""
     valves = sorted(msgs["valve"], key=stamp_ns)
@@ -319,6 +334,7 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path,
                     to_cmd=to_cmd,
                     to_valve=to_valve,
                     chatter=chatter(msgs),
+                    gaps=stamp_gaps(msgs),
                     n_cmd=len(msgs["cmd"]),
                     n_valve=len(msgs["valve"]),
                 )
@@ -370,6 +386,7 @@ def report(r: dict) -> None:
             f"  latency {label} (ms): p50 {_p(a, 50)}, p99 {_p(a, 99)}, "
             f"max {np.max(a) * 1e3 if len(a) else math.nan:.2f}  (n = {len(a)})"
         )
+    print(f"  command stamp gaps: {r['gaps']}")
     if len(r["answer"]):
         print(f"  valve_sim answer latency (receive - sensor stamp), median of its 0.5 s "
               f"windows (ms): {np.median(r['answer']) * 1e3:.2f}")
@@ -395,6 +412,7 @@ def report_floor(f: dict) -> None:
                          ("sensor stamp -> torque command", to_cmd),
                          ("sensor stamp -> valve command out (graph)", to_valve)):
             print(f"  latency {label} (ms): p50 {_p(x, 50)}, p99 {_p(x, 99)}")
+        print(f"  command stamp gaps: {stamp_gaps(f['msgs'])}")
     print("  CPU % of one core: " + ", ".join(f"{k} {v:.0f} %" for k, v in f["cpu"].items()))
 
 
