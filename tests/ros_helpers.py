@@ -246,6 +246,29 @@ def stamp_ns(stamp: Any) -> int:
 _LIVE_GROUPS: set[int] = set()
 
 
+def descendants(pid: int) -> list[int]:
+    """PIDs of every living descendant of ``pid`` (from /proc: children, their children, ...).
+    A launcher starts each node in a session of its own, so killing the launcher's process
+    group does not reach them."""
+    parents: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents.setdefault(int(fields[1]), []).append(int(entry))
+    out: list[int] = []
+    todo = [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
 @atexit.register
 def _end_live_groups() -> None:
     for pgid in list(_LIVE_GROUPS):
@@ -329,9 +352,17 @@ class NodeProcess:
             return None
 
     def kill(self) -> int:
-        """SIGKILL the process (by PID) and whatever is left in its own process group."""
+        """SIGKILL the process (by PID), its descendants (by PID: a launcher's nodes run in
+        sessions of their own and would outlive it) and whatever is left in its own process
+        group."""
+        below = descendants(self.pid) if self.running else []
         self.send_signal(signal.SIGKILL)
         rc = self.wait(10.0)
+        for pid in below:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
         try:
             os.killpg(self.pid, signal.SIGKILL)  # our child's own group (start_new_session)
         except (ProcessLookupError, PermissionError):
