@@ -116,7 +116,7 @@ class Recorder:
         # every message, as a recorder keeps them (COMMAND keeps the last 1: a bench process
         # that lags behind nodes at a raised priority would drop most valve commands and the
         # graph latency would pair a torque command with a later valve command)
-        COMMAND = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         self.probe = probe
         self.raw = {"cmd": [], "valve": []}
         self.types = {"cmd": JointTorqueCommand, "valve": ValveCommand}
@@ -126,11 +126,11 @@ class Recorder:
             JointTorqueCommand,
             "/joint_torque_command",
             lambda m: self._on("cmd", m),
-            COMMAND,
+            deep,
             raw=True,
         )
         node.create_subscription(
-            ValveCommand, "/valve/command", lambda m: self._on("valve", m), COMMAND, raw=True
+            ValveCommand, "/valve/command", lambda m: self._on("valve", m), deep, raw=True
         )
         self.status = probe.subscribe("/osc/status", ControllerStatus, STATUS, maxlen=100)
         from diagnostic_msgs.msg import DiagnosticArray

@@ -246,26 +246,28 @@ def stamp_ns(stamp: Any) -> int:
 _LIVE_GROUPS: set[int] = set()
 
 
+def children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux ``/proc/<pid>/task/*/children``; [] once gone)."""
+    out: list[int] = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                out += [int(c) for c in f.read().split()]
+    except OSError:
+        pass
+    return out
+
+
 def descendants(pid: int) -> list[int]:
-    """PIDs of every living descendant of ``pid`` (from /proc: children, their children, ...).
-    A launcher starts each node in a session of its own, so killing the launcher's process
+    """PIDs of every living descendant of ``pid`` (its children, their children, ...). A
+    launcher starts each node in a session of its own, so killing the launcher's process
     group does not reach them."""
-    parents: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        parents.setdefault(int(fields[1]), []).append(int(entry))
     out: list[int] = []
     todo = [pid]
     while todo:
-        for child in parents.get(todo.pop(), []):
-            out.append(child)
-            todo.append(child)
+        below = children(todo.pop())
+        out += below
+        todo += below
     return out
 
 

@@ -81,18 +81,6 @@ def _script(name: str, nice: int) -> list[str]:
     return ["nice", "-n", str(nice), *argv] if nice else argv
 
 
-def _children(pid: int) -> list[int]:
-    """The child processes of ``pid`` (Linux ``/proc/<pid>/task/*/children``)."""
-    out: list[int] = []
-    try:
-        for task in os.listdir(f"/proc/{pid}/task"):
-            with open(f"/proc/{pid}/task/{task}/children") as f:
-                out += [int(c) for c in f.read().split()]
-    except OSError:
-        pass
-    return out
-
-
 def _prioritise(proc, nice: int):
     """Apply ``nice`` to the session of ``proc`` (a process or a pid) too (see
     :data:`RT_NICE`); ``proc``."""
@@ -270,7 +258,7 @@ def rt_graph(tmp_path_factory):
             launch.output()
         )
         # the launcher starts each node in a session of its own: RT_NICE for those sessions
-        for pid in _children(launch.pid):
+        for pid in ros_helpers.children(launch.pid):
             _prioritise(pid, RT_NICE)
         note = clear_startup_trip(probe, w)
         if note:
