@@ -39,3 +39,6 @@
     max_bag_duration_s: 0.0
     # Subscription queue depth (absorbs bursts while the recorder is busy writing).
     queue_depth: 100
+    # Executor: events (rclpy's EventsExecutor: less CPU per message) or single
+    # (SingleThreadedExecutor). bench/bench_recorder.py measures both.
+    executor: events

@@ -304,6 +304,8 @@ def test_yaml_keys_match_params() -> None:
         RecorderParams(chunk_max_age_s=0.0)
     with pytest.raises(ValueError, match="absolute"):
         RecorderParams(topics=("joint_states",))
+    with pytest.raises(ValueError, match="executor"):
+        RecorderParams(executor="multi")
 
 
 def test_qos_profiles_and_bag_conversion() -> None:

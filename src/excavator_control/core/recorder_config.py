@@ -121,6 +121,8 @@ class RecorderParams:
         max_bag_size_mb: start a new ``_N.mcap`` file past this size, MB (0 = no split).
         max_bag_duration_s: start a new file after this much recorded time, s (0 = no split).
         queue_depth: subscription history depth (local buffer while the recorder is busy).
+        executor: ``events`` (rclpy's EventsExecutor, spun with a finite timeout: the
+            cheaper per message) or ``single`` (``rclpy.spin`` on a SingleThreadedExecutor).
     """
 
     topics: tuple[str, ...] = DEFAULT_TOPICS
@@ -134,6 +136,7 @@ class RecorderParams:
     max_bag_size_mb: float = 0.0
     max_bag_duration_s: float = 0.0
     queue_depth: int = 100
+    executor: str = "events"
 
     def __post_init__(self) -> None:
         for name in ("discovery_period_s", "status_period_s", "chunk_max_age_s"):
@@ -145,6 +148,8 @@ class RecorderParams:
             raise ValueError("max_bag_size_mb and max_bag_duration_s must be >= 0")
         if self.queue_depth < 1:
             raise ValueError(f"queue_depth must be >= 1, got {self.queue_depth}")
+        if self.executor not in ("events", "single"):
+            raise ValueError(f"executor must be 'events' or 'single', got {self.executor!r}")
         specs = [parse_topic_spec(t) for t in self.topics]
         names = [sp.name for sp in specs]
         dup = sorted({n for n in names if names.count(n) > 1})

@@ -225,6 +225,28 @@ class BagThread:
             self.counts = dict(w.counts)
 
 
+def _spin_events(node: Any, stop_signals: list[int]) -> None:
+    """Spin ``node`` on rclpy's EventsExecutor with a finite timeout until a stop signal is
+    recorded (the recorder's own handlers stay installed: its callbacks run in C++, so the
+    Python-level handler costs nothing per message) or the context is shut down."""
+    import rclpy
+
+    from excavator_control.node_kit.common import SPIN_TIMEOUT_S
+    from excavator_control.node_kit.realtime import make_executor
+
+    executor = make_executor("events")
+    executor.add_node(node)
+    try:
+        while not stop_signals and rclpy.ok():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+    finally:
+        try:
+            executor.remove_node(node)
+            executor.shutdown(timeout_sec=0.1)
+        except Exception:  # noqa: BLE001 - the context may be gone already
+            pass
+
+
 def run_recorder(node_cls: Callable[[], Any], args: list[str] | None,
                  stop_signals: list[int]) -> int:
     """The recorder's ``main()``: spin until SIGINT/SIGTERM, then finalise the bag.
@@ -232,7 +254,9 @@ def run_recorder(node_cls: Callable[[], Any], args: list[str] | None,
     Until the node exists, a stop signal is only recorded (in ``stop_signals``, by the
     recorder's own handlers, installed before the imports when run as a program; rclpy's
     handlers are off), and ends the recording right after the bag is created, so the bag is
-    always valid (maybe empty); then rclpy's own handlers take over for the spin. A user error
+    always valid (maybe empty). Then, with ``executor: events`` (the default), the node spins
+    on rclpy's EventsExecutor and the recorder's handlers stay; with ``single``, rclpy's own
+    handlers take over for ``rclpy.spin``. A user error
     (:class:`~excavator_control.core.errors.ExcavatorError`) is one line and exit 1; else 0.
     """
     import signal
@@ -257,7 +281,10 @@ def run_recorder(node_cls: Callable[[], Any], args: list[str] | None,
     rc = 0
     try:
         node = node_cls()
-        if not stop_signals:
+        params = getattr(node, "params", None)
+        if getattr(params, "executor", "single") == "events" and not stop_signals:
+            _spin_events(node, stop_signals)
+        elif not stop_signals:
             # spin under rclpy's own handlers (measured: with a Python-level handler during the
             # spin the recorder took messages ~2x late and lost best-effort ones)
             install_signal_handlers(SignalHandlerOptions.ALL)
