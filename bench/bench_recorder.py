@@ -17,6 +17,8 @@ Per phase it prints:
 - the graph's health with the recorder beside it, from the HI's own records (/diagnostics
   ``hardware_interface: commands`` and ``watchdog``): torque-command gaps > 10/20/50 ms and
   watchdog trips in the phase; the CPU of the three nodes;
+- with ``--churn-s S``: a short-lived ROS process (init, a node for 1 s, exit: a tool such as
+  ``excavator_goal`` coming and going) is started every S s during each phase;
 - the machine's own stalls in the phase (bench/machine_stalls.py, a SCHED_FIFO 99 sleeper
   waking every 1 ms): wake-ups > 20 / 50 ms late and the hypervisor's steal time. A graph gap
   that the sleeper saw too is the machine's, not the graph's.
@@ -40,8 +42,9 @@ for p in (ROOT / "src", ROOT / "tests", ROOT / "bench"):
     if str(p) not in sys.path:
         sys.path.insert(0, str(p))
 
-import ros_helpers  # noqa: E402
 from bench_faults import _rearm  # noqa: E402
+
+import ros_helpers  # noqa: E402
 from fault_helpers import newest_diag, wait_diag  # noqa: E402
 from ros_helpers import RosGraph, cpu_seconds  # noqa: E402
 
@@ -83,8 +86,36 @@ def _machine_stalls(path: Path, t0: float, t1: float) -> tuple[int, int, float, 
     return n20, n50, worst, steal
 
 
+_CHURN = ("import rclpy, time; rclpy.init(); n = rclpy.create_node('churn'); "
+          "time.sleep(1.0); n.destroy_node(); rclpy.shutdown()")
+
+
+def _hold(g: RosGraph, probe, seconds: float, churn_s: float) -> int:
+    """Spin the probe for ``seconds``; with ``churn_s`` > 0 start a short-lived ROS process
+    every ``churn_s`` s (each waited for, by PID). Returns how many were started."""
+    if churn_s <= 0:
+        probe.spin_for(seconds)
+        return 0
+    t_end = time.monotonic() + seconds
+    procs: list[subprocess.Popen] = []
+    try:
+        while time.monotonic() < t_end:
+            procs.append(subprocess.Popen([sys.executable, "-c", _CHURN], env=g.env,
+                                          stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL))
+            probe.spin_for(min(churn_s, max(0.0, t_end - time.monotonic())))
+    finally:
+        for pr in procs:
+            try:
+                pr.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pr.kill()
+                pr.wait()
+    return len(procs)
+
+
 def _phase(g: RosGraph, probe, w, nodes: dict, variant: str, k: int, seconds: float,
-           tmp: Path) -> dict:
+           tmp: Path, churn_s: float = 0.0) -> dict:
     rec = None
     if variant != "off":
         rec = g.start("recorder", name=f"recorder_{variant}",
@@ -104,7 +135,7 @@ def _phase(g: RosGraph, probe, w, nodes: dict, variant: str, k: int, seconds: fl
         pids["recorder"] = rec.pid
     cpu0 = {n: cpu_seconds(pid) for n, pid in pids.items()}
     m0 = time.monotonic()
-    probe.spin_for(seconds)
+    n_churn = _hold(g, probe, seconds, churn_s)
     dt = time.monotonic() - m0
     ms = _machine_stalls(tmp / "machine_stalls.txt", m0, m0 + dt)
     cpu = {n: 100.0 * (cpu_seconds(pid) - cpu0[n]) / dt for n, pid in pids.items()}
@@ -117,9 +148,11 @@ def _phase(g: RosGraph, probe, w, nodes: dict, variant: str, k: int, seconds: fl
     trips = int(wd1[1]["watchdog_trips"]) - int(wd0[1]["watchdog_trips"])
     out = dict(variant=variant, cpu=cpu, gaps=gaps, trips=trips, load=os.getloadavg()[0],
                machine=ms)
-    line = (f"  {variant:6s} #{k}: load {out['load']:.1f}; torque-command gaps > 10/20/50 ms "
-            f"{gaps[10]}/{gaps[20]}/{gaps[50]}, watchdog trips {trips}; machine stalls > 20/50 "
-            f"ms {ms[0]}/{ms[1]} (longest {ms[2]:.0f} ms, steal {ms[3]:.0f} ms); CPU "
+    churn = f"{n_churn} short-lived processes; " if churn_s > 0 else ""
+    line = (f"  {variant:6s} #{k}: load {out['load']:.1f}; {churn}torque-command gaps > "
+            f"10/20/50 ms {gaps[10]}/{gaps[20]}/{gaps[50]}, watchdog trips {trips}; "
+            f"machine stalls > 20/50 ms {ms[0]}/{ms[1]} (longest {ms[2]:.0f} ms, steal "
+            f"{ms[3]:.0f} ms); CPU "
             + " / ".join(f"{n} {c:.0f} %" for n, c in cpu.items()))
     if rec is not None:
         rc = rec.stop(timeout=20.0)
@@ -138,6 +171,8 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--variants", nargs="+", default=["off", "single", "events"],
                     choices=["off", "single", "events"])
+    ap.add_argument("--churn-s", type=float, default=0.0,
+                    help="start a short-lived ROS process every this many s (0 = none)")
     ap.add_argument("--nice", type=int, default=None,
                     help="nice of the graph's nodes (default: the tests' real-time nice)")
     ns = ap.parse_args()
@@ -158,7 +193,7 @@ def main() -> int:
         assert _rearm(probe, w), g.outputs()[-3000:]
         for k in range(ns.rounds):
             for v in ns.variants:
-                results.append(_phase(g, probe, w, nodes, v, k, ns.duration, tmp))
+                results.append(_phase(g, probe, w, nodes, v, k, ns.duration, tmp, ns.churn_s))
     finally:
         g.close()
         stalls.terminate()  # by PID

@@ -46,31 +46,52 @@ DRIVER = ROOT / "tests" / "contract_driver.py"
 DEFAULT_VALVES = ["first:160", "first:30", "second:40:0.5+4", "second:100:0.9+2"]
 
 
+def _set_nice(launch, nice: int) -> list[str]:
+    """Autogroup nice ``nice`` for the launcher's time-critical nodes (not the recorder)."""
+    from ros_helpers import descendants, set_autogroup_nice
+
+    done = []
+    for pid in descendants(launch.pid):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        for node in ("valve_sim", "hardware_interface", "osc_controller"):
+            if f"/{node} " in cmd or cmd.endswith(f"/{node}"):
+                note = set_autogroup_nice(pid, nice)
+                done.append(f"{node}:{nice}" if not note else note)
+    return done
+
+
 def run_one(work: Path, name: str, lockstep: bool, valve: str | None, hold_s: float,
-            config: Path | None) -> dict:
+            config: Path | None, record: bool = False, nice: int = 0,
+            driver: Path = DRIVER) -> dict:
     """One graph: hold, then the excavation path with feedback only. ``valve`` None =
-    valve_sim."""
+    valve_sim; ``record``: with the launch file's recorder."""
     from excavator_control.nodes.qos import STATUS
     from excavator_msgs.msg import TaskSpaceTracking
 
     g = RosGraph(work / name, cwd=work)
-    res: dict = {"name": name, "mode": "lockstep" if lockstep else "realtime"}
+    res: dict = {"name": name, "mode": "lockstep" if lockstep else "realtime", "record": record}
     try:
         args = ["excavator_launch", f"lockstep:={'true' if lockstep else 'false'}",
-                "record:=false", f"driver:={'sim' if valve is None else 'external'}"]
+                f"record:={'true' if record else 'false'}", f"session:={name}",
+                f"driver:={'sim' if valve is None else 'external'}"]
         if config is not None:
             args.append(f"config_dir:={config}")
         launch = g.start(args, name="launch")
         drv = None
         if valve is not None:
             spec, _, lat = valve.partition("+")
-            drv = g.start([sys.executable, str(DRIVER), *(["--lockstep"] if lockstep else []),
+            drv = g.start([sys.executable, str(driver), *(["--lockstep"] if lockstep else []),
                            "--valve", spec, "--latency-ms", lat or "0"], name="contract_driver")
         probe = g.probe("swap_probe")
         track = probe.subscribe("/osc/tracking", TaskSpaceTracking, STATUS, maxlen=None)
         if not probe.spin_until(lambda: len(track) > 50, 120.0):
             res["error"] = "no /osc/tracking: " + g.outputs()[-2000:]
             return res
+        if nice:
+            res["nice"] = _set_nice(launch, nice)
         # the hold: the measured tip over hold_s of the controller's own (stamp) time
         probe.spin_for(1.0)
         n0 = len(track)
@@ -114,29 +135,51 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--valves", nargs="+", default=DEFAULT_VALVES,
                     help="contract_driver valves: first:HZ or second:HZ:ZETA, +N = N ms latency")
     ap.add_argument("--hold-s", type=float, default=3.0)
+    ap.add_argument("--record", nargs="+", default=["false"], choices=("false", "true"),
+                    help="with the recorder (record:=true) or not; both = each run twice, "
+                    "interleaved")
+    ap.add_argument("--nice", type=int, default=0,
+                    help="autogroup nice of valve_sim, hardware_interface and osc_controller, "
+                    "set from outside once they run (the driver and the recorder stay at 0)")
+    ap.add_argument("--drivers", nargs="+", type=lambda x: Path(x).resolve(), default=[DRIVER],
+                    help="driver scripts to compare (each valve run once per driver, "
+                    "interleaved; default tests/contract_driver.py)")
+    ap.add_argument("--keep", action="store_true",
+                    help="keep each run's logs (and bags) in a directory that is printed")
     a = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_swap_") as d:
-        work = Path(d)
+        work = Path(tempfile.mkdtemp(prefix="bench_swap_")) if a.keep else Path(d)
+        if a.keep:
+            print(f"logs and bags kept in {work}", flush=True)
         cfg = calibrated_config(work / "config_contract_driver")
         for mode in a.modes:
             ls = mode == "lockstep"
-            rows.append(run_one(work, f"{mode}_valve_sim", ls, None, a.hold_s, None))
-            print(json.dumps(rows[-1]), flush=True)
-            for v in a.valves:
-                rows.append(run_one(work, f"{mode}_{v.replace(':', '_')}", ls, v, a.hold_s, cfg))
-                print(json.dumps(rows[-1]), flush=True)
+            runs = [(None, None)] + [(v, d) for v in a.valves for d in a.drivers]
+            for v, drv in runs:
+                for rec in (r == "true" for r in a.record):
+                    tag = "valve_sim" if v is None else v.replace(":", "_").replace("+", "p")
+                    if drv is not None and len(a.drivers) > 1:
+                        tag += f"_{drv.stem}"
+                    name = f"{mode}_{'rec' if rec else 'norec'}_{tag}"
+                    rows.append(run_one(work, name, ls, v, a.hold_s,
+                                        None if v is None else cfg, rec, a.nice,
+                                        drv or DRIVER))
+                    print(json.dumps(rows[-1]), flush=True)
     print(f"\nload average {load0:.2f} -> {os.getloadavg()[0]:.2f}")
-    print(f"{'mode':9} {'driver / valve':22} {'hold mm':>8} {'fb RMS mm':>10} {'x sim':>6}  status")
+    print(f"{'mode':9} {'rec':4} {'driver / valve':22} {'hold mm':>8} {'fb RMS mm':>10} "
+          f"{'x sim':>6}  status")
     for mode in a.modes:
-        base = next((r for r in rows if r["mode"] == mode and r["name"].endswith("valve_sim")),
-                    {})
         for r in (r for r in rows if r["mode"] == mode):
+            base = next((b for b in rows if b["mode"] == mode and b["record"] == r["record"]
+                         and b["name"].endswith("valve_sim")), {})
             ok = r.get("status") == "succeeded" and base.get("status") == "succeeded"
             ratio = r["rms_mm"] / base["rms_mm"] if ok else math.nan
-            label = "valve_sim" if r is base else "contract " + r["name"].split("_", 1)[1]
-            print(f"{mode:9} {label:22} {r.get('hold_mm', math.nan):8.2f} "
+            label = ("valve_sim" if r is base
+                     else "contract " + r["name"].split("_", 2)[2])
+            print(f"{mode:9} {'yes' if r['record'] else 'no':4} {label:22} "
+                  f"{r.get('hold_mm', math.nan):8.2f} "
                   f"{r.get('rms_mm', math.nan):10.1f} {ratio:6.2f}  {r.get('status')} "
                   f"{r.get('message', r.get('error', ''))[:60]}")
     return 0

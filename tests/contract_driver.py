@@ -90,8 +90,19 @@ class Arm:
         from excavator_control.core.model import load_model_params
         from excavator_control.core.paths import config_dir
 
+        from excavator_control.core.fastdyn import arm_consts
+
         model, arm = load_model_params(config_dir() / "model.yaml")
         self.rigid = ArmModel(arm)
+        # the same rigid-body terms in the project's compiled closed form (fastdyn, equal to
+        # pinocchio's to rounding): the step costs ~1/10 of pinocchio + numpy's, so this
+        # Python driver keeps 500 Hz on a loaded 2-core machine (its cost is a test artefact;
+        # a real driver reads hardware)
+        self._consts, self._inertia, self._g0 = arm_consts(arm)
+        self._M = np.zeros((3, 3))
+        self._bias = np.zeros(3)
+        self._grav = np.zeros(3)
+        self._qdd = np.zeros(3)
         self.act_inertia = np.asarray(model.actuator_inertia_kgm2, dtype=float)
         self.viscous = np.asarray(model.viscous_nm_s_rad, dtype=float) * model.friction_scale
         self.q = np.radians(Q0_DEG)
@@ -122,6 +133,8 @@ class Arm:
         self.ud = np.zeros(3)  # second-order valve: spool velocity
 
     def step(self, spool_cmd: np.ndarray) -> None:
+        from excavator_control.core.fastdyn import rigid_body, solve3
+
         h = DT / SUBSTEPS
         delay = getattr(self, "_delay", [])
         if delay:  # the command reaches the valve whole steps late
@@ -130,6 +143,8 @@ class Arm:
         kind, hz, zeta = self.valve
         w = 2 * math.pi * hz
         a = 1.0 - math.exp(-h * w)
+        M, bias, qdd = self._M, self._bias, self._qdd
+        act = self.act_inertia
         for _ in range(SUBSTEPS):
             if kind == "first":
                 self.u += a * (spool_cmd - self.u)
@@ -137,9 +152,12 @@ class Arm:
                 self.ud += h * (w * w * (spool_cmd - self.u) - 2 * zeta * w * self.ud)
                 self.u += h * self.ud
             self.qa += FLOW_GAIN * np.clip(self.u, -1.0, 1.0) * h
-            M, bias = self.rigid.dynamics_terms(self.q, self.qd)
-            M = M + np.diag(self.act_inertia)
-            qdd = np.linalg.solve(M, self.torque() - bias - self.viscous * self.qd)
+            rigid_body(self.q, self.qd, self._consts, self._inertia, self._g0, M, bias,
+                       self._grav, False)
+            M[0, 0] += act[0]
+            M[1, 1] += act[1]
+            M[2, 2] += act[2]
+            solve3(M, STIFFNESS * (self.qa - self.q) - bias - self.viscous * self.qd, qdd)
             self.qd += qdd * h
             self.q += self.qd * h
 
