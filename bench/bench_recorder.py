@@ -77,7 +77,7 @@ def _machine_stalls(path: Path, t0: float, t1: float) -> tuple[int, int, float, 
     for line in path.read_text().splitlines():
         if line.startswith("#"):
             continue
-        t, gap, st = (float(x) for x in line.split())
+        t, gap, st = (float(x) for x in line.split()[:3])
         if t0 <= t <= t1:
             n20 += gap - 1.0 > 20.0
             n50 += gap - 1.0 > 50.0

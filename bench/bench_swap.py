@@ -156,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = calibrated_config(work / "config_contract_driver")
         for mode in a.modes:
             ls = mode == "lockstep"
+            names: dict[str, int] = {}
             runs = [(None, None)] + [(v, d) for v in a.valves for d in a.drivers]
             for v, drv in runs:
                 for rec in (r == "true" for r in a.record):
@@ -163,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
                     if drv is not None and len(a.drivers) > 1:
                         tag += f"_{drv.stem}"
                     name = f"{mode}_{'rec' if rec else 'norec'}_{tag}"
+                    names[name] = names.get(name, 0) + 1
+                    name += f"_{names[name]}" if names[name] > 1 else ""  # listed twice
                     rows.append(run_one(work, name, ls, v, a.hold_s,
                                         None if v is None else cfg, rec, a.nice,
                                         drv or DRIVER))

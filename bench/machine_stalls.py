@@ -6,8 +6,9 @@ scheduler can keep it from running once its timer fires; without the permission 
 and runs at normal priority, which then measures CPU contention too). A wake-up later than
 ``--threshold-ms`` beyond its period is a stall of the machine itself (a virtual CPU the host
 did not run, an interrupt storm), not of DDS or of the graph's scheduling. Each such stall is
-written as one line ``<CLOCK_MONOTONIC s> <gap ms> <steal ms in the gap>`` (steal from
-/proc/stat: time the hypervisor ran something else) to ``--out`` (default stdout); at the end
+written as one line ``<CLOCK_MONOTONIC s> <gap ms> <steal ms in the gap> <system time s>``
+(steal from /proc/stat: time the hypervisor ran something else; the system time to compare
+with ROS stamps and log lines) to ``--out`` (default stdout); at the end
 (SIGINT/SIGTERM or ``--seconds``) one summary line: wake-ups, gaps > 5/20/50/100 ms, max, steal.
 
 CLOCK_MONOTONIC is one clock for all processes, so a benchmark can attribute the stalls to
@@ -71,7 +72,8 @@ def main() -> int:
         late = now - prev - period
         if late > thr:
             s = steal_ms()
-            out.write(f"{now:.6f} {1000.0 * (now - prev):.1f} {s - steal_prev:.0f}\n")
+            out.write(f"{now:.6f} {1000.0 * (now - prev):.1f} {s - steal_prev:.0f} "
+                      f"{time.time():.6f}\n")
             steal_prev = s
             for ms in over:
                 over[ms] += 1000.0 * late > ms

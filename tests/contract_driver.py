@@ -87,10 +87,9 @@ class Arm:
 
     def __init__(self) -> None:
         from excavator_control.core.arm import ArmModel
+        from excavator_control.core.fastdyn import arm_consts
         from excavator_control.core.model import load_model_params
         from excavator_control.core.paths import config_dir
-
-        from excavator_control.core.fastdyn import arm_consts
 
         model, arm = load_model_params(config_dir() / "model.yaml")
         self.rigid = ArmModel(arm)

@@ -101,13 +101,14 @@ def test_contract_driver_on_a_slow_valve_holds_and_tracks(
     k_h): the hold stays within 5 mm and the excavation path with feedback only (after the
     approach move) within 1.5x of valve_sim's RMS. Lockstep: the hardest valve of the class
     (second order 40 Hz, damping 0.5, + 4 ms). Real time: the slowest first-order valve (30
-    Hz); with the second-order 40 Hz valves real time does not hold that bound reliably on this
-    machine (1.26-2.75x, one overspeed fault in five runs, the Python driver itself at 440-465
-    Hz: docs/driver_contract.md section 5). Real time is skipped, saying so, when the machine
-    did not run the driver in real time (the HI received its readings below 450 Hz, or the
-    load is above 1.5 per CPU) and the goal faulted or missed the bound. On a machine that ran
-    it in real time, a miss of the 1.5x bound is an expected failure (xfail, with the figure):
-    issue 13 is open, and the first-order 30 Hz valve missed it in 1 of 3 runs at load < 2."""
+    Hz); with the second-order 40 Hz valves, bench_swap's real-time goals held it in 6 of 9 runs
+    with the compiled driver step (0.82-0.92x; once an overspeed fault, twice a watchdog latched
+    before the goal: docs/driver_contract.md section 5). Real time is skipped, saying so, when
+    the machine did not run the driver in real time (the HI received its readings below 450
+    Hz, or the load is above 1.5 per CPU) and the goal faulted or missed the bound. On a
+    machine that ran it in real time the bound is strict: it was missed (1.03-2.82x) while
+    the driver's own plant step took 64 % of a core and saturated the machine; with its
+    compiled step (36 %) 0.95-0.96x in 3 of 3 runs (docs/driver_contract.md section 5)."""
     import time
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -188,13 +189,6 @@ def test_contract_driver_on_a_slow_valve_holds_and_tracks(
         assert out.get("status") == "succeeded", (goal.stdout[-1500:] + goal.stderr[-1500:]
                                                   + launch.output()[-2000:])
         assert drv.running and launch.running, g.outputs()[-3000:]
-        if not lockstep and not rms <= 1.5 * base:
-            # issue 13 (open): in real time the bound is not met reliably even on a quiet
-            # machine with the driver on time: 1.03, 1.43 and 2.82x in three runs at load < 2
-            # (2026-12-17). Reported as an expected failure, with the figure, not hidden.
-            pytest.xfail(f"issue 13: real-time RMS {rms * 1e3:.1f} mm = {rms / base:.2f}x "
-                         f"valve_sim's (bound 1.5x; the driver's readings at >= {slowest:.0f} "
-                         "Hz)")
         assert rms <= 1.5 * base, (rms, base)
     finally:
         g.close()

@@ -53,6 +53,15 @@ def test_command_gaps_are_counted_above_each_threshold() -> None:
     assert v["lockstep_held"] == 7
 
 
+def test_blocking_publishes_are_counted_with_the_longest() -> None:
+    f, core, mon = _parts()
+    for t in (0.00002, 0.004, 0.0051, 0.097, 0.00003):
+        f.published(t)
+    _, _, v = _by_name(f.statuses(0.0, 0.0, core, mon, stale=False, last_spool=np.zeros(3),
+                                  lockstep_counters=None))["hardware_interface: commands"]
+    assert v["publish_max_s"] == pytest.approx(0.097) and v["publishes_over_5ms"] == 2
+
+
 def test_sensor_timeout_is_an_error_only_after_readings_and_a_fault_is_the_watchdog_error() -> None:
     f, core, mon = _parts()
     kw = {"stale": True, "last_spool": np.zeros(3), "lockstep_counters": None}

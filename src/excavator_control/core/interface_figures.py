@@ -60,6 +60,11 @@ class InterfaceFigures:
         self._cmd_gaps = StatsWindow(4000)
         self._cmd_rx_wall: float | None = None
         self.gaps_over = dict.fromkeys(GAP_THRESHOLDS_MS, 0)
+        #: the longest hot-path publish (valve command, joint state) since start, s, and how
+        #: many took over 5 ms: a DDS write that blocks (a reliable reader that does not
+        #: acknowledge, a peer that died) holds the whole loop
+        self.publish_max_s = 0.0
+        self.publishes_over_5ms = 0
 
     # -- receipts ------------------------------------------------------------------------
     def reading_rejected(self, reason: str) -> None:
@@ -78,6 +83,13 @@ class InterfaceFigures:
         self.last_seq = sequence
         self.last_reading_wall = wall_s
         self.had_readings = True
+
+    def published(self, seconds: float) -> None:
+        """One hot-path publish took ``seconds`` (thread wall time around the call)."""
+        if seconds > self.publish_max_s:
+            self.publish_max_s = seconds
+        if seconds > 0.005:
+            self.publishes_over_5ms += 1
 
     def command_accepted(self, wall_s: float) -> None:
         """A valid torque command arrived: its gap to the previous one is counted."""
@@ -156,6 +168,8 @@ class InterfaceFigures:
             command_gap_p99_s=g99,
             command_gap_max_s=gmax,
             **{f"command_gaps_over_{ms}ms": n for ms, n in self.gaps_over.items()},
+            publish_max_s=self.publish_max_s,
+            publishes_over_5ms=self.publishes_over_5ms,
         )
         if lockstep_counters is not None:
             cvals.update(lockstep_counters)

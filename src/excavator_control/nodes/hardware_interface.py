@@ -159,7 +159,9 @@ class HardwareInterface(Node):
         msg.header.stamp = stamp if stamp is not None else self._stamp_now()
         msg.sensor_stamp = sensor_stamp
         msg.spool = u.tolist()
+        t0 = time.perf_counter()
         self.pub_cmd.publish(msg)
+        self.figures.published(time.perf_counter() - t0)
         self._last_spool = u
         self._last_cmd_msg = msg
         return msg
@@ -243,7 +245,9 @@ class HardwareInterface(Node):
         js.position = est.position.tolist()
         js.velocity = est.velocity.tolist()
         js.effort = est.effort.tolist()
+        t0 = time.perf_counter()
         self.pub_js.publish(js)
+        self.figures.published(time.perf_counter() - t0)
         self._last_js = js
         if p.lockstep:
             if self.lockstep.reading(stamp_ns, w, self._torque_publishers):
