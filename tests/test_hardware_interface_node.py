@@ -669,6 +669,10 @@ def test_lockstep_answers_each_joint_state(ros_graph: RosGraph) -> None:
     vc = s["vc"]
     assert vc and all(stamp_ns(m.sensor_stamp) in answered for m in vc)
     assert all(stamp_ns(m) == stamp_ns(m.sensor_stamp) for m in vc)
+    # the HI's status (2 Hz of wall time; the probe's reliable /diagnostics reader may match
+    # its writer seconds late on a loaded machine: wait for one, do not assume it is there)
+    assert probe.spin_until(lambda: _status(s["dg"], "watchdog") is not None, 15), (
+        ros_graph.outputs()[-2000:])
     wd = _status(s["dg"], "watchdog")
     assert wd is not None and _level(wd) == 0, wd
     # the controller stops answering: the HI answers after lockstep_wait_s (wall) and the
