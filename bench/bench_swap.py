@@ -16,8 +16,12 @@ largest excursion, mm, from ``/osc/tracking``), then ``excavator_goal excavation
 the goal's RMS tip error. Prints one row per run and, per mode, each driver's feedback-only
 RMS as a multiple of valve_sim's (issue 13: within 1.5x; hold within 5 mm).
 
+``--reset``: a watchdog that latched during start-up or the hold (a saturated machine) is
+reset once before the goal, as the test and an operator do; the row says so.
+
 Usage (repo root, venv active): ``python bench/bench_swap.py [--modes lockstep realtime]
-[--valves first:160 second:40:0.5+4 ...] [--hold-s 3]`` (``+N``: N ms of latency).
+[--valves first:160 second:40:0.5+4 ...] [--hold-s 3] [--reset] [--record true]``
+(``+N``: N ms of latency).
 """
 
 from __future__ import annotations
@@ -63,11 +67,30 @@ def _set_nice(launch, nice: int) -> list[str]:
     return done
 
 
+def _reset_if_latched(probe, diags) -> str:
+    """Reset the HI once if its watchdog latched before the goal (as the test and an operator
+    do: ``/hardware_interface/reset``); what was done ("" = nothing latched)."""
+    from std_srvs.srv import Trigger
+
+    from test_osc_controller_node import diag_values
+
+    wd = [d for arr in list(diags)[-10:]
+          if (d := diag_values(arr, "hardware_interface: watchdog")) is not None]
+    if not wd or wd[-1]["_level"] != 2:
+        return ""
+    r = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
+    probe.spin_for(1.0)  # the HI re-arms after watchdog_arm_s of commands
+    return f"reset ({wd[-1]['_message'][:60]}): {'ok' if r is not None and r.success else r}"
+
+
 def run_one(work: Path, name: str, lockstep: bool, valve: str | None, hold_s: float,
             config: Path | None, record: bool = False, nice: int = 0,
-            driver: Path = DRIVER) -> dict:
+            driver: Path = DRIVER, reset: bool = False) -> dict:
     """One graph: hold, then the excavation path with feedback only. ``valve`` None =
-    valve_sim; ``record``: with the launch file's recorder."""
+    valve_sim; ``record``: with the launch file's recorder; ``reset``: reset a watchdog that
+    latched before the goal, once."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
     from excavator_control.nodes.qos import STATUS
     from excavator_msgs.msg import TaskSpaceTracking
 
@@ -87,6 +110,7 @@ def run_one(work: Path, name: str, lockstep: bool, valve: str | None, hold_s: fl
                            "--valve", spec, "--latency-ms", lat or "0"], name="contract_driver")
         probe = g.probe("swap_probe")
         track = probe.subscribe("/osc/tracking", TaskSpaceTracking, STATUS, maxlen=None)
+        diags = probe.subscribe("/diagnostics", DiagnosticArray, STATUS, maxlen=200)
         if not probe.spin_until(lambda: len(track) > 50, 120.0):
             res["error"] = "no /osc/tracking: " + g.outputs()[-2000:]
             return res
@@ -106,6 +130,8 @@ def run_one(work: Path, name: str, lockstep: bool, valve: str | None, hold_s: fl
         probe.spin_until(lambda: span_s() >= hold_s, 120.0)
         poses = np.array([m.actual_pose[:2] for m in track[n0:]])
         res["hold_mm"] = float(np.max(np.linalg.norm(poses - poses[0], axis=1))) * 1e3
+        if reset:
+            res["reset"] = _reset_if_latched(probe, diags)
         t0 = time.monotonic()
         r = subprocess.run([console_script("excavator_goal"), "excavation", "--mode", "none",
                             "--approach", "--json", "--timeout", "600"], cwd=work,
@@ -144,6 +170,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drivers", nargs="+", type=lambda x: Path(x).resolve(), default=[DRIVER],
                     help="driver scripts to compare (each valve run once per driver, "
                     "interleaved; default tests/contract_driver.py)")
+    ap.add_argument("--reset", action="store_true",
+                    help="reset the HI once if its watchdog latched before the goal (as the "
+                    "test does), and say so in the row")
     ap.add_argument("--keep", action="store_true",
                     help="keep each run's logs (and bags) in a directory that is printed")
     a = ap.parse_args(argv)
@@ -168,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
                     name += f"_{names[name]}" if names[name] > 1 else ""  # listed twice
                     rows.append(run_one(work, name, ls, v, a.hold_s,
                                         None if v is None else cfg, rec, a.nice,
-                                        drv or DRIVER))
+                                        drv or DRIVER, a.reset))
                     print(json.dumps(rows[-1]), flush=True)
     print(f"\nload average {load0:.2f} -> {os.getloadavg()[0]:.2f}")
     print(f"{'mode':9} {'rec':4} {'driver / valve':22} {'hold mm':>8} {'fb RMS mm':>10} "
@@ -184,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{mode:9} {'yes' if r['record'] else 'no':4} {label:22} "
                   f"{r.get('hold_mm', math.nan):8.2f} "
                   f"{r.get('rms_mm', math.nan):10.1f} {ratio:6.2f}  {r.get('status')} "
+                  f"{'(after a reset) ' if r.get('reset') else ''}"
                   f"{r.get('message', r.get('error', ''))[:60]}")
     return 0
 
