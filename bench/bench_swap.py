@@ -68,19 +68,12 @@ def _set_nice(launch, nice: int) -> list[str]:
 
 
 def _reset_if_latched(probe, diags) -> str:
-    """Reset the HI once if its watchdog latched before the goal (as the test and an operator
-    do: ``/hardware_interface/reset``); what was done ("" = nothing latched)."""
-    from std_srvs.srv import Trigger
+    """Reset the HI once if its watchdog latched before the goal (fault_helpers, as the test
+    does); what was done ("" = nothing latched)."""
+    from fault_helpers import reset_if_latched
 
-    from test_osc_controller_node import diag_values
-
-    wd = [d for arr in list(diags)[-10:]
-          if (d := diag_values(arr, "hardware_interface: watchdog")) is not None]
-    if not wd or wd[-1]["_level"] != 2:
-        return ""
-    r = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
-    probe.spin_for(1.0)  # the HI re-arms after watchdog_arm_s of commands
-    return f"reset ({wd[-1]['_message'][:60]}): {'ok' if r is not None and r.success else r}"
+    latched, ok = reset_if_latched(probe, diags)
+    return f"reset ({latched[:60]}): {'ok' if ok else 'failed'}" if latched else ""
 
 
 def run_one(work: Path, name: str, lockstep: bool, valve: str | None, hold_s: float,

@@ -87,7 +87,7 @@ class Arm:
 
     def __init__(self) -> None:
         from excavator_control.core.arm import ArmModel
-        from excavator_control.core.fastdyn import arm_consts
+        from excavator_control.core.fastdyn import arm_consts, rigid_body, solve3
         from excavator_control.core.model import load_model_params
         from excavator_control.core.paths import config_dir
 
@@ -102,6 +102,7 @@ class Arm:
         self._bias = np.zeros(3)
         self._grav = np.zeros(3)
         self._qdd = np.zeros(3)
+        self._rigid_body, self._solve3 = rigid_body, solve3
         self.act_inertia = np.asarray(model.actuator_inertia_kgm2, dtype=float)
         self.viscous = np.asarray(model.viscous_nm_s_rad, dtype=float) * model.friction_scale
         self.q = np.radians(Q0_DEG)
@@ -132,8 +133,7 @@ class Arm:
         self.ud = np.zeros(3)  # second-order valve: spool velocity
 
     def step(self, spool_cmd: np.ndarray) -> None:
-        from excavator_control.core.fastdyn import rigid_body, solve3
-
+        rigid_body, solve3 = self._rigid_body, self._solve3
         h = DT / SUBSTEPS
         delay = getattr(self, "_delay", [])
         if delay:  # the command reaches the valve whole steps late

@@ -281,6 +281,23 @@ def percentiles(xs) -> str:
             f"max {a.max() * 1e3:.1f} ms (n={len(a)})")
 
 
+def reset_if_latched(probe: RosProbe, diags) -> tuple[str, bool]:
+    """Reset the HI once if its watchdog is latched in the newest of the last 10 /diagnostics
+    arrays of ``diags`` (a MessageLog), as an operator does before a goal after a stall of the
+    machine latched it, then spin 1 s (the HI re-arms after ``watchdog_arm_s`` of commands).
+    Returns (the latched fault's message, the reset succeeded); ("", True) when none was
+    latched."""
+    from std_srvs.srv import Trigger
+
+    wd = [d for arr in list(diags)[-10:]
+          if (d := diag_values(arr, "hardware_interface: watchdog")) is not None]
+    if not wd or wd[-1]["_level"] != 2:
+        return "", True
+    r = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
+    probe.spin_for(1.0)
+    return str(wd[-1]["_message"]), r is not None and bool(r.success)
+
+
 def reset_hi(probe: RosProbe, timeout: float = 30.0) -> str:
     """Call ``/hardware_interface/reset`` through one client per probe, kept for the probe's
     life: a client created per call is matched by a HI started shortly before only after a

@@ -116,6 +116,7 @@ def test_contract_driver_on_a_slow_valve_holds_and_tracks(
     import contract_driver
     from excavator_control.nodes.qos import STATUS
     from excavator_msgs.msg import TaskSpaceTracking
+    from fault_helpers import reset_if_latched
     from test_osc_controller_node import diag_values
 
     base = _valve_sim_feedback_only_rms()
@@ -142,15 +143,10 @@ def test_contract_driver_on_a_slow_valve_holds_and_tracks(
         hold_mm = float(np.max(np.linalg.norm(xy - xy[0], axis=1))) * 1e3
         # a stall of this machine during start-up (a torque-command gap > 50 ms) latches the
         # watchdog, as it would on a machine: reset it, as its operator would, once
-        wd = [d for arr in list(diags)[-10:]
-              if (d := diag_values(arr, "hardware_interface: watchdog")) is not None]
-        if wd and wd[-1]["_level"] == 2:
-            from std_srvs.srv import Trigger
-
-            r = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
-            assert r is not None and r.success, r
-            print(f"\nnote: watchdog latched before the goal ({wd[-1]['_message']}): reset")
-            probe.spin_for(1.0)  # (the HI re-arms after watchdog_arm_s of commands)
+        latched, reset_ok = reset_if_latched(probe, diags)
+        assert reset_ok, f"reset of a latched watchdog ({latched}) failed"
+        if latched:
+            print(f"\nnote: watchdog latched before the goal ({latched}): reset")
         t0 = time.monotonic()
         n_diag = diags.received
         goal = subprocess.run(
