@@ -41,6 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(context=ctx, args=["bench", "--ros-args", "--params-file",
                                   str(ROOT / "config" / "hardware_interface.yaml"),
                                   "-p", "watchdog_timeout_s:=10.0", "-p",
+                                  "watchdog_latch_s:=10.0", "-p",
                                   "expected_sensor_rate_hz:=0.0"])
     hi = HardwareInterface(context=ctx)
     q0 = np.radians([16.3, -52.3, -84.0])

@@ -8,7 +8,8 @@ first pose, the sessions at ``--nice``) on an isolated domain (tests/ros_helpers
 1. ``gaps``: holds for ``--gap-s`` s, then runs hold_test goals for ``--gap-s`` s, and reads
    the HI's own gap figures between receipts of valid torque commands (``hardware_interface:
    commands`` on /diagnostics: p50/p99/max over the last 4000, counts above 10/20/50 ms since
-   start): would a watchdog of 20 ms latch spurious faults?
+   start), and the HI's watchdog holds (a gap > ``watchdog_timeout_s``: neutral, then
+   resumed) and trips (> ``watchdog_latch_s``: latched) in each phase.
 2. ``hi``: ``--episodes`` SIGKILLs of hardware_interface on the held arm (restarting it each
    time): valve_sim's applied spool neutral after its receipt of the last valve command (its
    own stamps, ``applied_neutral_since_s`` / ``last_neutral_after_command_s``); the physical
@@ -120,11 +121,16 @@ def _gaps(probe, w, seconds: float) -> dict:
         out[phase] = dict(counts=counts, n=n_cmd, p50=float(v1["command_gap_p50_s"]),
                           p99=float(v1["command_gap_p99_s"]), max=float(v1["command_gap_max_s"]),
                           trips=int(trips1[1]["watchdog_trips"]) - int(trips0[1]["watchdog_trips"]),
+                          holds=(int(trips1[1].get("watchdog_holds", 0))
+                                 - int(trips0[1].get("watchdog_holds", 0))),
                           goals=(n_ok, n_goals))
+        wd = trips1[1]
         print(f"  gaps {phase:5s}: {n_cmd} torque commands in {seconds:.0f} s; gaps p50 "
               f"{out[phase]['p50'] * 1e3:.1f} / p99 {out[phase]['p99'] * 1e3:.1f} / max "
               f"{out[phase]['max'] * 1e3:.1f} ms (the last 4000); gaps > 10/20/50 ms: "
-              f"{counts[10]}/{counts[20]}/{counts[50]}; watchdog trips (50 ms) "
+              f"{counts[10]}/{counts[20]}/{counts[50]}; watchdog holds "
+              f"({float(wd['watchdog_timeout_s']) * 1e3:.0f} ms) {out[phase]['holds']}, trips "
+              f"({float(wd.get('watchdog_latch_s', wd['watchdog_timeout_s'])) * 1e3:.0f} ms) "
               f"{out[phase]['trips']}" + (f"; goals succeeded {n_ok}/{n_goals}"
                                           if phase == "goals" else ""), flush=True)
         print(f"    valve_sim: stale commands decayed {dec['commands_decayed']}, below 10 % "

@@ -97,13 +97,19 @@
     reject_effort_nm: 1.0e+5
 
     # --- safety ---------------------------------------------------------------------------------
-    # No valid JointTorqueCommand for this long -> spool neutral and a LATCHED fault, cleared
-    # only by the ~/reset service (std_srvs/Trigger). s. 10 periods of the 200 Hz controller,
-    # not 2: measured on this 2-core machine with the whole graph in real time, gaps between
-    # torque commands reach p99 8 ms and max ~50 ms (Python, no RT kernel), and 10 ms latched
-    # spurious faults in 7-10 of 12 trials. On an RT machine set it to 2-3 periods.
-    watchdog_timeout_s: 0.050
-    # Torque commands must have flowed this long without a gap > watchdog_timeout_s before the
+    # No valid JointTorqueCommand for this long -> spool neutral (a HOLD: counted as
+    # watchdog_holds on /diagnostics, the inner loop stops acting on the old torque; a fresh
+    # command resumes it, the spool ramping from neutral at the rate limit). s; 4 periods of the
+    # 200 Hz controller. A killed or frozen controller's valves are neutral this soon after its
+    # last command; a late one (a stall of a loaded machine) costs a short neutral stretch.
+    watchdog_timeout_s: 0.020
+    # No valid JointTorqueCommand for this long -> a LATCHED fault (neutral until the ~/reset
+    # service, std_srvs/Trigger): the controller is gone, not just late. s; >= watchdog_timeout_s.
+    # Measured on this 2-core machine in real time (docs/faults.md), gaps between torque
+    # commands reach 40-80 ms under load and ~300 ms when it is saturated: latching at 20 ms
+    # made a fault of every such gap (safety turned into unavailability).
+    watchdog_latch_s: 0.100
+    # Torque commands must have flowed this long without a gap > watchdog_latch_s before the
     # spools move and the watchdog can latch; until then the output stays neutral and a gap
     # only restarts the count (the whole graph starting on 2 cores stalls the first second:
     # without this, start-up latched spurious faults). Also after every reset. s.

@@ -186,9 +186,9 @@ def controller_kill_figures(w: Watch, t_kill_ns: int, fig: KillFigures,
     sim = wait_diag(w, "valve_sim: driver",
                     lambda d: not sim_moving(d) and float(d["applied_neutral_since_s"]) * 1e9
                     > t_rx - 1e6, 10.0, after_ns=t_rep)
-    # the HI's own figure: the fault and its neutral output come from one check, which names
-    # the command's age on the HI's clock
-    m = re.search(r"no valid torque command for ([0-9.]+) s", fig.fault)
+    # the HI's own figure: its neutral output (the hold) and the fault come from its watchdog
+    # check, whose message names the command's age at each on the HI's clock
+    m = re.search(r"no valid torque command for [0-9.]+ s \(neutral after ([0-9.]+) s", fig.fault)
     if m:
         fig.hi_neutral_after_cmd_s = float(m.group(1))
     if sim is not None:

@@ -227,7 +227,7 @@ def test_watchdog_fault_is_reported(tmp_path):
         hold_s=0.3,
         duration_s=2.0,
         stall_at_s=0.4,
-        stall_for_s=0.05,
+        stall_for_s=0.15,  # > watchdog_latch_s (0.1 s)
         topics=("/osc/tracking", "/osc/status", "/diagnostics"),
     )
     summary = record_offline_session(bag, spec)
@@ -245,6 +245,35 @@ def test_watchdog_fault_is_reported(tmp_path):
     assert b["controller_period"]["/osc/tracking"]["late"] == 1
     assert b["controller_period"]["/osc/tracking"]["dev_max_s"] > 0.04
     assert "watchdog fault latched" in (out / "report.md").read_text()
+
+
+def test_a_watchdog_hold_is_counted_and_named_not_a_fault(tmp_path):
+    """A controller silent for 50 ms (between watchdog_timeout_s and watchdog_latch_s): the
+    HI holds neutral and resumes; the analysis counts the hold, no fault."""
+    bag = tmp_path / "late"
+    spec = SessionSpec(mode="none", hold_s=0.3, duration_s=2.0, stall_at_s=0.4,
+                       stall_for_s=0.05, topics=("/osc/tracking", "/osc/status", "/diagnostics"))
+    summary = record_offline_session(bag, spec)
+    assert summary["watchdog_trips"] == 0 and summary["fault"] == ""
+    out = tmp_path / "out"
+    assert analyze.main([str(bag), "--out", str(out), "--no-plots"]) == 0
+    b = json.loads((out / "metrics.json").read_text())["bags"][0]
+    assert b["watchdog_faults"] == [] and b["watchdog_holds"] == 1
+    assert "held the spools neutral 1 time(s)" in (out / "report.md").read_text()
+
+
+def test_diagnostics_counter_over_a_restart():
+    from types import SimpleNamespace as NS
+
+    from excavator_control.core.analysis import diagnostics_counter
+
+    def arr(n):
+        kv = [NS(key="watchdog_holds", value=str(n))]
+        return 0, NS(status=[NS(name="hardware_interface: watchdog", values=kv)])
+
+    assert diagnostics_counter([arr(n) for n in (2, 3, 5, 0, 1)], "hardware_interface: watchdog",
+                               "watchdog_holds") == 3 + 1
+    assert diagnostics_counter([], "hardware_interface: watchdog", "watchdog_holds") is None
 
 
 def test_diagnostics_events_transitions():

@@ -623,7 +623,7 @@ def _spool_zero(msg) -> bool:
 def _reset_until_moving(probe: RosProbe, w: Watch, attempts: int = 5) -> None:
     """Reset the HI watchdog until valve commands computed after the reset move again (the HI
     re-arms once torque commands have flowed for watchdog_arm_s without a gap longer than
-    watchdog_timeout_s; a stall of the loaded machine can restart that or trip it again).
+    watchdog_latch_s; a stall of the loaded machine can restart that or trip it again).
     When it never does and the controller's own commands had such gaps (a stalled controller
     is not a HI that does not re-arm), skip, saying so."""
     from std_srvs.srv import Trigger
@@ -640,7 +640,7 @@ def _reset_until_moving(probe: RosProbe, w: Watch, attempts: int = 5) -> None:
         if probe.spin_until(moving, 5.0):
             return
     gap = _max_command_gap(w, t_first)
-    if gap > float(_hi_param("watchdog_timeout_s")):
+    if gap > float(_hi_param("watchdog_latch_s")):
         over, note = ros_helpers.machine_overloaded()
         pytest.skip(
             f"the HI did not re-arm in {attempts} resets, but the controller's torque commands "
@@ -715,7 +715,7 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
 
     for attempt in range(5):
         # a stall of the loaded machine can abort a goal: joint states stale (> 0.25 s), or a
-        # watchdog fault latched by the HI (> watchdog_timeout_s without a command)
+        # watchdog fault latched by the HI (> watchdog_latch_s without a command)
         handle, fb = goals.send(move_from_here())
         result = handle.get_result_async()
         assert probe.spin_until(

@@ -299,12 +299,24 @@ def test_watchdog_latches_and_needs_reset():
     t = t_last + 0.5 * p.watchdog_timeout_s
     _sense(hw, t, q)
     assert np.all(hw.compute_spool(t) != 0)
-    # past the timeout: neutral at once (no rate limit) and latched
+    # past the timeout: neutral at once (no rate limit), a hold, not latched
     t = t_last + p.watchdog_timeout_s + 1e-4
     _sense(hw, t, q)
     np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
-    assert "watchdog" in hw.fault
-    assert hw.counters["watchdog_trips"] == 1
+    assert hw.fault == "" and hw.holding and hw.counters["watchdog_holds"] == 1
+    assert hw.hold_after_command_s == pytest.approx(p.watchdog_timeout_s + 1e-4)
+    # neutral throughout the hold; past the latch: latched, the fault names both figures
+    while t < t_last + p.watchdog_latch_s - DT:
+        t += DT
+        _sense(hw, t, q)
+        np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+        assert hw.fault == ""
+    t = t_last + p.watchdog_latch_s + 1e-4
+    _sense(hw, t, q)
+    np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
+    assert "watchdog" in hw.fault and f"neutral after {p.watchdog_timeout_s + 1e-4:.3f} s" \
+        in hw.fault, hw.fault
+    assert hw.counters["watchdog_trips"] == 1 and hw.counters["watchdog_holds"] == 1
     # new commands do not clear the fault
     for _ in range(20):
         t += DT
@@ -325,6 +337,54 @@ def test_watchdog_latches_and_needs_reset():
     assert hw.fault == ""
 
 
+def test_a_late_command_holds_neutral_and_a_fresh_one_resumes():
+    """A gap between watchdog_timeout_s and watchdog_latch_s (a late controller, not a dead
+    one): neutral from the timeout on, then the next fresh command moves the spools again,
+    ramping from neutral at the rate limit; no fault, each hold counted once."""
+    p = _params(watchdog_arm_s=0.0)
+    hw = HardwareCore(p)
+    q = _inside(hw)
+    push = np.array([2000.0, 1000.0, 300.0])
+    t = 0.0
+    for _ in range(200):  # 0.4 s of commands: the spool at its (rate-limited) target
+        t += DT
+        _sense(hw, t, q)
+        hw.set_command(t, NAMES, push)
+        u_run = hw.compute_spool(t)
+    assert np.all(u_run != 0)
+    for k in range(2):
+        t_last = t
+        gap = 0.5 * (p.watchdog_timeout_s + p.watchdog_latch_s)
+        while t < t_last + gap:
+            t += DT
+            _sense(hw, t, q)
+            u = hw.compute_spool(t)
+            if t - t_last > p.watchdog_timeout_s:
+                np.testing.assert_array_equal(u, np.zeros(3))
+        assert hw.holding and hw.fault == "" and hw.counters["watchdog_holds"] == k + 1
+        t += DT
+        _sense(hw, t, q)
+        hw.set_command(t, NAMES, push)
+        u = hw.compute_spool(t)
+        assert not hw.holding and hw.fault == ""
+        # resumed from neutral at the rate limit, not a jump back to the old spool
+        assert np.all(np.abs(u) <= p.spool_rate_limit_per_s * DT + 1e-12), u
+        assert np.all(u * u_run > 0)
+        for _ in range(200):
+            t += DT
+            _sense(hw, t, q)
+            hw.set_command(t, NAMES, push)
+            u = hw.compute_spool(t)
+        np.testing.assert_allclose(u, u_run, rtol=1e-6)
+    assert hw.counters["watchdog_trips"] == 0
+
+
+def test_watchdog_latch_must_not_precede_the_timeout():
+    with pytest.raises(ValueError, match="watchdog_latch_s.*>= watchdog_timeout_s"):
+        HardwareParams(watchdog_timeout_s=0.05, watchdog_latch_s=0.02)
+    HardwareParams(watchdog_timeout_s=0.05, watchdog_latch_s=0.05)  # equal: latch at once
+
+
 def test_watchdog_arms_only_after_a_steady_command_stream():
     # watchdog_arm_s: start-up stalls (a gap before the stream is established) keep the spools
     # neutral without latching; once armed, a gap latches as usual
@@ -339,7 +399,7 @@ def test_watchdog_arms_only_after_a_steady_command_stream():
         hw.set_command(t, NAMES, push)
         np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
     assert not hw.armed
-    t += 3 * p.watchdog_timeout_s  # a start-up stall: no fault, the stream restarts
+    t += 3 * p.watchdog_latch_s  # a start-up stall: no fault, the stream restarts
     _sense(hw, t, q)
     hw.compute_spool(t)
     assert hw.fault == "" and hw.counters["watchdog_trips"] == 0
@@ -350,7 +410,7 @@ def test_watchdog_arms_only_after_a_steady_command_stream():
         _sense(hw, t, q)
         u = hw.compute_spool(t)
     assert hw.armed and np.all(u != 0)
-    t += p.watchdog_timeout_s + 1e-3  # armed: a gap latches
+    t += p.watchdog_latch_s + 1e-3  # armed: a gap this long latches
     _sense(hw, t, q)
     np.testing.assert_array_equal(hw.compute_spool(t), np.zeros(3))
     assert "watchdog" in hw.fault
@@ -363,11 +423,14 @@ def test_watchdog_is_checked_by_check_timeouts_alone():
     hw = HardwareCore(p)
     _sense(hw, 0.0, _inside(hw))
     hw.set_command(0.0, NAMES, np.zeros(3))
-    hw.check_timeouts(p.watchdog_timeout_s * 0.9)
-    assert hw.fault == ""
+    assert not hw.check_timeouts(p.watchdog_timeout_s * 0.9)
+    assert hw.fault == "" and not hw.holding
     assert hw.command_age(p.watchdog_timeout_s * 0.9) == pytest.approx(p.watchdog_timeout_s * 0.9)
-    hw.check_timeouts(p.watchdog_timeout_s * 1.1)
-    assert hw.fault
+    assert hw.check_timeouts(p.watchdog_timeout_s * 1.1)  # the hold begins here
+    assert hw.holding and hw.fault == ""
+    assert not hw.check_timeouts(p.watchdog_timeout_s * 1.2)  # (once)
+    hw.check_timeouts(p.watchdog_latch_s * 1.1)
+    assert hw.fault and hw.counters["watchdog_holds"] == 1
 
 
 def test_rejected_commands_do_not_feed_the_watchdog():
@@ -377,7 +440,7 @@ def test_rejected_commands_do_not_feed_the_watchdog():
     _sense(hw, 0.0, q)
     hw.set_command(0.0, NAMES, np.full(3, 100.0))
     t = 0.0
-    while t < 2 * p.watchdog_timeout_s:
+    while t < 1.2 * p.watchdog_latch_s:
         t += DT
         _sense(hw, t, q)
         with pytest.raises(CommandRejected):
@@ -387,7 +450,7 @@ def test_rejected_commands_do_not_feed_the_watchdog():
 
 
 def test_sensor_timeout_gives_neutral():
-    p = _params(spool_rate_limit_per_s=1e9, watchdog_timeout_s=10.0)
+    p = _params(spool_rate_limit_per_s=1e9, watchdog_timeout_s=10.0, watchdog_latch_s=10.0)
     hw = HardwareCore(p)
     q = _inside(hw)
     _sense(hw, 0.0, q)

@@ -119,8 +119,8 @@ def test_params_helper_defaults_and_overrides() -> None:
     p = _declare(HardwareParams, {})
     assert p == HardwareParams()
     # ints are accepted for floats (params files, -p x:=1), arrays come back as tuples
-    p = _declare(HardwareParams, {"watchdog_timeout_s": 1, "effort_limit_nm": [1, 2, 3],
-                                  "joint_names": ["a", "b", "c"]})
+    p = _declare(HardwareParams, {"watchdog_timeout_s": 1, "watchdog_latch_s": 2,
+                                  "effort_limit_nm": [1, 2, 3], "joint_names": ["a", "b", "c"]})
     assert p.watchdog_timeout_s == 1.0 and p.effort_limit_nm == (1.0, 2.0, 3.0)
     assert p.joint_names == ("a", "b", "c")
 
@@ -322,17 +322,18 @@ def _command_until_moving(probe: RosProbe, send, effort, vc, sign: float,
 
 @pytest.mark.slow
 def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
-    """Commands stop: the watchdog latches (3 times), never before watchdog_timeout_s after the
-    HI received the last command and, in the best of the 3, within one check period of it (the
-    HI's own measurement, in the fault message: a probe stall or a late delivery cannot blur
-    it; one episode can be late by a stall of the HI on a loaded machine, all of them are
-    not); neutral from then on; fresh commands do not clear it, a reset does; then motion
-    resumes with fresh commands."""
+    """Commands stop: the HI goes neutral (a hold) and then latches the watchdog (3 times),
+    never before watchdog_timeout_s / watchdog_latch_s after it received the last command and,
+    in the best of the 3, within one check period of them (the HI's own measurements, in the
+    fault message: a probe stall or a late delivery cannot blur them; one episode can be late
+    by a stall of the HI on a loaded machine, all of them are not); neutral from then on; fresh
+    commands do not clear it, a reset does; then motion resumes with fresh commands."""
     from std_srvs.srv import Trigger
 
-    wd = 0.025  # shorter than the 0.05 s default (a quicker test); the probe commands every 2 ms
+    # 15 / 30 ms: not the defaults (the two thresholds apart by more than a check period)
+    wd, latch = 0.015, 0.030
     check_s = 1.0 / float(_hi_yaml()["check_rate_hz"])  # 0.01 s
-    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": wd})
+    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": wd, "watchdog_latch_s": latch})
     probe = ros_graph.probe()
     s = _subs(probe)
     pub, send = _torque_publisher(probe)
@@ -358,9 +359,10 @@ def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
         # commands stop: the fault latches, reported with the command age the HI measured
         assert probe.spin_until(lambda t0=t0: latch_report(t0) is not None, 5), hi.output()
         t_report, st = latch_report(t0)
-        m_age = re.search(r"watchdog: no valid torque command for ([0-9.]+) s", st.message)
+        m_age = re.search(r"watchdog: no valid torque command for ([0-9.]+) s \(neutral after "
+                          r"([0-9.]+) s", st.message)
         assert m_age, st.message
-        ages.append(float(m_age.group(1)))
+        ages.append((float(m_age.group(2)), float(m_age.group(1))))
         # from the report on (stamped after the latch) neutral only (a neutral before it can
         # be a sensor timeout of a starved sim: not the watchdog)
         probe.spin_for(0.1)
@@ -369,12 +371,13 @@ def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
         if episode < 2:
             resp = probe.call_service(Trigger, "/hardware_interface/reset", Trigger.Request())
             assert resp is not None and "cleared: watchdog" in resp.message, resp
-    print(f"\nwatchdog {wd} s: latched at command ages {[round(a * 1e3) for a in ages]} ms "
-          "(the HI's clock)")
-    # never before the timeout (exact; the message rounds to 1 ms); in the best episode within
-    # the next check (10 ms) or reading (2 ms)
-    assert all(a >= wd for a in ages), ages
-    assert min(ages) <= wd + check_s + 0.002, ages
+    print(f"\nwatchdog {wd} / {latch} s: neutral / latched at command ages "
+          f"{[(round(a * 1e3), round(b * 1e3)) for a, b in ages]} ms (the HI's clock)")
+    # never before the thresholds (the message rounds to 1 ms); in the best episode within the
+    # next check (10 ms) or reading (2 ms)
+    assert all(a >= wd and b >= latch for a, b in ages), ages
+    assert min(a for a, _ in ages) <= wd + check_s + 0.002, ages
+    assert min(b for _, b in ages) <= latch + check_s + 0.002, ages
     assert "watchdog: no valid torque command" in hi.output()
     # latched: fresh commands alone do not clear it
     vc.clear()
@@ -523,7 +526,7 @@ def test_sim_killed_sensor_timeout_and_neutral(ros_graph: RosGraph) -> None:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_stop_signal_publishes_neutral_before_exit(ros_graph: RosGraph, sig: int) -> None:
     # a long watchdog: the neutral must come from the shutdown path, not from a probe stall
-    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": 2.0})
+    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": 2.0, "watchdog_latch_s": 2.0})
     probe = ros_graph.probe()
     s = _subs(probe)
     pub, send = _torque_publisher(probe)
@@ -637,7 +640,9 @@ def test_lockstep_answers_each_joint_state(ros_graph: RosGraph) -> None:
     sim, hi = _graph(
         ros_graph,
         sim_params={"time_mode": "lockstep", "lockstep_timeout_s": 2.0},
-        hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 0.2},
+        # the watchdog latches 10 ms (5 steps) of sim time after the last command
+        hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 0.2,
+                   "watchdog_timeout_s": 0.004, "watchdog_latch_s": 0.010},
     )
     probe = ros_graph.probe()
     s = _subs(probe)
@@ -676,7 +681,7 @@ def test_lockstep_answers_each_joint_state(ros_graph: RosGraph) -> None:
     wd = _status(s["dg"], "watchdog")
     assert wd is not None and _level(wd) == 0, wd
     # the controller stops answering: the HI answers after lockstep_wait_s (wall) and the
-    # watchdog trips in sim time after 0.010 s = 5 steps
+    # watchdog latches in sim time after 0.010 s = 5 steps
     for sub in list(probe.node.subscriptions):  # the torque publisher stays: no "answer now"
         if sub.topic_name == "/joint_states":
             probe.node.destroy_subscription(sub)

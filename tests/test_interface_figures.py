@@ -76,3 +76,23 @@ def test_sensor_timeout_is_an_error_only_after_readings_and_a_fault_is_the_watch
     level, message, v = _by_name(f.statuses(1.0, 1.0, core, mon, **kw))[
         "hardware_interface: watchdog"]
     assert level == ERROR and message.startswith("watchdog:") and v["command_age_s"] == -1.0
+
+
+def test_a_hold_is_a_warning_with_its_figures_and_a_latch_the_error() -> None:
+    f, core, mon = _parts()
+    kw = {"stale": False, "last_spool": np.zeros(3), "lockstep_counters": None}
+    p = core.p
+    core.armed = True  # (a stream established)
+    core.set_command(0.0, list(p.joint_names), np.zeros(3))
+    assert core.check_timeouts(p.watchdog_timeout_s + 0.001)
+    level, message, v = _by_name(f.statuses(0.0, p.watchdog_timeout_s + 0.001, core, mon, **kw))[
+        "hardware_interface: watchdog"]
+    assert level == WARN and message.startswith("holding neutral"), message
+    assert v["holding"] is True and v["watchdog_holds"] == 1
+    assert v["neutral_after_command_s"] == pytest.approx(p.watchdog_timeout_s + 0.001)
+    assert v["watchdog_latch_s"] == p.watchdog_latch_s
+    core.check_timeouts(p.watchdog_latch_s + 0.001)
+    level, message, v = _by_name(f.statuses(0.0, p.watchdog_latch_s + 0.001, core, mon, **kw))[
+        "hardware_interface: watchdog"]
+    assert level == ERROR and message.startswith("watchdog: no valid torque command"), message
+    assert v["watchdog_trips"] == 1

@@ -383,6 +383,26 @@ def diagnostics_events(items: Sequence[tuple[int, Any]], t0_ns: int) -> list[dic
     return out
 
 
+def diagnostics_counter(items: Sequence[tuple[int, Any]], name: str, key: str) -> int | None:
+    """How much the counter ``key`` of status ``name`` rose over the bag (its last report minus
+    its first; a restart of the node, the counter falling, starts the count again); None when
+    no report of it carries the key as an integer."""
+    values: list[int] = []
+    for _, arr in items:
+        for s in arr.status:
+            if s.name != name:
+                continue
+            v = next((str(kv.value) for kv in s.values if kv.key == key), "")
+            try:
+                values.append(int(v))
+            except ValueError:  # missing or not an integer
+                continue
+    if not values:
+        return None
+    # the rises between consecutive reports; a fall is a restarted node counting from 0 again
+    return sum(b - a if b >= a else b for a, b in zip(values[:-1], values[1:], strict=True))
+
+
 # --------------------------------------------------------------------------------------------
 # Joint states (shared with identification and re-simulation)
 # --------------------------------------------------------------------------------------------
@@ -526,6 +546,10 @@ def analyze_bag(path: str | Path, label: str | None = None) -> BagAnalysis:
         "watchdog_faults": [
             e for e in events if e["name"].endswith("watchdog") and e["level"] == "ERROR"
         ],
+        # neutral stretches on a late torque command (a fresh one resumed): a machine that did
+        # not keep the controller's rate, not a fault (None: no such counter in the bag)
+        "watchdog_holds": diagnostics_counter(bt.get(DIAGNOSTICS),
+                                              "hardware_interface: watchdog", "watchdog_holds"),
     }
     return BagAnalysis(str(path), name, tr, goals, metrics)
 

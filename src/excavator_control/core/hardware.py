@@ -11,8 +11,9 @@ Data flow per sensor sample (default 500 Hz):
 3. :meth:`HardwareCore.compute_spool`: inner torque loop on the measured pressures (paper
    footnote 1), ``u = (qd + k_t (tau_d - tau_h)) / k_q``, then soft joint limits (never push
    further past a limit), spool rate limit and saturation. Neutral (0) while no command has
-   arrived yet, on a stale command (watchdog, latched fault), on stale sensors, or after a fault
-   until :meth:`reset`.
+   arrived yet, on a command older than ``watchdog_timeout_s`` (a hold: a fresh command
+   resumes), on stale sensors, and from a latched fault (a command older than
+   ``watchdog_latch_s``, or the loop monitor's) until :meth:`reset`.
 """
 
 from __future__ import annotations
@@ -80,8 +81,12 @@ class HardwareParams:
         soft_limit_margin_deg: inside the hard limits, commands pushing outward are zeroed.
         effort_limit_nm: torque commands are saturated to this (counted, reported).
         reject_effort_nm: torque commands beyond this are nonsense and rejected.
-        watchdog_timeout_s: no valid command for this long -> neutral, latched fault.
-        watchdog_arm_s: commands must flow this long (no gap > watchdog_timeout_s) before the
+        watchdog_timeout_s: no valid command for this long -> spools neutral (a *hold*,
+            counted): the inner loop stops acting on a torque command this old; a fresh
+            command resumes it (the spool ramps from neutral at the rate limit).
+        watchdog_latch_s: no valid command for this long (>= watchdog_timeout_s) -> a latched
+            fault, neutral until :meth:`reset` (the controller is gone, not just late).
+        watchdog_arm_s: commands must flow this long (no gap > watchdog_latch_s) before the
             spools move and the watchdog can latch; until then neutral (0 = the first command).
         sensor_timeout_s: no sensor reading for this long -> neutral, sensor fault reported.
     """
@@ -111,7 +116,8 @@ class HardwareParams:
     soft_limit_margin_deg: float = 1.0
     effort_limit_nm: Vec3 = (10690.0, 8130.0, 3180.0)
     reject_effort_nm: float = 1.0e5
-    watchdog_timeout_s: float = 0.050
+    watchdog_timeout_s: float = 0.020
+    watchdog_latch_s: float = 0.100
     watchdog_arm_s: float = 0.0
     sensor_timeout_s: float = 0.050
 
@@ -157,6 +163,9 @@ class HardwareParams:
         for k, ok in checks.items():
             if not ok:
                 raise ValueError(f"{k}: out of range ({getattr(self, k)})")
+        if not self.watchdog_latch_s >= self.watchdog_timeout_s:
+            raise ValueError(f"watchdog_latch_s: out of range ({self.watchdog_latch_s}; must be "
+                             f">= watchdog_timeout_s {self.watchdog_timeout_s})")
 
 
 @dataclass
@@ -326,9 +335,14 @@ class HardwareCore:
         self._t_cmd: float | None = None
         self._t_stream = 0.0
         #: the watchdog is armed once commands have flowed for watchdog_arm_s without a gap
-        #: longer than watchdog_timeout_s; until then the output is neutral and a gap only
+        #: longer than watchdog_latch_s; until then the output is neutral and a gap only
         #: restarts the count (start-up stalls do not latch a fault)
         self.armed = False
+        #: the output is neutral on a command older than watchdog_timeout_s (a hold, not yet a
+        #: fault): a fresh command ends it, watchdog_latch_s latches the fault
+        self.holding = False
+        #: the command's age at the first neutral output of the latest hold, s (None: none yet)
+        self.hold_after_command_s: float | None = None
         self._u = np.zeros(3)
         self._t_u: float | None = None
         self.fault: str = self.FAULT_NONE
@@ -337,6 +351,7 @@ class HardwareCore:
             "saturated": 0,
             "soft_limited": 0,
             "speed_governed": 0,
+            "watchdog_holds": 0,
             "watchdog_trips": 0,
             "sensor_timeouts": 0,
         }
@@ -463,9 +478,10 @@ class HardwareCore:
             self.counters["saturated"] += 1
             effort = np.clip(effort, -self._emax, self._emax)
         self._tau_d = effort
-        if self._t_cmd is None or (not self.armed and t - self._t_cmd > self.p.watchdog_timeout_s):
+        if self._t_cmd is None or (not self.armed and t - self._t_cmd > self.p.watchdog_latch_s):
             self._t_stream = t  # a new command stream starts (before arming, gaps restart it)
         self._t_cmd = t
+        self.holding = False  # a fresh command ends a hold (not a latched fault)
         if not self.armed and t - self._t_stream >= self.p.watchdog_arm_s:
             self.armed = True
 
@@ -475,23 +491,33 @@ class HardwareCore:
         self.fault = self.FAULT_NONE
         self._t_cmd = None  # require a fresh command stream after the reset
         self.armed = False
+        self.holding = False
         self._u = np.zeros(3)
         return old
 
     def command_age(self, t: float) -> float | None:
         return None if self._t_cmd is None else t - self._t_cmd
 
-    def check_timeouts(self, t: float) -> None:
-        """Latch the watchdog fault when the command is stale (call on any clock tick)."""
-        if (
-            self.fault == self.FAULT_NONE
-            and self.armed
-            and self._t_cmd is not None
-            and t - self._t_cmd > self.p.watchdog_timeout_s
-        ):
-            self.fault = (f"watchdog: no valid torque command for {t - self._t_cmd:.3f} s "
-                          f"(timeout {self.p.watchdog_timeout_s:.3f} s)")
+    def check_timeouts(self, t: float) -> bool:
+        """The watchdog on any clock tick: a command older than ``watchdog_timeout_s`` starts
+        a hold (neutral output), one older than ``watchdog_latch_s`` latches the fault.
+        Returns True when a hold began at this call (the caller sends neutral at once)."""
+        if self.fault != self.FAULT_NONE or not self.armed or self._t_cmd is None:
+            return False
+        age = t - self._t_cmd
+        began = False
+        if age > self.p.watchdog_timeout_s and not self.holding:
+            self.holding = True
+            self.hold_after_command_s = age
+            self.counters["watchdog_holds"] += 1
+            began = True
+        if age > self.p.watchdog_latch_s:
+            self.fault = (f"watchdog: no valid torque command for {age:.3f} s (neutral after "
+                          f"{self.hold_after_command_s:.3f} s, timeout "
+                          f"{self.p.watchdog_timeout_s:.3f} s; latched after "
+                          f"{self.p.watchdog_latch_s:.3f} s)")
             self.counters["watchdog_trips"] += 1
+        return began
 
     def sensors_stale(self, t: float) -> bool:
         return self._t_sensor is None or t - self._t_sensor > self.p.sensor_timeout_s

@@ -117,14 +117,24 @@ class InterfaceFigures:
         ``lockstep_counters`` is None in real time."""
         hp: HardwareParams = core.p
         age = core.command_age(now_s)
+        hold = core.hold_after_command_s
         wvals = {
             "command_age_s": -1.0 if age is None else age,
             "watchdog_timeout_s": hp.watchdog_timeout_s,
+            "watchdog_latch_s": hp.watchdog_latch_s,
+            "holding": core.holding,
+            "neutral_after_command_s": -1.0 if hold is None else hold,
+            "watchdog_holds": core.counters["watchdog_holds"],
             "watchdog_trips": core.counters["watchdog_trips"],
             "monitor_trips": self.counters["monitor_trips"],
         }
         if core.fault:
             wd: Status = ("hardware_interface: watchdog", ERROR, core.fault, wvals)
+        elif core.holding:
+            wd = ("hardware_interface: watchdog", WARN,
+                  f"holding neutral: no valid torque command for "
+                  f"{-1.0 if age is None else age:.3f} s (latch after "
+                  f"{hp.watchdog_latch_s:.3f} s)", wvals)
         else:
             msg = "no torque command yet: neutral" if age is None else "commands fresh"
             wd = ("hardware_interface: watchdog", OK, msg, wvals)

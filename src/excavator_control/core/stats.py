@@ -16,8 +16,9 @@ __all__ = ["RateMeter", "StatsWindow", "ThrottledLog"]
 class ThrottledLog:
     """Logs at most one message per ``period_s`` per key; counts what it suppressed.
 
-    ``log(key, text, now_s)`` returns True if it logged. The next logged message of the key
-    says how many were suppressed in between. ``now_s`` is any monotonic clock, s.
+    ``log(key, text, now_s[, level])`` returns True if it logged (``level``: ``"debug"``,
+    ``"info"``, ``"warning"``, ``"error"``; default the constructor's). The next logged message
+    of the key says how many were suppressed in between. ``now_s`` is any monotonic clock, s.
     """
 
     def __init__(self, logger: Any, period_s: float = 1.0, level: str = "warning") -> None:
@@ -35,7 +36,17 @@ class ThrottledLog:
         n = self._suppressed.pop(key, 0)
         if n and last is not None:  # suppressed ones always follow a logged one
             text = f"{text} (+{n} similar in the last {now_s - last:.1f} s)"
-        getattr(self._logger, level or self._level)(text)
+        # one call line per severity: rclpy's logger refuses a call site whose severity
+        # changes between calls ("Logger severity cannot be changed between calls")
+        lvl = level or self._level
+        if lvl == "info":
+            self._logger.info(text)
+        elif lvl == "error":
+            self._logger.error(text)
+        elif lvl == "debug":
+            self._logger.debug(text)
+        else:
+            self._logger.warning(text)
         self._last[key] = now_s
         return True
 

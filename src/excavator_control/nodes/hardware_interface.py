@@ -25,12 +25,13 @@
     ``joint_states`` while it still waits for the controller (so a controller must answer each
     stamp once: de-duplicate by stamp), or its ValveCommand if it has already answered.
 
-- Safety: a check timer (``check_rate_hz``, wall clock) latches the watchdog fault (no valid
-  torque command for ``watchdog_timeout_s``: spool neutral until ``~/reset``, a
-  ``std_srvs/Trigger``) and detects a sensor timeout (no reading for ``sensor_timeout_s``; in
-  lockstep ``lockstep_sensor_timeout_s`` of wall time), during which it publishes a neutral
-  ValveCommand every check period. On shutdown (SIGINT/SIGTERM) it publishes neutral before
-  the node is destroyed.
+- Safety: the watchdog runs on every reading and on a check timer (``check_rate_hz``, wall
+  clock): no valid torque command for ``watchdog_timeout_s`` -> spool neutral (a hold, counted;
+  a fresh command resumes), for ``watchdog_latch_s`` -> a latched fault (neutral until
+  ``~/reset``, a ``std_srvs/Trigger``). The timer also detects a sensor timeout (no reading
+  for ``sensor_timeout_s``; in lockstep ``lockstep_sensor_timeout_s`` of wall time), during
+  which it publishes a neutral ValveCommand every check period. On shutdown (SIGINT/SIGTERM)
+  it publishes neutral before the node is destroyed.
 - ``/diagnostics`` at ``diagnostics_rate_hz`` (wall clock): watchdog, sensors, commands.
 """
 
@@ -112,6 +113,7 @@ class HardwareInterface(Node):
         self._stale = True
         self._timeout_reported = False
         self._fault_seen = ""
+        self._holding_seen = False
         self._last_spool = np.zeros(3)
         self._latched_by_monitor = False
         self._torque_pub_count = 0
@@ -132,7 +134,8 @@ class HardwareInterface(Node):
         hp = self.hw_params
         self.get_logger().info(
             f"{'lockstep' if p.lockstep else 'realtime'}: joints {self.names}, watchdog "
-            f"{hp.watchdog_timeout_s:g} s, sensor timeout {hp.sensor_timeout_s:g} s"
+            f"neutral {hp.watchdog_timeout_s:g} s / latch {hp.watchdog_latch_s:g} s, sensor "
+            f"timeout {hp.sensor_timeout_s:g} s"
         )
 
     # -- helpers -------------------------------------------------------------------------
@@ -175,10 +178,24 @@ class HardwareInterface(Node):
             self._latched_by_monitor = True
 
     def _note_fault(self) -> None:
-        """Log a newly latched fault once (ERROR)."""
-        if self.core.fault and self.core.fault != self._fault_seen:
-            self.get_logger().error(f"{self.core.fault}: spool neutral; call ~/reset to clear")
-        self._fault_seen = self.core.fault
+        """Log a newly latched fault once (ERROR), a watchdog hold's start and end (WARN /
+        INFO, throttled)."""
+        core = self.core
+        if core.fault and core.fault != self._fault_seen:
+            self._fault_seen = core.fault
+            self.get_logger().error(f"{core.fault}: spool neutral; call ~/reset to clear")
+            self._on_diagnostics()  # at once (after the neutral command): goals end now
+        self._fault_seen = core.fault
+        if core.holding != self._holding_seen:
+            self._holding_seen = core.holding
+            if core.holding:
+                self._log.log("hold", f"watchdog: no valid torque command for "
+                              f"{core.hold_after_command_s:.3f} s: spool neutral until a fresh "
+                              f"one (latch after {self.hw_params.watchdog_latch_s:g} s; "
+                              f"{core.counters['watchdog_holds']} holds so far)", self._wall())
+            elif not core.fault:
+                self._log.log("resume", "watchdog: torque commands back: spool resumes",
+                              self._wall(), level="info")
 
     # -- sensors -------------------------------------------------------------------------
     def _reject_reading(self, reason: str) -> None:
@@ -325,8 +342,9 @@ class HardwareInterface(Node):
             stale = last is None or w - last > p.lockstep_sensor_timeout_s
         else:
             now = self._now()
-            self.core.check_timeouts(now)
-            if self.core.fault and self.core.fault != self._fault_seen:
+            hold = self.core.check_timeouts(now)
+            if hold or (self.core.fault and self.core.fault != self._fault_seen):
+                # a hold or a fault began here, not in the reading path: neutral at once
                 self._note_fault()
                 self._publish_spool(self.core.neutral(), self._last_stamp_msg)
             stale = self.core.sensors_stale(now)
@@ -359,6 +377,9 @@ class HardwareInterface(Node):
             response.message += "; note: sensor timeout still active (no SensorReading)"
         response.success = True
         self.get_logger().info(f"reset: {response.message}")
+        # the new state on /diagnostics now, not at the next period: a controller that reads
+        # it refuses goals while it still sees the fault (a goal sent right after the reset)
+        self._on_diagnostics()
         return response
 
     # -- diagnostics ---------------------------------------------------------------------

@@ -377,6 +377,11 @@ def report_markdown(analyses: Sequence[BagAnalysis], figures: dict[int, list[str
         "",
     ]
     for a in analyses:
+        holds = a.metrics.get("watchdog_holds")
+        if holds:
+            lines.append(f"{a.label}: the hardware interface held the spools neutral {holds} "
+                         "time(s) on a late torque command (> watchdog_timeout_s; a fresh "
+                         "command resumed): the controller's rate was not kept then.")
         if a.metrics["watchdog_faults"]:
             lines.append(
                 f"**{a.label}: watchdog fault latched at "

@@ -110,8 +110,9 @@ class SessionSpec:
         decimate: ``{topic: N}`` keep every N-th message of a topic (1 = all).
         topics: topics to record (default: all of :data:`TOPICS`).
         stall_at_s / stall_for_s: if set, the controller publishes no torque command for
-            ``stall_for_s`` from ``stall_at_s`` (goal time, s): the hardware interface's
-            watchdog latches its fault (spool neutral) and /diagnostics reports it, as live.
+            ``stall_for_s`` from ``stall_at_s`` (goal time, s): the hardware interface holds the
+            spools neutral after ``watchdog_timeout_s`` and, when the stall is longer than
+            ``watchdog_latch_s``, latches its watchdog fault; /diagnostics reports it, as live.
         command_every_state: publish ``/joint_torque_command`` for every joint state (the last
             command repeated between control steps), as osc_controller does in lockstep;
             False = only on control steps, as in real time.
@@ -127,7 +128,7 @@ class SessionSpec:
     decimate: Mapping[str, int] = field(default_factory=dict)
     topics: tuple[str, ...] | None = None
     stall_at_s: float | None = None
-    stall_for_s: float = 0.05
+    stall_for_s: float = 0.15
     command_every_state: bool = False
     config_dir: str | None = None
 
@@ -465,6 +466,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="controller silent from this goal time (watchdog fault demo)",
     )
     ap.add_argument(
+        "--stall-for-s",
+        type=float,
+        default=None,
+        help="how long the controller is silent, s (default 0.15: latches the watchdog; "
+        "between watchdog_timeout_s and watchdog_latch_s a hold)",
+    )
+    ap.add_argument(
         "--command-every-state",
         action="store_true",
         help="a /joint_torque_command for every joint state, as osc_controller in lockstep",
@@ -485,6 +493,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "duration_s": a.duration_s,
                 "friction_scale": a.friction_scale,
                 "stall_at_s": a.stall_at_s,
+                "stall_for_s": a.stall_for_s,
                 "config_dir": a.config_dir,
                 "command_every_state": a.command_every_state or None,
                 "topics": tuple(a.topics) if a.topics else None,

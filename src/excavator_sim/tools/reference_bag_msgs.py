@@ -161,6 +161,8 @@ def _diagnostics(
     wd_vals = {
         "command_age_s": -1.0 if age is None else float(age),
         "watchdog_timeout_s": hw.p.watchdog_timeout_s,
+        "watchdog_latch_s": hw.p.watchdog_latch_s,
+        "watchdog_holds": hw.counters["watchdog_holds"],
         "watchdog_trips": hw.counters["watchdog_trips"],
     }
     if hw.fault:
