@@ -188,7 +188,7 @@ class HardwareInterface(Node):
         self._fault_seen = core.fault
         if core.holding != self._holding_seen:
             self._holding_seen = core.holding
-            if core.holding:
+            if core.holding and not core.fault:  # (a latched fault was logged above)
                 self._log.log("hold", f"watchdog: no valid torque command for "
                               f"{core.hold_after_command_s:.3f} s: spool neutral until a fresh "
                               f"one (latch after {self.hw_params.watchdog_latch_s:g} s; "
