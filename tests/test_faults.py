@@ -380,9 +380,22 @@ class TestRealtimeFaults:
             pytest.skip(f"a stall latched the watchdog just before the kill ({fig.notes}; "
                         f"{ros_helpers.machine_overloaded()[1]})")
         wd = float(_hi_param("watchdog_timeout_s"))
+        latch = float(_hi_param("watchdog_latch_s"))
         assert "watchdog" in fig.fault, fig.fault
-        # on the HI's own clock: its check runs on every reading (2 ms) and at 100 Hz
-        assert fig.hi_neutral_after_cmd_s <= wd + 2 * CONTROL_PERIOD_S, fig
+        if fig.hi_neutral_after_cmd_s > latch:
+            # the hold began in the same check as the latch: the HI's own thread did not run
+            # from before watchdog_timeout_s to after watchdog_latch_s (a publish blocked after
+            # the peer's death: README "Known limits"). The layer below must then have held:
+            # valve_sim neutral by its own command timeout
+            print(f"  note: the HI's thread stalled {fig.hi_neutral_after_cmd_s:.3f} s after "
+                  "the kill; valve_sim's command timeout took over")
+            assert fig.by_timeout and fig.sim_neutral_after_cmd_s <= 0.052, fig
+        else:
+            # on the HI's own clock: its check runs on every reading (2 ms) and at 100 Hz
+            assert fig.hi_neutral_after_cmd_s <= wd + 2 * CONTROL_PERIOD_S, fig
+            # valve_sim applies that neutral within 50 ms of the HI's receipt of the last
+            # torque command (issue 12; its own stamps), or its own timeout did first
+            assert fig.by_timeout or fig.sim_neutral_after_torque_s <= 0.050, fig
         assert not fig.notes, fig.notes
         _recover_and_run(g, probe, w, p, lockstep=False, timeout=60.0)
 
