@@ -240,6 +240,15 @@ def main() -> int:
                                  and stamp_ns(w.true.last) > t + 300_000_000, 10.0)
                 fig.tip_m = motion(s for s in w.true.since(max(0, n_true - 200))
                                    if t_kill <= stamp_ns(s) <= t_kill + 300_000_000).tip_m
+                # the HI's longest hot-path publish since start (a publish that blocked after
+                # the peer's death holds the HI's whole loop: docs/faults.md "Watchdog")
+                cm = wait_diag(w, "hardware_interface: commands", lambda d: True, 5.0,
+                               after_ns=t_kill)
+                pub_max = float(cm[1]["publish_max_s"]) if cm else math.nan
+                print(f"    episode: HI neutral {fig.hi_neutral_after_cmd_s * 1e3:.1f} ms, "
+                      f"valve_sim {fig.sim_neutral_after_torque_s * 1e3:.1f} ms after the HI's "
+                      f"last torque command (by its timeout: {fig.by_timeout}); HI publish max "
+                      f"so far {pub_max * 1e3:.1f} ms", flush=True)
                 if fig.notes:
                     skipped += 1
                     print(f"    not counted: {fig.notes}")
