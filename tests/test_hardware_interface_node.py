@@ -321,6 +321,51 @@ def _command_until_moving(probe: RosProbe, send, effort, vc, sign: float,
 
 
 @pytest.mark.slow
+def test_a_pause_of_the_commands_holds_neutral_then_resumes(ros_graph: RosGraph) -> None:
+    """Commands pause for longer than watchdog_timeout_s but less than watchdog_latch_s (a late
+    controller, not a dead one): the HI goes neutral (a hold, counted and reported on its own
+    clock), then moves again with the next commands, with no fault and no reset."""
+    wd, latch = 0.020, 5.0  # the latch far off: a pause of this Python probe never reaches it
+    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": wd, "watchdog_latch_s": latch})
+    probe = ros_graph.probe()
+    s = _subs(probe)
+    pub, send = _torque_publisher(probe)
+    assert probe.spin_until(lambda: len(s["js"]) > 10, 20), ros_graph.outputs()
+    assert probe.wait_matched(pub, 1, 10)
+    effort = np.array(s["js"].last.effort) + np.array([0.0, 0.0, 150.0])  # bucket: spool > 0
+    vc = s["vc"]
+    _command_until_moving(probe, send, effort, vc, +1.0, 0.3)
+    t_pause = probe.now_ns()
+    probe.spin_for(0.3)  # no commands: > 20 ms, < 2 s
+    held = [m for m in vc if stamp_ns(m) > t_pause + 100_000_000]
+    assert held and all(list(m.spool) == [0.0, 0.0, 0.0] for m in held), [
+        list(m.spool) for m in held[-3:]]
+
+    def holding() -> bool:
+        st = _status(s["dg"], "watchdog")
+        return st is not None and any(kv.key == "holding" and kv.value == "true"
+                                      for kv in st.values)
+
+    assert probe.spin_until(holding, 3), _status(s["dg"], "watchdog")
+    st = _status(s["dg"], "watchdog")
+    vals = {kv.key: kv.value for kv in st.values}
+    assert _level(st) == 1 and st.message.startswith("holding neutral"), st
+    assert int(vals["watchdog_holds"]) >= 1 and int(vals["watchdog_trips"]) == 0, vals
+    assert wd <= float(vals["neutral_after_command_s"]) < latch, vals
+    # commands again: moving, no reset
+    vc.clear()
+    t_resume = _command_for(probe, send, effort, 0.3)
+    moved = [m for m in vc if stamp_ns(m) <= t_resume and m.spool[2] > 0.005]
+    assert moved, [list(m.spool) for m in list(vc)[-5:]]
+    st = _status(s["dg"], "watchdog")
+    assert st is not None and _level(st) < 2, st  # never latched
+    # the hold was logged (WARN), no latch
+    assert hi.wait_for_output(r"watchdog: no valid torque command for [0-9.]+ s: spool neutral",
+                              5.0), hi.output()
+    assert "latched after" not in hi.output()
+
+
+@pytest.mark.slow
 def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
     """Commands stop: the HI goes neutral (a hold) and then latches the watchdog (3 times),
     never before watchdog_timeout_s / watchdog_latch_s after it received the last command and,
