@@ -105,9 +105,10 @@
     watchdog_timeout_s: 0.020
     # No valid JointTorqueCommand for this long -> a LATCHED fault (neutral until the ~/reset
     # service, std_srvs/Trigger): the controller is gone, not just late. s; >= watchdog_timeout_s.
-    # Measured on this 2-core machine in real time (docs/faults.md), gaps between torque
-    # commands reach 40-80 ms under load and ~300 ms when it is saturated: latching at 20 ms
-    # made a fault of every such gap (safety turned into unavailability).
+    # Measured on this 2-core machine in real time (docs/faults.md "Watchdog"): gaps between
+    # torque commands reach 40-80 ms under load, ~300 ms when it is saturated; a 50 ms latch
+    # latched spurious faults every few seconds at load 9-11, and a 20 ms one would latch on
+    # every gap above 20 ms (11-12 per 10 s at load 8): safety turned into unavailability.
     watchdog_latch_s: 0.100
     # Torque commands must have flowed this long without a gap > watchdog_latch_s before the
     # spools move and the watchdog can latch; until then the output stays neutral and a gap
