@@ -320,18 +320,25 @@ def _command_until_moving(probe: RosProbe, send, effort, vc, sign: float,
                          f"{[list(m.spool) for m in ok[-5:]]}")
 
 
+def _watchdog_graph(g: RosGraph, wd: float, latch: float):
+    """valve_sim + the HI with these watchdog thresholds, a probe with its subscriptions and a
+    matched torque publisher, joint states flowing: (hi, probe, subs, send)."""
+    sim, hi = _graph(g, hi_params={"watchdog_timeout_s": wd, "watchdog_latch_s": latch})
+    probe = g.probe()
+    s = _subs(probe)
+    pub, send = _torque_publisher(probe)
+    assert probe.spin_until(lambda: len(s["js"]) > 10, 20), g.outputs()
+    assert probe.wait_matched(pub, 1, 10)
+    return hi, probe, s, send
+
+
 @pytest.mark.slow
 def test_a_pause_of_the_commands_holds_neutral_then_resumes(ros_graph: RosGraph) -> None:
     """Commands pause for longer than watchdog_timeout_s but less than watchdog_latch_s (a late
     controller, not a dead one): the HI goes neutral (a hold, counted and reported on its own
     clock), then moves again with the next commands, with no fault and no reset."""
     wd, latch = 0.020, 5.0  # the latch far off: a pause of this Python probe never reaches it
-    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": wd, "watchdog_latch_s": latch})
-    probe = ros_graph.probe()
-    s = _subs(probe)
-    pub, send = _torque_publisher(probe)
-    assert probe.spin_until(lambda: len(s["js"]) > 10, 20), ros_graph.outputs()
-    assert probe.wait_matched(pub, 1, 10)
+    hi, probe, s, send = _watchdog_graph(ros_graph, wd, latch)
     effort = np.array(s["js"].last.effort) + np.array([0.0, 0.0, 150.0])  # bucket: spool > 0
     vc = s["vc"]
     _command_until_moving(probe, send, effort, vc, +1.0, 0.3)
@@ -378,12 +385,7 @@ def test_watchdog_neutral_latched_and_reset(ros_graph: RosGraph) -> None:
     # 15 / 30 ms: not the defaults (the two thresholds apart by more than a check period)
     wd, latch = 0.015, 0.030
     check_s = 1.0 / float(_hi_yaml()["check_rate_hz"])  # 0.01 s
-    sim, hi = _graph(ros_graph, hi_params={"watchdog_timeout_s": wd, "watchdog_latch_s": latch})
-    probe = ros_graph.probe()
-    s = _subs(probe)
-    pub, send = _torque_publisher(probe)
-    assert probe.spin_until(lambda: len(s["js"]) > 10, 20), ros_graph.outputs()
-    assert probe.wait_matched(pub, 1, 10)
+    hi, probe, s, send = _watchdog_graph(ros_graph, wd, latch)
     hold = np.array(s["js"].last.effort)
     effort = hold + np.array([0.0, 0.0, 150.0])  # bucket: spool > 0
     vc = s["vc"]
