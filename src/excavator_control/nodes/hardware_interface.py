@@ -182,7 +182,6 @@ class HardwareInterface(Node):
         INFO, throttled)."""
         core = self.core
         if core.fault and core.fault != self._fault_seen:
-            self._fault_seen = core.fault
             self.get_logger().error(f"{core.fault}: spool neutral; call ~/reset to clear")
             self._on_diagnostics()  # at once (after the neutral command): goals end now
         self._fault_seen = core.fault
@@ -368,6 +367,7 @@ class HardwareInterface(Node):
         self.monitor.restart()
         self._latched_by_monitor = False
         self._fault_seen = ""
+        self._holding_seen = False  # (no "commands back" line for a reset)
         if old:
             response.message = (f"cleared: {old}; spool stays neutral until a fresh "
                                 "JointTorqueCommand arrives")
