@@ -811,7 +811,18 @@ def test_controller_sigkill_mid_motion(ros_graph: RosGraph) -> None:
         RT_NICE,
     )
     n_cmd = len(w.cmds)
-    assert probe.spin_until(lambda: len(w.cmds) > n_cmd + 100, TIMEOUT), p2.output()
+    if not probe.spin_until(lambda: len(w.cmds) > n_cmd + 100, TIMEOUT):
+        # (seen once: the fresh controller got no joint state for 90 s; say what the HI did)
+        now = probe.now_ns()
+
+        def age(m) -> float:
+            return (now - stamp_ns(m)) * 1e-9 if m is not None else math.nan
+
+        raise AssertionError(
+            f"the fresh controller does not command: its output {p2.output()[-800:]!r}; the "
+            f"HI's newest valve command {age(w.valve.last):.1f} s old, newest /diagnostics "
+            f"{age(w.diags.last):.1f} s old; HI running {p['hi'].running}; HI output "
+            f"{p['hi'].output()[-800:]!r}")
     n_v = len(w.valve)
     assert probe.spin_until(lambda: len(w.valve) > n_v + 100, 10.0)  # >= 0.2 s of commands
     assert all(_spool_zero(v) for v in list(w.valve)[n_v:]), "moved without a reset"
