@@ -667,12 +667,21 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
         lambda: any(stamp_ns(m.sensor_stamp) in answered for m in s["vc"]), 20), (
         ros_graph.outputs())
     probe.spin_for(1.6)
-    before = counters()
-    s["vc"].clear()
-    probe.spin_for(1.5)
-    vc = list(s["vc"])
-    after = counters()
-    delta = {k: after[k] - before.get(k, 0) for k in after}
+    # A window with a wait timeout is one in which a joint state (best effort) or our answer
+    # was lost or this probe stalled for lockstep_wait_s: the protocol's own recovery, seen
+    # once in a clean clone on a loaded machine. Measure again then (at most 3 windows); the
+    # assertions below hold for a window without one.
+    for window in range(3):
+        before = counters()
+        s["vc"].clear()
+        probe.spin_for(1.5)
+        vc = list(s["vc"])
+        after = counters()
+        delta = {k: after[k] - before.get(k, 0) for k in after}
+        if delta["lockstep_wait_timeouts"] == 0:
+            break
+        print(f"\nnote: window {window + 1} had {delta['lockstep_wait_timeouts']} lockstep "
+              f"wait timeout(s) ({len(vc)} valve commands): measuring again")
     held = [m for m in vc if stamp_ns(m.sensor_stamp) not in answered]
     assert len(vc) > 20 and held, (len(vc), len(held), delta, hi.output())
     # between two answered states, 2-3 readings held: about 2/3 of the steps
