@@ -524,15 +524,15 @@ class HardwareCore:
 
     def compute_spool(self, t: float) -> np.ndarray:
         """Spool command (normalised, (3,)) for time ``t``; neutral whenever not safe to move."""
-        self.check_timeouts(t)
+        self.check_timeouts(t)  # sets holding / fault from the command's age
         est = self.estimate
         if (
             self.fault
             or not self.armed
             or self._t_cmd is None
+            or self.holding
             or est is None
             or self.sensors_stale(t)
-            or t - self._t_cmd > self.p.watchdog_timeout_s
         ):
             return self._output(t, np.zeros(3))
         v_ff = est.velocity if self._ff_observer is None else self.feedforward_velocity
