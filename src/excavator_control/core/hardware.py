@@ -18,7 +18,9 @@ Data flow per sensor sample (default 500 Hz):
 
 from __future__ import annotations
 
+import array
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -168,14 +170,46 @@ class HardwareParams:
                              f">= watchdog_timeout_s {self.watchdog_timeout_s})")
 
 
-@dataclass
-class JointEstimate:
-    """Decoded joint state at time ``t`` (s): angles rad, velocities rad/s, torques N m (3,)."""
+#: a (3,) vector: an array, a list of floats or a message's ``array.array``
+Floats = Sequence[float] | NDArray[np.float64]
 
-    t: float
-    position: np.ndarray
-    velocity: np.ndarray
-    effort: np.ndarray
+
+def _floats(x: Floats) -> list[float]:
+    """Python floats of a (3,) array or sequence (``array.array`` and lists included)."""
+    tolist = getattr(x, "tolist", None)
+    return [float(v) for v in (tolist() if tolist is not None else x)]
+
+
+class JointEstimate:
+    """Decoded joint state at time ``t`` (s): angles rad, velocities rad/s, torques N m (3,).
+
+    Kept as Python floats (``pos``, ``vel``, ``eff``: the per-reading path of the hardware
+    interface works on them); ``position``, ``velocity`` and ``effort`` are numpy copies."""
+
+    __slots__ = ("t", "pos", "vel", "eff")
+
+    def __init__(self, t: float, position: Floats, velocity: Floats, effort: Floats) -> None:
+        self.t = t
+        # (lists are taken as they are: the core hands over new lists of floats)
+        self.pos = position if type(position) is list else _floats(position)
+        self.vel = velocity if type(velocity) is list else _floats(velocity)
+        self.eff = effort if type(effort) is list else _floats(effort)
+
+    @property
+    def position(self) -> NDArray[np.float64]:
+        return np.array(self.pos)
+
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        return np.array(self.vel)
+
+    @property
+    def effort(self) -> NDArray[np.float64]:
+        return np.array(self.eff)
+
+    def __repr__(self) -> str:
+        return f"JointEstimate(t={self.t}, position={self.pos}, velocity={self.vel}, " \
+            f"effort={self.eff})"
 
 
 class FlowObserver:
@@ -316,6 +350,9 @@ class HardwareCore:
         self._emax_l = [float(e) for e in p.effort_limit_nm]
         # the same as Python floats for the per-sample paths
         self._kt_l, self._kq_l = self._kt.tolist(), self._kq.tolist()
+        self._cpr_l, self._off_l = self._cpr.tolist(), self._off.tolist()
+        self._sign_l = self._sign.tolist()
+        self._A_l, self._B_l, self._r_l = self._A.tolist(), self._B.tolist(), self._r.tolist()
         self._lo_l, self._hi_l = self._lo.tolist(), self._hi.tolist()
         self._orders: dict[tuple[str, ...], np.ndarray] = {}  # joint order -> index array
         self._w = 2.0 * math.pi * p.velocity_filter_hz
@@ -325,13 +362,13 @@ class HardwareCore:
         self._ff_observer = FlowObserver(p, p.feedforward_observer_bandwidth_hz) if flow else None
         #: the inner loop's flow feedforward velocity, rad/s (3,)
         self.feedforward_velocity = np.zeros(3)
-        # filter state
-        self._xf: np.ndarray | None = None
-        self._vf = np.zeros(3)
+        # filter state (Python floats)
+        self._xf: list[float] | None = None
+        self._vf = [0.0, 0.0, 0.0]
         self.estimate: JointEstimate | None = None
         self._t_sensor: float | None = None
         # command state
-        self._tau_d = np.zeros(3)
+        self._tau_d = [0.0, 0.0, 0.0]  # the accepted torque command, N m (Python floats)
         self._t_cmd: float | None = None
         self._t_stream = 0.0
         #: the watchdog is armed once commands have flowed for watchdog_arm_s without a gap
@@ -343,7 +380,7 @@ class HardwareCore:
         self.holding = False
         #: the command's age at the first neutral output of the latest hold, s (None: none yet)
         self.hold_after_command_s: float | None = None
-        self._u = np.zeros(3)
+        self._u = [0.0, 0.0, 0.0]  # the last output (Python floats)
         self._t_u: float | None = None
         self.fault: str = self.FAULT_NONE
         self.counters = {
@@ -366,6 +403,17 @@ class HardwareCore:
         tau = (np.asarray(p_a) * self._A - np.asarray(p_b) * self._B) * self._r
         return q, tau
 
+    def decode_floats(
+        self, counts: Sequence[int], p_a: Sequence[float], p_b: Sequence[float]
+    ) -> tuple[list[float], list[float]]:
+        """:meth:`decode` on Python floats (three values each, in our joint order): the same
+        IEEE operations in the same order, so the same results bit for bit."""
+        q = [s * (c - o) / k for s, c, o, k in zip(
+            self._sign_l, counts, self._off_l, self._cpr_l, strict=True)]
+        tau = [(a * ca - b * cb) * r for a, ca, b, cb, r in zip(
+            p_a, self._A_l, p_b, self._B_l, self._r_l, strict=True)]
+        return q, tau
+
     def update_sensors(
         self, t: float, counts: np.ndarray, p_a: np.ndarray, p_b: np.ndarray
     ) -> JointEstimate:
@@ -383,31 +431,34 @@ class HardwareCore:
         q, tau = self.decode(counts, p_a, p_b)
         return self.update_decoded(t, q, tau)
 
-    def update_decoded(self, t: float, q: np.ndarray, tau: np.ndarray) -> JointEstimate:
-        """:meth:`update_sensors` after :meth:`decode` (the node decodes once for its
-        plausibility checks): angles ``q`` (rad) and torques ``tau`` (N m), finite, (3,)."""
+    def update_decoded(self, t: float, q: Floats, tau: Floats) -> JointEstimate:
+        """:meth:`update_sensors` after :meth:`decode` or :meth:`decode_floats` (the node
+        decodes once for its plausibility checks): angles ``q`` (rad) and torques ``tau``
+        (N m), finite, (3,), arrays or Python floats."""
         if self._t_sensor is not None and t - self._t_sensor <= 0:
             raise ValueError(
                 f"sensor reading: time went backwards or repeated (dt = {t - self._t_sensor:.6f} s)"
             )
+        ql = q if type(q) is list else _floats(q)
         obs, ff = self._observer, self._ff_observer
         if obs is not None and ff is not None:
-            self._vf = obs.update(t, q, tau)
-            self.feedforward_velocity = ff.update(t, q, tau)
-            vf = self._vf.copy()
+            qa, ta = np.array(ql), np.asarray(tau, dtype=float)
+            self._vf = obs.update(t, qa, ta).tolist()
+            self.feedforward_velocity = ff.update(t, qa, ta)
+            vf = list(self._vf)
         elif self._xf is None or self._t_sensor is None:
-            self._xf = q.copy()
-            self._vf = np.zeros(3)
-            vf = np.zeros(3)
+            self._xf = list(ql)
+            self._vf = [0.0, 0.0, 0.0]
+            vf = [0.0, 0.0, 0.0]
         else:
-            vf = self._track(t - self._t_sensor, q)
+            vf = self._track(t - self._t_sensor, ql)
         self._t_sensor = t
-        self.estimate = JointEstimate(t, q, vf, tau)
+        self.estimate = JointEstimate(t, ql, vf, tau)
         return self.estimate
 
-    def _track(self, dt: float, q: np.ndarray) -> np.ndarray:
+    def _track(self, dt: float, qs: list[float]) -> list[float]:
         """One sample of the 2nd-order tracking filter (semi-implicit sub-steps):
-        ``xf'' = w^2 (q - xf) - 2 z w xf'``; returns the new velocity (a new array).
+        ``xf'' = w^2 (q - xf) - 2 z w xf'``; returns the new velocity (a new list).
 
         Written on Python floats, joint by joint: for three joints that is ~10x cheaper than
         numpy's per-call overhead and gives the same IEEE operations in the same order (the
@@ -420,11 +471,10 @@ class HardwareCore:
         den = 1.0 + 2.0 * z * w * h
         # the new sample is interpolated linearly over the sub-steps (first-order hold);
         # holding it biased a ramp's velocity low (0.8 % at 30 Hz, 11 % at 100 Hz)
-        q0s = (self.estimate.position if self.estimate is not None else q).tolist()
-        qs = q.tolist()
+        q0s = self.estimate.pos if self.estimate is not None else qs
         assert self._xf is not None  # (set at the first reading, before any _track)
-        xs = self._xf.tolist()
-        vs = self._vf.tolist()
+        xs = list(self._xf)
+        vs = list(self._vf)
         fr = [(i + 1) / n for i in range(n)]
         for j in range(3):
             q0, dq, x, v = q0s[j], qs[j] - q0s[j], xs[j], vs[j]
@@ -432,9 +482,9 @@ class HardwareCore:
                 v = (v + hww * ((q0 + f * dq) - x)) / den
                 x = x + h * v
             xs[j], vs[j] = x, v
-        self._xf = np.array(xs)
-        self._vf = np.array(vs)
-        return np.array(vs)
+        self._xf = xs
+        self._vf = vs
+        return list(vs)
 
     # -- commands ------------------------------------------------------------------------
     def order_of(self, names: list[str]) -> np.ndarray:
@@ -453,17 +503,29 @@ class HardwareCore:
                 self._orders[key] = idx
         return idx
 
-    def set_command(self, t: float, names: list[str], effort: np.ndarray) -> None:
-        """Accept a torque command (N m) at time ``t``; raises CommandRejected (counted)."""
+    def set_command(self, t: float, names: Sequence[str], effort: Floats) -> None:
+        """Accept a torque command (N m, in the order of ``names``) at time ``t``; raises
+        CommandRejected (counted). ``effort``: a list, an ``array.array`` (a message's field)
+        or an array."""
         try:
-            effort = np.asarray(effort, dtype=float)
-            if effort.shape != (len(names),):
+            if isinstance(effort, array.array):
+                vals = effort.tolist()
+            elif isinstance(effort, list):
+                vals = [float(e) for e in effort]
+            else:
+                arr = np.asarray(effort, dtype=float)
+                if arr.shape != (len(names),):
+                    raise CommandRejected(
+                        f"effort has {arr.size} values for {len(names)} joint names"
+                    )
+                vals = arr.tolist()
+            if len(vals) != len(names):
                 raise CommandRejected(
-                    f"effort has {effort.size} values for {len(names)} joint names"
+                    f"effort has {len(vals)} values for {len(names)} joint names"
                 )
-            idx = self.order_of(list(names))
-            effort = effort[idx]
-            vals = effort.tolist()
+            if names != self.names:  # (a list equal to ours needs no mapping)
+                idx = self.order_of(list(names)).tolist()
+                vals = [vals[i] for i in idx]
             if not all(math.isfinite(e) for e in vals):
                 raise CommandRejected(f"non-finite effort {vals}")
             if max(abs(e) for e in vals) > self.p.reject_effort_nm:
@@ -476,8 +538,8 @@ class HardwareCore:
             raise
         if any(abs(e) > m for e, m in zip(vals, self._emax_l, strict=True)):
             self.counters["saturated"] += 1
-            effort = np.clip(effort, -self._emax, self._emax)
-        self._tau_d = effort
+            vals = [min(max(e, -m), m) for e, m in zip(vals, self._emax_l, strict=True)]
+        self._tau_d = vals
         if self._t_cmd is None or (not self.armed and t - self._t_cmd > self.p.watchdog_latch_s):
             self._t_stream = t  # a new command stream starts (before arming, gaps restart it)
         self._t_cmd = t
@@ -492,7 +554,7 @@ class HardwareCore:
         self._t_cmd = None  # require a fresh command stream after the reset
         self.armed = False
         self.holding = False
-        self._u = np.zeros(3)
+        self._u = [0.0, 0.0, 0.0]
         return old
 
     def command_age(self, t: float) -> float | None:
@@ -524,6 +586,10 @@ class HardwareCore:
 
     def compute_spool(self, t: float) -> np.ndarray:
         """Spool command (normalised, (3,)) for time ``t``; neutral whenever not safe to move."""
+        return np.array(self.compute_spool_floats(t))
+
+    def compute_spool_floats(self, t: float) -> list[float]:
+        """:meth:`compute_spool` as Python floats (a new list; the node's per-reading path)."""
         self.check_timeouts(t)  # sets holding / fault from the command's age
         est = self.estimate
         if (
@@ -534,26 +600,24 @@ class HardwareCore:
             or est is None
             or self.sensors_stale(t)
         ):
-            return self._output(t, np.zeros(3))
-        v_ff = est.velocity if self._ff_observer is None else self.feedforward_velocity
+            return self._output(t, [0.0, 0.0, 0.0])
+        v_ff = est.vel if self._ff_observer is None else self.feedforward_velocity.tolist()
         # joint by joint on Python floats (three joints: numpy's per-call overhead was most of
         # the cost), the same IEEE operations as the array form
         u = [(v + kt * (td - e)) / kq for v, kt, td, e, kq in zip(
-            v_ff.tolist(), self._kt_l, self._tau_d.tolist(), est.effort.tolist(), self._kq_l,
-            strict=True)]
+            v_ff, self._kt_l, self._tau_d, est.eff, self._kq_l, strict=True)]
         # rate limit, then saturation
         if self._t_u is not None:
             du = max(t - self._t_u, 0.0) * self.p.spool_rate_limit_per_s
             u = [min(max(x, p - du), p + du)
-                 for x, p in zip(u, self._u.tolist(), strict=True)]
+                 for x, p in zip(u, self._u, strict=True)]
         lim = self.p.spool_limit
         u = [min(max(x, -lim), lim) for x in u]
         if self._gov is not None:
             # speed governor: the spool that drives a joint faster fades out between the
             # governor's start and the joint's speed limit (the other direction stays free)
             governed = False
-            for i, (v, (v0, v1)) in enumerate(zip(est.velocity.tolist(), self._gov,
-                                                  strict=True)):
+            for i, (v, (v0, v1)) in enumerate(zip(est.vel, self._gov, strict=True)):
                 if abs(v) > v0 and u[i] * v > 0:
                     u[i] *= max(0.0, (v1 - abs(v)) / (v1 - v0))
                     governed = True
@@ -561,30 +625,30 @@ class HardwareCore:
                 self.counters["speed_governed"] += 1
         # soft limits last, so nothing can undo them: never push further past a limit
         pushed = False
-        for i, (q, lo, hi) in enumerate(zip(est.position.tolist(), self._lo_l, self._hi_l,
-                                            strict=True)):
+        for i, (q, lo, hi) in enumerate(zip(est.pos, self._lo_l, self._hi_l, strict=True)):
             if (q >= hi and u[i] > 0) or (q <= lo and u[i] < 0):
                 u[i] = 0.0
                 pushed = True
         if pushed:
             self.counters["soft_limited"] += 1
-        return self._output(t, np.array(u))
+        return self._output(t, u)
 
-    def _output(self, t: float, u: np.ndarray) -> np.ndarray:
+    def _output(self, t: float, u: list[float]) -> list[float]:
         self._u = u
         self._t_u = t
         obs, ff = self._observer, self._ff_observer
         if obs is not None and ff is not None:
-            obs.note_command(t, u)
-            ff.note_command(t, u)
-        return u.copy()
+            ua = np.array(u)
+            obs.note_command(t, ua)
+            ff.note_command(t, ua)
+        return list(u)
 
     def neutral(self) -> np.ndarray:
         """The safe output (spool neutral), and forget the previous output."""
-        self._u = np.zeros(3)
+        self._u = [0.0, 0.0, 0.0]
         obs, ff = self._observer, self._ff_observer
         if obs is not None and ff is not None:
             t = self._t_u if self._t_u is not None else 0.0
-            obs.note_command(t, self._u)
-            ff.note_command(t, self._u)
-        return self._u.copy()
+            obs.note_command(t, np.zeros(3))
+            ff.note_command(t, np.zeros(3))
+        return np.zeros(3)

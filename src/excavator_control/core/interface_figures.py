@@ -13,10 +13,7 @@ from typing import TYPE_CHECKING, Any
 from .stats import RateMeter, StatsWindow
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
-
-    import numpy as np
-    from numpy.typing import NDArray
+    from collections.abc import Mapping, Sequence
 
     from .hardware import HardwareCore, HardwareParams
     from .safety import LoopMonitor
@@ -110,7 +107,7 @@ class InterfaceFigures:
         monitor: LoopMonitor,
         *,
         stale: bool,
-        last_spool: NDArray[np.float64],
+        last_spool: Sequence[float],
         lockstep_counters: Mapping[str, int] | None,
     ) -> list[Status]:
         """The watchdog, sensors and commands statuses at ``now_s`` (the core's time base);
@@ -163,7 +160,7 @@ class InterfaceFigures:
         sens: Status = ("hardware_interface: sensors", level, smsg, svals)
         cvals: dict[str, Any] = {
             "mode": "realtime" if lockstep_counters is None else "lockstep",
-            "spool": last_spool.tolist(),
+            "spool": [float(v) for v in last_spool],
             "torque_commands": self.counters["torque_commands"],
             "torque_rejected": core.counters["rejected"],
             "last_reject_reason": core.last_reject_reason,

@@ -33,14 +33,26 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .config import check_joint_vector as _v3
 from .shapes import within
 
 __all__ = ["SafetyParams", "LoopMonitor"]
+
+
+#: a (3,) vector: an array, a list of floats or a message's ``array.array``
+Floats = Sequence[float] | NDArray[np.float64]
+
+
+def _floats(x: Floats) -> list[float]:
+    """Python floats of a (3,) vector (the per-message checks run on them)."""
+    tolist = getattr(x, "tolist", None)
+    return tolist() if tolist is not None else list(x)
 
 Vec3 = tuple[float, float, float]
 
@@ -143,6 +155,16 @@ class LoopMonitor:
         self._tu: deque[float] = deque()
         self._t0: float | None = None  # first reading of the current stream, s
         self._n = 0
+        # running figures of the windows, so the per-reading call skips the exact (numpy)
+        # checks whenever they cannot fail; the decisions are the exact checks' (see
+        # after_cycle)
+        self._lat_over = 0  # latencies in the window above max_answer_latency_s
+        self._s1 = [0.0, 0.0, 0.0]  # per joint: sum of the window's velocities
+        self._s2 = [0.0, 0.0, 0.0]  # and of their squares
+        self._sums_age = 0  # updates since the sums were last recomputed from the window
+        # the exact oscillation check runs when a running RMS exceeds 0.9 x its threshold:
+        # the running sums' rounding error is ~1e-13 of the threshold, the gate's margin 19 %
+        self._vosc_gate2 = [(0.9 * v) ** 2 for v in self._vosc.tolist()]
         self.counters = {"implausible": 0, "stale_stamps": 0, "faults": 0}
 
     # -- plausibility ----------------------------------------------------------------------
@@ -157,27 +179,28 @@ class LoopMonitor:
                 f"{self._tol:g} s; clocks not synchronised, or a stale/replayed message)"
             )
 
-    def check_reading(self, q: np.ndarray, p_a: np.ndarray, p_b: np.ndarray) -> None:
+    def check_reading(self, q: Floats, p_a: Floats, p_b: Floats) -> None:
         """Raise ValueError when decoded angles (rad) or pressures (Pa) are implausible
-        (non-finite values included)."""
+        (non-finite values included). Arrays or sequences of floats, (3,)."""
         pmin, pmax = self.p.pressure_min_pa, self.p.pressure_max_pa
         if (
-            within(q.tolist(), self._bounds)
-            and all(pmin <= v <= pmax for v in p_a.tolist())
-            and all(pmin <= v <= pmax for v in p_b.tolist())
+            within(_floats(q), self._bounds)
+            and all(pmin <= v <= pmax for v in _floats(p_a))
+            and all(pmin <= v <= pmax for v in _floats(p_b))
         ):  # (NaN fails every comparison)
             return
-        bad = ~((q >= self._lo) & (q <= self._hi))
+        qa = np.asarray(q, dtype=float)
+        bad = ~((qa >= self._lo) & (qa <= self._hi))
         if bad.any():
             self.counters["implausible"] += 1
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(
-                f"implausible angle of '{self.names[i]}': {math.degrees(q[i]):.1f} deg outside "
+                f"implausible angle of '{self.names[i]}': {math.degrees(qa[i]):.1f} deg outside "
                 f"the joint range {math.degrees(self._lo[i]):.1f}..{math.degrees(self._hi[i]):.1f}"
                 " deg (limits + margin): encoder or calibration fault"
             )
         p = self.p
-        for side, arr in (("a", p_a), ("b", p_b)):
+        for side, arr in (("a", np.asarray(p_a, dtype=float)), ("b", np.asarray(p_b, dtype=float))):
             bad = ~((arr >= p.pressure_min_pa) & (arr <= p.pressure_max_pa))
             if bad.any():
                 self.counters["implausible"] += 1
@@ -195,20 +218,29 @@ class LoopMonitor:
         self._u.clear()
         self._tu.clear()
         self._t0 = None
+        self._lat_over = 0
+        self._s1 = [0.0, 0.0, 0.0]
+        self._s2 = [0.0, 0.0, 0.0]
+        self._sums_age = 0
 
-    def after_cycle(self, t: float, velocity: np.ndarray, u: np.ndarray | None,
+    def after_cycle(self, t: float, velocity: Floats, u: Floats | None,
                     latency_s: float | None) -> str:
         """Account one answered reading at time ``t`` (s): the estimated joint velocity
-        (rad/s), the spool command sent (None when neutral for another reason) and the
-        latency from the reading's stamp to that command (s, None if unknown). Returns a
-        fault text, or "" while the loop is healthy."""
+        (rad/s, an array or a sequence of floats), the spool command sent (None when neutral
+        for another reason) and the latency from the reading's stamp to that command (s,
+        None if unknown). Returns a fault text, or "" while the loop is healthy.
+
+        The window checks run on running figures first (the count of latencies over the
+        bound, per-joint sums of the velocities and their squares) and exactly (numpy) only
+        when those say they could fail, so their decisions are the exact ones."""
         p = self.p
-        vl = velocity.tolist()
+        vl = _floats(velocity)
         if any(abs(v) > m for v, m in zip(vl, self._vmax_l, strict=True)):
-            over = np.abs(velocity) > self._vmax
+            va = np.asarray(vl)
+            over = np.abs(va) > self._vmax
             i = int(np.flatnonzero(over)[0])
             return self._fault(
-                f"overspeed: '{self.names[i]}' at {velocity[i]:+.2f} rad/s, limit "
+                f"overspeed: '{self.names[i]}' at {va[i]:+.2f} rad/s, limit "
                 f"{self._vmax[i] / p.overspeed_factor:.2f} rad/s x {p.overspeed_factor:g}"
             )
         if u is None:  # not commanding motion: a slow stream is no danger; start afresh
@@ -221,9 +253,13 @@ class LoopMonitor:
         while self._t and self._t[0] < t - w:
             self._t.popleft()
         if latency_s is not None:
-            self._lat.append(latency_s)
-            while len(self._lat) > len(self._t):
-                self._lat.popleft()
+            lat, lmax = self._lat, p.max_answer_latency_s
+            lat.append(latency_s)
+            if latency_s > lmax:
+                self._lat_over += 1
+            while len(lat) > len(self._t):
+                if lat.popleft() > lmax:
+                    self._lat_over -= 1
         if t - self._t0 >= w:
             if p.expected_sensor_rate_hz > 0:
                 rate = (len(self._t) - 1) / w
@@ -235,22 +271,33 @@ class LoopMonitor:
                     )
             # the median every 8th reading (16 ms at 500 Hz against a 0.5 s window): it is
             # the costliest part of this per-reading call
-            if p.max_answer_latency_s > 0 and len(self._lat) >= 5 and self._n % 8 == 0:
+            # (the median can exceed the bound only if at least half the window does)
+            if (p.max_answer_latency_s > 0 and len(self._lat) >= 5 and self._n % 8 == 0
+                    and 2 * self._lat_over >= len(self._lat)):
                 med = float(np.median(self._lat))
                 if med > p.max_answer_latency_s:
                     return self._fault(
                         f"loop degraded: median latency reading -> valve command {med * 1e3:.1f}"
                         f" ms over the last {w:g} s > {p.max_answer_latency_s * 1e3:g} ms"
                     )
+        s1, s2 = self._s1, self._s2
         self._u.append(vl)
         self._tu.append(t)
+        for j, v in enumerate(vl):
+            s1[j] += v
+            s2[j] += v * v
         while self._tu and self._tu[0] < t - p.oscillation_window_s:
             self._tu.popleft()
-            self._u.popleft()
+            for j, v in enumerate(self._u.popleft()):
+                s1[j] -= v
+                s2[j] -= v * v
+        self._sums_age += 1
+        if self._sums_age >= 1024:  # bound the running sums' rounding error
+            self._resum()
         self._n += 1
         if self._n % 8 == 0 and len(self._u) >= 2 * p.oscillation_min_reversals and (
             self._tu[-1] - self._tu[0] >= 0.8 * p.oscillation_window_s
-        ):
+        ) and self._may_oscillate():
             arr = np.array(self._u)
             ac = arr - arr.mean(axis=0)
             amp = np.sqrt(np.mean(ac**2, axis=0))
@@ -264,6 +311,18 @@ class LoopMonitor:
                     f"{int(rev[i])} velocity reversals in {p.oscillation_window_s:g} s"
                 )
         return ""
+
+    def _may_oscillate(self) -> bool:
+        """Whether a joint's running RMS about the window mean exceeds 0.9 x the oscillation
+        threshold (below it the exact check cannot find an oscillation)."""
+        n = len(self._u)
+        return any(b / n - (a / n) ** 2 > g
+                   for a, b, g in zip(self._s1, self._s2, self._vosc_gate2, strict=True))
+
+    def _resum(self) -> None:
+        self._s1 = [math.fsum(v[j] for v in self._u) for j in range(3)]
+        self._s2 = [math.fsum(v[j] * v[j] for v in self._u) for j in range(3)]
+        self._sums_age = 0
 
     def _fault(self, text: str) -> str:
         self.counters["faults"] += 1

@@ -114,12 +114,13 @@ class HardwareInterface(Node):
         self._timeout_reported = False
         self._fault_seen = ""
         self._holding_seen = False
-        self._last_spool = np.zeros(3)
+        self._last_spool: Any = [0.0, 0.0, 0.0]  # the last ValveCommand's spool
         self._latched_by_monitor = False
         self._torque_pub_count = 0
         self._torque_pub_checked = -1e9
         # messages prepared once (the hot path only overwrites their fields)
         self._cmd_msg = ValveCommand(joint_names=self.names)
+        self._own_stamp = TimeMsg()
         self._js_msg = JointState(name=self.names)
         # publishers / subscriptions / service
         self.pub_js = self.create_publisher(JointState, "/joint_states", SENSOR)
@@ -153,19 +154,23 @@ class HardwareInterface(Node):
 
     def _stamp_now(self) -> TimeMsg:
         if self._system_clock:
-            return ns_to_time(time.time_ns())
+            # one Time object of our own, overwritten in place (the valve command's header
+            # takes it; nothing else holds it)
+            st = self._own_stamp
+            st.sec, st.nanosec = divmod(time.time_ns(), 1_000_000_000)
+            return st
         return self.get_clock().now().to_msg()
 
-    def _publish_spool(self, u: np.ndarray, sensor_stamp: TimeMsg,
+    def _publish_spool(self, u: list[float] | np.ndarray, sensor_stamp: TimeMsg,
                        stamp: TimeMsg | None = None) -> ValveCommand:
         msg = self._cmd_msg  # prepared: joint names set once
         msg.header.stamp = stamp if stamp is not None else self._stamp_now()
         msg.sensor_stamp = sensor_stamp
-        msg.spool = u.tolist()
+        msg.spool = u if isinstance(u, list) else u.tolist()
         t0 = time.perf_counter()
         self.pub_cmd.publish(msg)
         self.figures.published(time.perf_counter() - t0)
-        self._last_spool = u
+        self._last_spool = msg.spool
         self._last_cmd_msg = msg
         return msg
 
@@ -203,7 +208,8 @@ class HardwareInterface(Node):
 
     def _on_reading(self, msg: SensorReading) -> None:
         p = self.params
-        stamp_ns = time_to_ns(msg.header.stamp)
+        st = msg.header.stamp
+        stamp_ns = st.sec * 1_000_000_000 + st.nanosec
         if stamp_ns == self._last_stamp_ns and msg.sequence == self.figures.last_seq:
             # a re-sent reading (lockstep: the sim repeats an unanswered one)
             self.figures.duplicate_reading(self._wall())
@@ -214,23 +220,28 @@ class HardwareInterface(Node):
                     self.pub_js.publish(self._last_js)
             return
         try:
-            # the core's mapping (the same as for torque commands; CommandRejected is a
-            # ValueError: the reading is rejected with its reason)
-            idx = self.core.order_of(list(msg.joint_names))
+            # Python floats all the way (three joints: numpy's per-call overhead would be most
+            # of this callback's cost); the message's arrays index like lists
+            counts, p_a, p_b = msg.encoder_counts, msg.pressure_a_pa, msg.pressure_b_pa
+            names = msg.joint_names
+            if names != self.names:
+                # the core's mapping (the same as for torque commands; CommandRejected is a
+                # ValueError: the reading is rejected with its reason)
+                idx = self.core.order_of(list(names)).tolist()
+            else:
+                idx = None
             n = len(self.names)
-            sizes = (len(msg.encoder_counts), len(msg.pressure_a_pa), len(msg.pressure_b_pa))
-            if sizes != (n, n, n):
+            if not len(counts) == len(p_a) == len(p_b) == n:
                 raise ValueError(
-                    f"field sizes {len(msg.encoder_counts)}/{len(msg.pressure_a_pa)}/"
-                    f"{len(msg.pressure_b_pa)} (counts/p_a/p_b) for {n} joints"
+                    f"field sizes {len(counts)}/{len(p_a)}/{len(p_b)} (counts/p_a/p_b) for "
+                    f"{n} joints"
                 )
+            if idx is not None:
+                counts, p_a, p_b = ([x[i] for i in idx] for x in (counts, p_a, p_b))
             t = stamp_ns * 1e-9
             if not p.lockstep:
                 self.monitor.check_stamp("SensorReading", t, self._now())
-            counts = np.asarray(msg.encoder_counts, dtype=np.int64)[idx]
-            p_a = np.asarray(msg.pressure_a_pa, dtype=float)[idx]
-            p_b = np.asarray(msg.pressure_b_pa, dtype=float)[idx]
-            q, tau = self.core.decode(counts, p_a, p_b)  # once: checked, then filtered
+            q, tau = self.core.decode_floats(counts, p_a, p_b)  # once: checked, then filtered
             self.monitor.check_reading(q, p_a, p_b)
             est = self.core.update_decoded(t, q, tau)
         except ValueError as exc:
@@ -240,14 +251,15 @@ class HardwareInterface(Node):
             # the inner loop first: the valve command answering this reading goes out before
             # anything else is done with it
             now = self._now()
-            u = self.core.compute_spool(now)
-            moving = not self.core.fault and bool(np.any(u))
-            fault = self.monitor.after_cycle(t, est.velocity, u if moving else None, now - t)
+            u = self.core.compute_spool_floats(now)
+            moving = not self.core.fault and any(u)
+            fault = self.monitor.after_cycle(t, est.vel, u if moving else None, now - t)
             if fault:
                 self._latch(fault)
-                u = self.core.neutral()
+                u = self.core.neutral().tolist()
             self._publish_spool(u, msg.header.stamp)
-            self._note_fault()
+            if self.core.fault != self._fault_seen or self.core.holding != self._holding_seen:
+                self._note_fault()
         w = self._wall()
         self.figures.reading_accepted(w, msg.sequence)
         self._last_stamp_ns = stamp_ns
@@ -258,9 +270,9 @@ class HardwareInterface(Node):
             self.figures.stamp_offset_s = self._now() - t
         js = self._js_msg  # prepared: joint names set once
         js.header.stamp = msg.header.stamp
-        js.position = est.position.tolist()
-        js.velocity = est.velocity.tolist()
-        js.effort = est.effort.tolist()
+        js.position = est.pos
+        js.velocity = est.vel
+        js.effort = est.eff
         t0 = time.perf_counter()
         self.pub_js.publish(js)
         self.figures.published(time.perf_counter() - t0)
@@ -280,16 +292,16 @@ class HardwareInterface(Node):
             now = self._now()
             if not self.params.lockstep:
                 try:
-                    self.monitor.check_stamp("JointTorqueCommand", time_to_ns(msg.header.stamp)
-                                             * 1e-9, now)
+                    hs, ss = msg.header.stamp, msg.state_stamp
+                    self.monitor.check_stamp("JointTorqueCommand",
+                                             hs.sec + hs.nanosec * 1e-9, now)
                     self.monitor.check_stamp("JointTorqueCommand state_stamp",
-                                             time_to_ns(msg.state_stamp) * 1e-9, now)
+                                             ss.sec + ss.nanosec * 1e-9, now)
                 except ValueError as exc:
                     self.core.counters["rejected"] += 1
                     self.core.last_reject_reason = str(exc)
                     raise CommandRejected(str(exc)) from None
-            self.core.set_command(now, list(msg.joint_names),
-                                  np.asarray(msg.effort, dtype=float))
+            self.core.set_command(now, msg.joint_names, msg.effort)
             self.figures.command_accepted(self._wall())
         except CommandRejected as exc:
             reason = str(exc)
@@ -304,14 +316,14 @@ class HardwareInterface(Node):
         if stamp_ns is None:
             return
         t = stamp_ns * 1e-9
-        u = self.core.compute_spool(t)
+        u = self.core.compute_spool_floats(t)
         est = self.core.estimate
         if est is not None:
-            moving = not self.core.fault and bool(np.any(u))
-            fault = self.monitor.after_cycle(t, est.velocity, u if moving else None, None)
+            moving = not self.core.fault and any(u)
+            fault = self.monitor.after_cycle(t, est.vel, u if moving else None, None)
             if fault:
                 self._latch(fault)
-                u = self.core.neutral()
+                u = self.core.neutral().tolist()
         self._note_fault()
         st = ns_to_time(stamp_ns)
         self._publish_spool(u, st, stamp=st)
