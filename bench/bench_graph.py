@@ -419,18 +419,25 @@ def report_floor(f: dict) -> None:
 def summary(floor: dict, results: list[dict]) -> None:
     """Ratios to the floor of the same run (the figures that count on a noisy machine)."""
     rt = pct(floor["answer"], 50)
-    print(f"\nsummary (floor round trip p50 {rt * 1e3:.2f} ms, same invocation)")
+    fc = floor["cpu"]
+    print(f"\nsummary (floor round trip p50 {rt * 1e3:.2f} ms, same invocation; the floor's "
+          f"CPU sim / HI / ctrl {fc['sim']:.0f} / {fc['hi']:.0f} / {fc['ctrl']:.0f} %)")
     print("  variant              phase  inner p50/floor  inner p99 ms  graph p50/p99 ms  "
-          "overruns %  CPU sim/HI/ctrl %  chatter boom")
+          "overruns %  CPU sim/HI/ctrl %  CPU / floor's       chatter boom")
     for r in results:
         cpu = r["cpu"]
         sim = cpu.get("valve_sim", cpu.get("driver_side", math.nan))
         hi = cpu.get("hardware_interface", math.nan)
+        ctl = cpu["osc_controller"]
+        # (driver side in one process: its CPU against the floor's sim + HI)
+        sim_floor = fc["sim"] if "valve_sim" in cpu else fc["sim"] + fc["hi"]
+        ratios = (f"{sim / sim_floor:.2f} / {hi / fc['hi']:.2f} / {ctl / fc['ctrl']:.2f}x"
+                  if min(fc.values()) > 0 else "n/a")
         ov = 100.0 * r["overruns"] / max(r["cycles"], 1)
         print(f"  {r['variant']:<20} {r['phase']:<6} {pct(r['inner'], 50) / rt:>14.2f}x "
               f"{pct(r['inner'], 99) * 1e3:>12.2f}  {pct(r['to_valve'], 50) * 1e3:>7.2f} / "
               f"{pct(r['to_valve'], 99) * 1e3:<7.2f} {ov:>9.2f}  "
-              f"{sim:>4.0f} / {hi:>3.0f} / {cpu['osc_controller']:>3.0f}   {r['chatter'][0]:.3f}")
+              f"{sim:>4.0f} / {hi:>3.0f} / {ctl:>3.0f}   {ratios:<18} {r['chatter'][0]:.3f}")
 
 
 def main(argv: list[str] | None = None) -> int:

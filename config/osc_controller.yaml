@@ -121,3 +121,7 @@
     # the controller's torque commands was 22-25 ms with 0.0005 against 62-80 ms with 0.005
     # (bench/bench_faults.py --only gaps, two pairs, load 2.3-2.7).
     gil_switch_interval_s: 0.0005
+    # A main thread that has not come back from the executor (a callback or a wait) for this
+    # long writes every thread's Python stack to stderr (faulthandler), once per stall: a stuck
+    # node says where it is stuck. 0 = off.
+    stall_dump_s: 5.0

@@ -7,7 +7,9 @@
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -85,7 +87,35 @@ def test_refused_priority_is_one_warning_and_normal_scheduling(monkeypatch, call
     ({"executor": "multi"}, "executor"),
     ({"gil_switch_interval_s": 0.0}, "gil_switch_interval_s"),
     ({"cpu_affinity": (1, 1)}, "cpu_affinity"),
+    ({"stall_dump_s": 0.1}, "stall_dump_s"),
+    ({"stall_dump_s": -1.0}, "stall_dump_s"),
 ])
 def test_bad_values_name_their_key(bad: dict, key: str) -> None:
     with pytest.raises(ValueError, match=key):
         RealtimeParams(**bad)
+
+
+def test_a_stalled_main_thread_dumps_every_threads_stack() -> None:
+    """StallDump (run_nodes arms it around each executor wait): a main thread stuck for
+    longer than stall_dump_s gets its Python stack (and the other threads') on stderr; a
+    loop that keeps calling alive() gets none."""
+    code = (
+        "import sys, time\n"
+        "sys.path.insert(0, {src!r})\n"
+        "from excavator_control.node_kit.common import StallDump\n"
+        "d = StallDump(0.5)\n"
+        "t0 = time.monotonic()\n"
+        "while time.monotonic() - t0 < 1.0:\n"
+        "    d.alive(); time.sleep(0.01)\n"
+        "print('alive loop done', flush=True)\n"
+        "def stuck_in_a_call():\n"
+        "    time.sleep(1.2)\n"
+        "d.alive(); stuck_in_a_call(); d.cancel()\n"
+    ).format(src=str(Path(__file__).resolve().parents[1] / "src"))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "alive loop done" in r.stdout
+    # one dump, after the loop stopped calling alive(), naming the function it is stuck in
+    assert r.stderr.count("Timeout (") == 1, r.stderr
+    assert "stuck_in_a_call" in r.stderr, r.stderr

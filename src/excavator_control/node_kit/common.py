@@ -37,6 +37,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -58,6 +59,7 @@ __all__ = [
     "ERROR",
     "STALE",
     "RateMeter",
+    "StallDump",
     "StatsWindow",
     "ThrottledLog",
     "diagnostic_array",
@@ -212,6 +214,36 @@ def _disable_rclpy_signal_handlers() -> dict[str, Any]:
         return {}
 
 
+class StallDump:
+    """Dump every thread's Python stack to stderr when the main thread has not called
+    :meth:`alive` for ``seconds`` (``faulthandler.dump_traceback_later``: a C thread that
+    needs no GIL, so it also reports a thread stuck inside a C call such as a DDS write).
+
+    :meth:`alive` re-arms the timer at most every ``seconds / 4`` (a time check per call
+    otherwise). 0 seconds: off."""
+
+    def __init__(self, seconds: float) -> None:
+        self.seconds = float(seconds)
+        self._armed_at = -math.inf
+
+    def alive(self) -> None:
+        if self.seconds <= 0:
+            return
+        now = time.monotonic()
+        if now - self._armed_at >= self.seconds / 4:
+            import faulthandler
+
+            # (the stall was at least seconds - seconds / 4 long when the dump appears)
+            faulthandler.dump_traceback_later(self.seconds, repeat=False, exit=False)
+            self._armed_at = now
+
+    def cancel(self) -> None:
+        if self.seconds > 0:
+            import faulthandler
+
+            faulthandler.cancel_dump_traceback_later()
+
+
 def run_node(
     factory: Callable[[], Node],
     args: list[str] | None = None,
@@ -292,8 +324,13 @@ def run_nodes(
         if rt is not None:
             apply_realtime(rt, nodes[0].get_logger(),
                            lockstep=bool(getattr(nodes[0], "rt_lockstep", False)))
-        while not stop.event.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        stall = StallDump(rt.stall_dump_s if rt is not None else 0.0)
+        try:
+            while not stop.event.is_set() and rclpy.ok():
+                stall.alive()
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        finally:
+            stall.cancel()
         if stop.signal_name:
             nodes[0].get_logger().info(f"{stop.signal_name}: stopping")
     except (KeyboardInterrupt, ExternalShutdownException):

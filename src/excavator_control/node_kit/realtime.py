@@ -58,6 +58,10 @@ class RealtimeParams:
         lock_memory: lock the process's memory (mlockall) against paging.
         cpu_affinity: CPUs the process may run on (empty = any).
         gil_switch_interval_s: ``sys.setswitchinterval`` of the process, s.
+        stall_dump_s: when the main thread has not come back from the executor (a callback
+            or a wait) for this long, every thread's Python stack is written to stderr
+            (``faulthandler``), once per stall, so a stuck node says where it is stuck;
+            0 = off, s.
     """
 
     executor: str = "events"
@@ -65,8 +69,13 @@ class RealtimeParams:
     lock_memory: bool = False
     cpu_affinity: tuple[int, ...] = ()
     gil_switch_interval_s: float = 0.0005
+    stall_dump_s: float = 5.0
 
     def __post_init__(self) -> None:
+        if not (self.stall_dump_s == 0 or 0.5 <= self.stall_dump_s <= 3600):
+            raise ValueError(
+                f"stall_dump_s: must be 0 (off) or within [0.5, 3600] s, got {self.stall_dump_s}"
+            )
         if self.executor not in EXECUTORS:
             raise ValueError(f"executor: must be one of {list(EXECUTORS)}, got {self.executor!r}")
         if not 0 <= self.thread_priority <= 99:
