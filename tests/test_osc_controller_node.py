@@ -772,3 +772,56 @@ def test_stops_commanding_when_joint_states_stop(rt) -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-v"]))
+
+
+def test_the_action_thread_survives_a_failing_callback() -> None:
+    """osc_goal_server.GoalServer._spin: an exception from one callback (a refused publish of
+    the goal status array killed it once: the controller ran on without its action server)
+    is logged, counted, and the loop goes on serving."""
+    import threading
+    from types import SimpleNamespace
+
+    from excavator_control.nodes.osc_goal_server import GoalServer
+
+    domain_id, lock = ros_helpers.reserve_domain_id()
+    probe = ros_helpers.RosProbe(domain_id, name="goal_server_host")
+    errors: list[str] = []
+
+    class _Log:
+        def error(self, text: str) -> None:
+            errors.append(text)
+
+        def info(self, text: str) -> None:
+            pass
+
+        warning = info
+
+    # the controller's side as far as the helper node uses it; the timers never fire here
+    ctl = SimpleNamespace(
+        params=SimpleNamespace(status_rate_hz=1e-3, diagnostics_rate_hz=1e-3),
+        context=probe.context, get_name=lambda: "osc_test", get_namespace=lambda: "/",
+        get_logger=lambda: _Log(), counters={"action_thread_errors": 0})
+    gs = GoalServer(ctl)  # type: ignore[arg-type]
+    try:
+        real = gs._executor.spin_once
+        calls = {"n": 0}
+        served = threading.Event()
+
+        def flaky(timeout_sec: float = 0.05) -> None:
+            calls["n"] += 1
+            if calls["n"] <= 3:
+                raise RuntimeError("Failed publish goal status array: cannot publish data")
+            served.set()
+            real(timeout_sec=timeout_sec)
+
+        gs._executor.spin_once = flaky  # type: ignore[method-assign]
+        assert served.wait(10.0), "the loop stopped after the failing callbacks"
+        assert gs._thread.is_alive()
+        assert ctl.counters["action_thread_errors"] == 3
+        # one log line (throttled to one per second), naming the error
+        assert len(errors) == 1 and "cannot publish data" in errors[0], errors
+    finally:
+        gs.destroy()
+        probe.close()
+        lock.close()
+    assert not gs._thread.is_alive()

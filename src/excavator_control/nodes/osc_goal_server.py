@@ -65,13 +65,29 @@ class GoalServer:
         self._thread.start()
 
     def _spin(self) -> None:
-        """The helper node's executor loop (action server, status, diagnostics)."""
-        try:
-            while not self._stop.is_set() and self.ctl.context.ok():
+        """The helper node's executor loop (action server, status, diagnostics).
+
+        An exception from one callback (re-raised here by the executor) is logged and the
+        loop goes on: a failed publish (rclpy's action server publishes the goal status
+        array from its callbacks; Fast DDS refused one during a 0.3 s machine stall) must
+        not leave the controller running without its action server. It ends only on stop or
+        when the context is gone."""
+        last_log = -math.inf
+        errors = 0
+        while not self._stop.is_set() and self.ctl.context.ok():
+            try:
                 self._executor.spin_once(timeout_sec=0.05)
-        except Exception as exc:  # noqa: BLE001 - the context going away at shutdown
-            if not self._stop.is_set():
-                self.ctl.get_logger().error(f"action/monitor thread stopped: {exc!r}")
+            except Exception as exc:  # noqa: BLE001 - see the docstring
+                if self._stop.is_set() or not self.ctl.context.ok():
+                    break
+                errors += 1
+                self.ctl.counters["action_thread_errors"] += 1
+                now = time.monotonic()
+                if now - last_log >= 1.0:  # (throttled: a persistent error must not flood)
+                    last_log = now
+                    self.ctl.get_logger().error(
+                        f"action/monitor thread: a callback failed ({errors} so far), going "
+                        f"on: {exc!r}")
 
     def stop(self) -> None:
         """Ask the thread to stop (goals still waiting are ended by the controller)."""
