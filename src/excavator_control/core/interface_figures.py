@@ -41,6 +41,7 @@ class InterfaceFigures:
             "torque_commands": 0,
             "neutral_keepalives": 0,
             "monitor_trips": 0,
+            "publish_failures": 0,  # writes the middleware refused (node_kit/publish.py)
         }
         self.last_reading_reject = ""
         #: sequence of the last accepted reading (None: none yet)
@@ -168,6 +169,7 @@ class InterfaceFigures:
             "soft_limited": core.counters["soft_limited"],
             "speed_governed": core.counters["speed_governed"],
             "neutral_keepalives": self.counters["neutral_keepalives"],
+            "publish_failures": self.counters["publish_failures"],
         }
         g50, g99, gmax = self._cmd_gaps.stats()
         cvals.update(

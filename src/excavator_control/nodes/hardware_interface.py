@@ -69,6 +69,7 @@ from excavator_control.node_kit.common import (
     time_to_ns,
 )
 from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
+from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
 from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
@@ -123,9 +124,12 @@ class HardwareInterface(Node):
         self._own_stamp = TimeMsg()
         self._js_msg = JointState(name=self.names)
         # publishers / subscriptions / service
-        self.pub_js = self.create_publisher(JointState, "/joint_states", SENSOR)
-        self.pub_cmd = self.create_publisher(ValveCommand, "/valve/command", COMMAND)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
+        # (a write the middleware refuses is counted and logged, not raised: node_kit/publish.py)
+        self.pub_js = guarded(self, self.create_publisher(JointState, "/joint_states", SENSOR))
+        self.pub_cmd = guarded(self, self.create_publisher(ValveCommand, "/valve/command",
+                                                           COMMAND))
+        self.pub_diag = guarded(self, self.create_publisher(DiagnosticArray, "/diagnostics",
+                                                            STATUS))
         self.create_subscription(SensorReading, "/valve/sensors", self._on_reading, SENSOR)
         self.create_subscription(JointTorqueCommand, TORQUE_TOPIC, self._on_torque, COMMAND)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -396,6 +400,8 @@ class HardwareInterface(Node):
 
     # -- diagnostics ---------------------------------------------------------------------
     def _on_diagnostics(self) -> None:
+        self.counters["publish_failures"] = (self.pub_cmd.failures + self.pub_js.failures
+                                             + self.pub_diag.failures)
         statuses = self.figures.statuses(
             self._wall(), self._now(), self.core, self.monitor, stale=self._stale,
             last_spool=self._last_spool,

@@ -86,6 +86,7 @@ from excavator_control.node_kit.params import (
     reject_unknown_parameters,
     watch_parameters,
 )
+from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
 from excavator_control.nodes.osc_goal_server import GoalServer
@@ -133,10 +134,15 @@ class OscController(Node):
         TaskSpaceTracking(desired_pose=np.zeros(3), actual_pose=np.zeros(3), error=np.zeros(3),
                           effort_total=[0.0, 0.0, 0.0])
         # publishers / subscriptions (all publishers live on this node; publish is thread-safe)
-        self.pub_cmd = self.create_publisher(JointTorqueCommand, "/joint_torque_command", COMMAND)
-        self.pub_track = self.create_publisher(TaskSpaceTracking, "/osc/tracking", STATUS)
-        self.pub_status = self.create_publisher(ControllerStatus, "/osc/status", STATUS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
+        # (a write the middleware refuses is counted and logged, not raised: node_kit/publish.py)
+        self.pub_cmd = guarded(self, self.create_publisher(
+            JointTorqueCommand, "/joint_torque_command", COMMAND))
+        self.pub_track = guarded(self, self.create_publisher(
+            TaskSpaceTracking, "/osc/tracking", STATUS))
+        self.pub_status = guarded(self, self.create_publisher(
+            ControllerStatus, "/osc/status", STATUS))
+        self.pub_diag = guarded(self, self.create_publisher(
+            DiagnosticArray, "/diagnostics", STATUS))
         self.create_subscription(JointState, "/joint_states", self._on_joint_state, SENSOR)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_hw_diagnostics, STATUS)
         self.add_on_set_parameters_callback(self._on_set_parameters)  # applies the live gains

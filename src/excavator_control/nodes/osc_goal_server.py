@@ -200,6 +200,8 @@ class GoalServer:
 
     def _on_diagnostics(self) -> None:
         c = self.ctl
+        c.counters["publish_failures"] = sum(
+            p.failures for p in (c.pub_cmd, c.pub_track, c.pub_status, c.pub_diag))
         statuses = c.mon.diagnostics(
             time.monotonic(), c.state, c.goals.active,
             "sensor" if c.sensor_cycle else "timer",

@@ -57,6 +57,7 @@ from excavator_control.node_kit.common import (
     time_to_ns,
 )
 from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
+from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
 from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
@@ -100,7 +101,8 @@ class ValveSim(Node):
         self.sequence = -1  # of the last published reading
         self.t_ns: int | None = None  # time of the current state (= its reading's stamp)
         self.counters = {"late_ticks": 0, "skipped_steps": 0, "lockstep_timeouts": 0,
-                         "lockstep_mismatched": 0, "lockstep_resends": 0}
+                         "lockstep_mismatched": 0, "lockstep_resends": 0,
+                         "publish_failures": 0}
         self._diag_prev: dict[str, int] = {}
         # lockstep state
         self._started = False
@@ -116,9 +118,14 @@ class ValveSim(Node):
         self._stop_loop = threading.Event()
         self._thread: threading.Thread | None = None
         # publishers / subscriptions
-        self.pub_sensors = self.create_publisher(SensorReading, "/valve/sensors", SENSOR)
-        self.pub_true = self.create_publisher(TrueState, "/sim/true_state", SENSOR)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
+        # (a write the middleware refuses is counted and logged, not raised: the integration
+        # thread goes on; node_kit/publish.py)
+        self.pub_sensors = guarded(self, self.create_publisher(SensorReading, "/valve/sensors",
+                                                               SENSOR))
+        self.pub_true = guarded(self, self.create_publisher(TrueState, "/sim/true_state",
+                                                            SENSOR))
+        self.pub_diag = guarded(self, self.create_publisher(DiagnosticArray, "/diagnostics",
+                                                            STATUS))
         self.pub_clock = (self.create_publisher(ClockMsg, "/clock", SENSOR)
                           if self.lockstep else None)
         self.sub_cmd = self.create_subscription(ValveCommand, "/valve/command", self._on_command,
@@ -318,6 +325,8 @@ class ValveSim(Node):
         # publish can block (~1 s when a peer has died); the integration thread must not wait
         # for it behind the lock (the command timeout runs on that thread:
         # docs/driver_contract.md section 7).
+        self.counters["publish_failures"] = (self.pub_sensors.failures + self.pub_true.failures
+                                             + self.pub_diag.failures)
         with self._lock:
             msg = self._diagnostics_message()
         self.pub_diag.publish(msg)
