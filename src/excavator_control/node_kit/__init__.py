@@ -11,7 +11,10 @@ Read in this order (about 1000 lines, docs/driver_contract.md says what a driver
 - :mod:`~excavator_control.node_kit.params`: one ROS parameter per field of a frozen dataclass,
   with the same strict conversion as the YAML loaders (unknown, missing, mistyped keys refused).
 - :mod:`~excavator_control.node_kit.realtime`: ``executor``, ``thread_priority``,
-  ``lock_memory``, ``cpu_affinity`` (:class:`RealtimeParams`, declared by time-critical nodes).
+  ``lock_memory``, ``cpu_affinity``, ``stall_dump_s`` (:class:`RealtimeParams`, declared by
+  time-critical nodes).
+- :mod:`~excavator_control.node_kit.publish`: ``guarded(node, publisher)``, a publisher whose
+  writes refused by the middleware are counted and logged instead of raised.
 
 ``excavator_sim/nodes/valve_sim.py`` is the worked example. The modules were
 ``excavator_control.nodes.{common,params,qos,realtime}``; those names still import.
