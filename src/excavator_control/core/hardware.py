@@ -22,6 +22,7 @@ import array
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +30,10 @@ from numpy.typing import NDArray
 from .config import check_joint_vector as _v3
 from .errors import ExcavatorError
 from .safety import SafetyParams
+from .shapes import floats as _floats
+
+if TYPE_CHECKING:
+    from .shapes import Floats
 
 __all__ = [
     "HardwareParams",
@@ -168,16 +173,6 @@ class HardwareParams:
         if not self.watchdog_latch_s >= self.watchdog_timeout_s:
             raise ValueError(f"watchdog_latch_s: out of range ({self.watchdog_latch_s}; must be "
                              f">= watchdog_timeout_s {self.watchdog_timeout_s})")
-
-
-#: a (3,) vector: an array, a list of floats or a message's ``array.array``
-Floats = Sequence[float] | NDArray[np.float64]
-
-
-def _floats(x: Floats) -> list[float]:
-    """Python floats of a (3,) array or sequence (``array.array`` and lists included)."""
-    tolist = getattr(x, "tolist", None)
-    return [float(v) for v in (tolist() if tolist is not None else x)]
 
 
 class JointEstimate:

@@ -33,26 +33,21 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import NDArray
 
 from .config import check_joint_vector as _v3
+from .shapes import floats as _floats
+
+if TYPE_CHECKING:
+    from .shapes import Floats
 from .shapes import within
 
 __all__ = ["SafetyParams", "LoopMonitor"]
 
 
-#: a (3,) vector: an array, a list of floats or a message's ``array.array``
-Floats = Sequence[float] | NDArray[np.float64]
-
-
-def _floats(x: Floats) -> list[float]:
-    """Python floats of a (3,) vector (the per-message checks run on them)."""
-    tolist = getattr(x, "tolist", None)
-    return tolist() if tolist is not None else list(x)
 
 Vec3 = tuple[float, float, float]
 

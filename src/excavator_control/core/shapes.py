@@ -7,9 +7,17 @@ Dataclass fields hold per-joint values as ``Vec3``; :func:`triple` turns any thr
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
-__all__ = ["Vec3", "triple", "within"]
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    #: a per-joint vector as the per-message paths receive it: an array, a list of floats or
+    #: a message's ``array.array``
+    Floats = Sequence[float] | NDArray[np.float64]
+
+__all__ = ["Vec3", "floats", "triple", "within"]
 
 T = TypeVar("T")
 
@@ -23,6 +31,13 @@ def triple(values: Iterable[T]) -> tuple[T, T, T]:
     if len(items) != 3:
         raise ValueError(f"expected 3 values, got {len(items)}")
     return items[0], items[1], items[2]
+
+
+def floats(x: Floats) -> list[float]:
+    """A per-joint vector as a new list of Python floats (``tolist()`` of an array or an
+    ``array.array``, else the items): the per-message paths work on these."""
+    tolist = getattr(x, "tolist", None)
+    return [float(v) for v in (tolist() if tolist is not None else x)]
 
 
 def within(values: Sequence[float], bounds: Sequence[tuple[float, float]]) -> bool:
