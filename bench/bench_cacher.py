@@ -1,8 +1,10 @@
 """Benchmark: compensation cacher speed as a multiple of real time, and the wall time of the
 whole experiments command (E1-E5, offline). Prints figures; asserts nothing.
 
-Each cache is timed on the compiled path (numba, closed-form rigid body) and on the reference
-path it replaced (pinocchio + Python loops, ``fastdyn.AVAILABLE = False``) in the same run;
+Each cache is timed on the compiled path (numba, closed-form rigid body, the whole table in
+one compiled loop: ``fastdyn.cache_run``), on the per-sample loop it replaced (the same kernels
+called once per sample from Python: ``cacher._run_stepwise``) and on the reference path
+(pinocchio + Python loops, ``fastdyn.AVAILABLE = False``), in the same run;
 ``--reference-experiments`` also times the experiments command with ``EXCAVATOR_NO_NUMBA=1``
 (slow: ~90 s on a quiet 2-core machine).
 
@@ -19,7 +21,7 @@ import sys
 import tempfile
 import time
 
-from excavator_control.core import fastdyn
+from excavator_control.core import cacher, fastdyn
 from excavator_control.core.cacher import CacheSpec, cache_trajectory
 from excavator_control.core.model import load_model_params
 from excavator_control.core.osc import TaskGains
@@ -39,7 +41,7 @@ def main() -> int:
     print(f"compiled path: {'numba' if compiled else 'NOT AVAILABLE (reference only)'}")
     print(
         f"{'trajectory':12s} {'cache':22s} {'sim s':>6s} {'wall s (median)':>16s} "
-        f"{'x real time':>12s}"
+        f"{'x real time':>12s} {'per-sample loop':>16s}"
         f" {'ref x real time':>16s} {'speed-up':>9s} {'max |diff| N m':>15s}"
     )
     for name in ("excavation", "step_x"):
@@ -54,6 +56,19 @@ def main() -> int:
                 table = cache_trajectory(model, arm, traj, spec)
                 walls.append(time.perf_counter() - t0)
             w = statistics.median(walls)
+            # the per-sample loop (the compiled path before the whole-table kernel)
+            compiled_loop = cacher._run_compiled
+            cacher._run_compiled = cacher._run_stepwise
+            try:
+                steps = []
+                for _ in range(a.repeats):
+                    t0 = time.perf_counter()
+                    stepwise = cache_trajectory(model, arm, traj, spec)
+                    steps.append(time.perf_counter() - t0)
+            finally:
+                cacher._run_compiled = compiled_loop
+            ws = statistics.median(steps)
+            assert (stepwise.effort_nm == table.effort_nm).all()
             # the reference path once (it is the slow one)
             fastdyn.AVAILABLE = False
             try:
@@ -65,7 +80,7 @@ def main() -> int:
             diff = float(abs(table.effort_nm - ref.effort_nm).max())
             print(
                 f"{name:12s} {label:22s} {table.end_time_s:6.1f} {w:16.3f} "
-                f"{table.end_time_s / w:12.1f}"
+                f"{table.end_time_s / w:12.1f} {table.end_time_s / ws:16.1f}"
                 f" {ref.end_time_s / wr:16.1f} {wr / w:8.1f}x {diff:15.2e}"
             )
     if not a.skip_experiments:

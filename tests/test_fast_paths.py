@@ -271,3 +271,82 @@ def test_cache_equals_reference_paths(repo_root, model_loaded, monkeypatch):
         assert fast.model_hash == ref.model_hash
         assert fast.controller_hash == ref.controller_hash
         _close(fast.effort_nm, ref.effort_nm, 1e-9, "cached effort")
+
+
+def _forced(monkeypatch, use: str):
+    """cache_trajectory with its loop forced to ``use`` (``_run_compiled`` / ``_run_stepwise``);
+    returns the names of the loops that ran."""
+    from excavator_control.core import cacher
+
+    ran: list[str] = []
+    target = getattr(cacher, use)
+
+    def run(*args, **kwargs):
+        ran.append(use)
+        return target(*args, **kwargs)
+
+    monkeypatch.setattr(cacher, "_run_compiled", run)
+    monkeypatch.setattr(cacher, "_run_stepwise", run)
+    return ran
+
+
+@pytest.mark.skipif(not fastdyn.AVAILABLE, reason="numba not available")
+def test_compiled_cache_loop_gives_the_stepwise_loops_numbers_bit_for_bit(
+        repo_root, model_loaded, monkeypatch):
+    """The whole-table kernel (fastdyn.cache_run) runs the same kernels in the same order as the
+    per-sample loop through ControllerCore.step / ModelSim.step: every array of the table is
+    identical, and progress is reported at the same fractions."""
+    from excavator_control.core.cacher import CacheSpec, cache_trajectory
+    from excavator_control.core.trajectory import load_trajectory
+
+    mp, arm = model_loaded
+    for name in ("step_x", "excavation"):
+        traj = load_trajectory(repo_root / "config" / "trajectories" / f"{name}.yaml")
+        for spec in (CacheSpec(TaskGains.uniform(3.0), settle_s=0.5),
+                     CacheSpec(TaskGains.uniform(12.0), settle_s=0.3, compliant=False,
+                               rate_hz=400.0, step_s=1e-3)):
+            runs = {}
+            for use in ("_run_compiled", "_run_stepwise"):
+                with monkeypatch.context() as m:
+                    ran = _forced(m, use)
+                    fractions: list[float] = []
+                    runs[use] = (cache_trajectory(mp, arm, traj, spec,
+                                                  progress=fractions.append), fractions)
+                    assert ran == [use]
+            (a, fa), (b, fb) = runs["_run_compiled"], runs["_run_stepwise"]
+            for key, arr in b.arrays().items():
+                assert np.array_equal(a.arrays()[key], arr), (name, key)
+            assert fa == fb and fa[-1] == 1.0
+            assert a.payload_sha256() == b.payload_sha256()
+
+
+@pytest.mark.skipif(not fastdyn.AVAILABLE, reason="numba not available")
+def test_both_cache_loops_stop_at_the_first_non_finite_effort(model_loaded):
+    from excavator_control.core import cacher
+    from excavator_control.core.cacher import CacheSpec
+
+    mp, arm = model_loaded
+    spec = CacheSpec(TaskGains.uniform(3.0))
+    n, dt = 5, 1.0 / spec.rate_hz
+    times = np.arange(n) * dt
+    pose = np.tile([1.5, -0.5, -1.0], (n, 1))
+    for run in (cacher._run_compiled, cacher._run_stepwise):
+        sim, ctrl = cacher._model_and_law(mp, arm, spec)
+        s = sim.initial_state(np.radians([20.0, -60.0, -80.0]))
+        s.qd[1] = np.nan  # the effort at the first sample is already NaN
+        ref = cacher._Fixed((pose, np.zeros((n, 3)), np.zeros((n, 3))))
+        ctrl.start_goal(_PoseRows(pose), "online", 0.0)
+        out = [np.zeros((n, 3)) for _ in range(3)]
+        with pytest.raises(FloatingPointError, match=r"non-finite effort at t = 0\.000 s"):
+            run(sim, ctrl, s, ref, times, dt, *out, None)
+        assert not np.isfinite(out[0][0]).all() and not out[0][1:].any()
+
+
+class _PoseRows:
+    """A reference holding ``pose[0]`` (the stepwise loop samples it through the core)."""
+
+    def __init__(self, pose):
+        self.pose, self.end_time_s, self.name, self.content_hash = pose, 1.0, "rows", "0" * 64
+
+    def sample(self, t):
+        return self.pose[0], np.zeros(3), np.zeros(3)

@@ -25,11 +25,12 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import fastdyn
 from .arm import ArmParams
 from .config import to_mapping
 from .controller import ControllerCore
 from .kinematics import as_elbow
-from .model import ModelParams, ModelSim
+from .model import ModelParams, ModelSim, ModelState
 from .osc import TaskGains
 from .table import FeedforwardTable
 from .trajectory_motion import PoseSample, TaskTrajectory
@@ -190,6 +191,8 @@ class _Presampled:
         self.name = trajectory.name
         self.content_hash = trajectory.content_hash
         pose, vel, acc = trajectory.sample_many(times)
+        #: the samples at ``times`` as arrays (n, 3): pose, velocity, acceleration
+        self.arrays = (pose, vel, acc)
         self._rows = {float(t): (pose[i], vel[i], acc[i]) for i, t in enumerate(times)}
 
     def sample(self, t_s: float) -> PoseSample:
@@ -198,6 +201,13 @@ class _Presampled:
 
     def sample_many(self, ts_s: ArrayLike) -> PoseSample:
         return self._traj.sample_many(ts_s)
+
+
+class _Fixed:
+    """Reference samples given as arrays (the warm-up's)."""
+
+    def __init__(self, arrays: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self.arrays = arrays
 
 
 def _model_and_law(model: ModelParams, arm: ArmParams,
@@ -219,7 +229,14 @@ def warm_up(model: ModelParams, arm: ArmParams, spec: CacheSpec) -> None:
     sim, ctrl = _model_and_law(model, arm, spec)
     q0 = 0.5 * (np.radians(arm.joint_lower_deg) + np.radians(arm.joint_upper_deg))
     s = sim.initial_state(q0)
-    sim.step(s, ctrl.step(0.0, s.q, s.qd).out.effort, 1.0 / spec.rate_hz)
+    dt = 1.0 / spec.rate_hz
+    sim.step(s, ctrl.step(0.0, s.q, s.qd).out.effort, dt)
+    if fastdyn.AVAILABLE and ctrl.law.use_kernel and sim.use_kernel:
+        # the whole-table kernel too, on two samples holding the start pose
+        x = np.tile(ctrl.arm_model.tip_pose(q0), (2, 1))
+        ref = _Fixed((x, np.zeros((2, 3)), np.zeros((2, 3))))
+        e, qs, poses = (np.zeros((2, 3)) for _ in range(3))
+        _run_compiled(sim, ctrl, s, ref, np.array([0.0, dt]), dt, e, qs, poses, None)
 
 
 def cache_trajectory(
@@ -250,19 +267,16 @@ def cache_trajectory(
     qs = np.zeros((n, 3))
     poses = np.zeros((n, 3))
     times = np.array([k * dt for k in range(n)])
-    ctrl.start_goal(_Presampled(trajectory, times), "online", 0.0)
-    every = max(1, n // 100)
-    for k in range(n):
-        t = times[k]
-        cs = ctrl.step(t, s.q, s.qd)
-        efforts[k] = cs.out.effort
-        qs[k] = s.q
-        poses[k] = cs.out.pose
-        if not all(map(math.isfinite, cs.out.effort.tolist())):
-            raise FloatingPointError(f"cacher: non-finite effort at t = {t:.3f} s (model diverged)")
-        s = sim.step(s, cs.out.effort, dt)
-        if progress is not None and k % every == 0:
-            progress(k / n)
+    ref = _Presampled(trajectory, times)
+    ctrl.start_goal(ref, "online", 0.0)
+    # the goal finishes (mode hold from the next step on) at the first time at or after the
+    # trajectory's end plus settle_s: the last sample by construction of n, which the
+    # compiled loop relies on (it runs mode online throughout)
+    finish = np.flatnonzero(times >= trajectory.end_time_s + spec.settle_s)
+    compiled = (fastdyn.AVAILABLE and ctrl.law.use_kernel and sim.use_kernel
+                and (finish.size == 0 or int(finish[0]) >= n - 1))
+    run = _run_compiled if compiled else _run_stepwise
+    run(sim, ctrl, s, ref, times, dt, efforts, qs, poses, progress)
     if progress is not None:
         progress(1.0)
     return FeedforwardTable.create(
@@ -279,6 +293,63 @@ def cache_trajectory(
         extra_units={"sim_joint_position_rad": "rad", "sim_tip_pose": "m, m, rad"},
         info={"friction_scale": model.friction_scale},
     )
+
+
+def _non_finite(t: float) -> FloatingPointError:
+    return FloatingPointError(f"cacher: non-finite effort at t = {t:.3f} s (model diverged)")
+
+
+def _run_stepwise(sim: ModelSim, ctrl: ControllerCore, s: ModelState, ref: _Presampled,
+                  times: np.ndarray, dt: float, efforts: np.ndarray, qs: np.ndarray,
+                  poses: np.ndarray, progress: Callable[[float], object] | None) -> None:
+    """The cacher's loop one sample at a time through ``ControllerCore.step`` and
+    ``ModelSim.step`` (the reference path: no numba, or a goal that ends before the last
+    sample)."""
+    n = len(times)
+    every = max(1, n // 100)
+    for k in range(n):
+        t = times[k]
+        cs = ctrl.step(t, s.q, s.qd)
+        efforts[k] = cs.out.effort
+        qs[k] = s.q
+        poses[k] = cs.out.pose
+        if not all(map(math.isfinite, cs.out.effort.tolist())):
+            raise _non_finite(t)
+        s = sim.step(s, cs.out.effort, dt)
+        if progress is not None and k % every == 0:
+            progress(k / n)
+
+
+def _run_compiled(sim: ModelSim, ctrl: ControllerCore, s: ModelState,
+                  ref: _Presampled | _Fixed,
+                  times: np.ndarray, dt: float, efforts: np.ndarray, qs: np.ndarray,
+                  poses: np.ndarray, progress: Callable[[float], object] | None) -> None:
+    """:func:`_run_stepwise` as :func:`fastdyn.cache_run` calls of ~1 % of the samples each
+    (the same kernels in the same order: the same numbers, without ~20 us of Python per
+    sample). The law's and the model's parameters are read off the objects the stepwise path
+    would use."""
+    law = ctrl.law
+    n = len(times)
+    every = max(1, n // 100)
+    n_sub, h = sim.substeps(dt)
+    q, qd, th, om = (fastdyn.as_f64(x).copy() for x in (s.q, s.qd, s.theta_a, s.omega_a))
+    pose_d, vel_d, acc_d = (fastdyn.as_f64(a) for a in ref.arrays)
+    if len(pose_d) < n:
+        raise ValueError(f"cacher: {len(pose_d)} reference samples for {n} times")
+    sat = np.zeros(1, dtype=np.int64)
+    for k0 in range(0, n, every):
+        if progress is not None:
+            progress(k0 / n)
+        bad = fastdyn.cache_run(
+            k0, min(n, k0 + every), q, qd, th, om, pose_d, vel_d, acc_d,
+            law._Ivec, law.b, law.kp, law.kd, law.emax, law.feedback, law.gravity_compensation,
+            law._consts, law._inertia, law._g0,
+            n_sub, h, sim.I, sim.b, sim.K, sim.D, sim.compliant,
+            sim._consts, sim._inertia, sim._g0,
+            efforts, qs, poses, sat)
+        if bad >= 0:
+            raise _non_finite(float(times[bad]))
+    law.saturations += int(sat[0])
 
 
 # --------------------------------------------------------------------------- batch jobs

@@ -71,11 +71,13 @@ __all__ = [
     "solve3",
     "model_substeps",
     "osc_law",
+    "cache_run",
     "MODE_CODES",
 ]
 
 #: OSC law modes as integers for the compiled law.
 MODE_CODES = {"hold": 0, "none": 1, "online": 2, "cached": 3}
+_ONLINE = MODE_CODES["online"]  # (a compile-time constant of cache_run)
 
 
 def as_f64(x: ArrayLike) -> np.ndarray:
@@ -450,3 +452,70 @@ def osc_law(
         out[4, i] = xdot[i]
         out[5, i] = e[i]
     return clipped
+
+
+@njit(cache=True)
+def cache_run(
+    k0: int,
+    k1: int,
+    q: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    th: NDArray[np.float64],
+    om: NDArray[np.float64],
+    pose_d: NDArray[np.float64],
+    vel_d: NDArray[np.float64],
+    acc_d: NDArray[np.float64],
+    law_I: NDArray[np.float64],
+    law_b: NDArray[np.float64],
+    kp: NDArray[np.float64],
+    kd: NDArray[np.float64],
+    emax: NDArray[np.float64],
+    feedback: bool,
+    grav_comp: bool,
+    law_consts: NDArray[np.float64],
+    law_inertia: NDArray[np.float64],
+    law_g0: float,
+    n_sub: int,
+    h: float,
+    sim_I: NDArray[np.float64],
+    sim_b: NDArray[np.float64],
+    K: NDArray[np.float64],
+    D: NDArray[np.float64],
+    compliant: bool,
+    sim_consts: NDArray[np.float64],
+    sim_inertia: NDArray[np.float64],
+    sim_g0: float,
+    efforts: NDArray[np.float64],
+    qs: NDArray[np.float64],
+    poses: NDArray[np.float64],
+    saturations: NDArray[np.int64],
+) -> int:  # pragma: no cover - jit
+    """Samples ``k0 .. k1 - 1`` of the compensation cacher's loop in one compiled call: at each,
+    :func:`osc_law` in mode ``online`` on the model state (``q``, ``qd``, ``th``, ``om``,
+    updated in place) against the reference rows ``pose_d[k]``, ``vel_d[k]``, ``acc_d[k]``, the
+    effort, joint position and tip pose into row ``k`` of ``efforts``, ``qs``, ``poses``, then
+    ``n_sub`` sub-steps of ``h`` of :func:`model_substeps` under that effort. The same kernels
+    in the same order as the per-sample Python loop (``cacher._run_stepwise``), so the same
+    numbers. Returns -1, or the first ``k`` whose effort is not finite (nothing stepped after
+    it); ``saturations[0]`` counts the clipped outputs."""
+    out = np.empty((6, 3))
+    zero = np.zeros(3)
+    tau = np.empty(3)
+    for k in range(k0, k1):
+        clipped = osc_law(_ONLINE, q, qd, pose_d[k], vel_d[k], acc_d[k], zero, law_I, law_b, kp, kd,
+                          emax, feedback, grav_comp, law_consts, law_inertia, law_g0, out)
+        if clipped:
+            saturations[0] += 1
+        finite = True
+        for i in range(3):
+            efforts[k, i] = out[0, i]
+            qs[k, i] = q[i]
+            poses[k, i] = out[3, i]
+            tau[i] = out[0, i]
+            if not math.isfinite(out[0, i]):
+                finite = False
+        if not finite:
+            return k
+        model_substeps(q, qd, th, om, tau, n_sub, h, sim_I, sim_b, K, D, compliant,
+                       sim_consts, sim_inertia, sim_g0)
+    return -1

@@ -149,6 +149,12 @@ class ModelSim:
         th = q0 + (g / self.K if self.compliant else 0.0)
         return ModelState(0.0, q0.copy(), np.zeros(3), th, np.zeros(3))
 
+    def substeps(self, dt: float) -> tuple[int, float]:
+        """``(n, h)``: the sub-steps of one step of ``dt`` s (``n`` of ``h = dt / n`` s, the
+        fewest with ``h <= step_s``)."""
+        n = max(1, int(math.ceil(dt / self.step_s - 1e-9)))
+        return n, dt / n
+
     def step(self, s: ModelState, tau: np.ndarray, dt: float) -> ModelState:
         """Advance ``dt`` s under joint torque ``tau`` (N m, (3,)) held; returns a new state.
 
@@ -157,8 +163,7 @@ class ModelSim:
         fast = self._fast
         if not self.use_kernel or fast is None:
             return self._step_reference(s, tau, dt)
-        n = max(1, int(math.ceil(dt / self.step_s - 1e-9)))
-        h = dt / n
+        n, h = self.substeps(dt)
         q, qd, th, om = s.q.copy(), s.qd.copy(), s.theta_a.copy(), s.omega_a.copy()
         fast.model_substeps(
             q,
@@ -181,8 +186,7 @@ class ModelSim:
 
     def _step_reference(self, s: ModelState, tau: np.ndarray, dt: float) -> ModelState:
         """Python sub-step loop with pinocchio's rigid body (reference of :meth:`step`)."""
-        n = max(1, int(math.ceil(dt / self.step_s - 1e-9)))
-        h = dt / n
+        n, h = self.substeps(dt)
         q, qd, th, om = s.q.copy(), s.qd.copy(), s.theta_a.copy(), s.omega_a.copy()
         I, b, K, D = self.I, self.b, self.K, self.D
         for _ in range(n):

@@ -316,6 +316,14 @@ def warm_up() -> float:
                 9.81,
                 out,
             )
+    rows = np.tile(q, (2, 1))
+    for compliant in (True, False):  # the compensation cacher's whole-table loop
+        fastdyn.cache_run(
+            0, 2, q.copy(), qd.copy(), q.copy(), qd.copy(), rows, rows * 0.0, rows * 0.0,
+            ones, ones, ones, ones, ones * 1e4, True, False, consts, inertia, 9.81,
+            1, 1e-4, ones, ones, ones, ones, compliant, consts, inertia, 9.81,
+            np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(1, dtype=np.int64),
+        )
     M, v, g, kin = np.empty((3, 3)), np.empty(3), np.empty(3), np.empty((6, 3))
     fastdyn.rigid_body(q, qd, consts, inertia, 9.81, M, v, g, True)
     fastdyn.terms_all(q, qd, consts, inertia, 9.81, kin)
