@@ -124,7 +124,7 @@ def payload_sha256(arrays: Mapping[str, NDArray[np.float64]]) -> str:
         h.update(name.encode("utf-8") + b"\0")
         h.update(a.dtype.str.encode("ascii") + b"\0")
         h.update(",".join(str(n) for n in a.shape).encode("ascii") + b"\0")
-        h.update(a.tobytes(order="C"))
+        h.update(a)  # the C-order bytes (a is C-contiguous: hashed in place, not copied)
     return h.hexdigest()
 
 
@@ -258,8 +258,9 @@ def _read_member(zf: zipfile.ZipFile, name: str, src: str) -> NDArray[Any]:
             file=src,
             key=name,
         )
+    # a read-only view of the bytes just read (no copy: FeedforwardTable makes its own)
     arr = np.frombuffer(data, dtype=dtype, count=count)
-    return arr.reshape(shape, order="F" if fortran else "C").copy()
+    return arr.reshape(shape, order="F" if fortran else "C")
 
 
 class _TableZip(zipfile.ZipFile):
