@@ -124,7 +124,7 @@ def payload_sha256(arrays: Mapping[str, NDArray[np.float64]]) -> str:
         h.update(name.encode("utf-8") + b"\0")
         h.update(a.dtype.str.encode("ascii") + b"\0")
         h.update(",".join(str(n) for n in a.shape).encode("ascii") + b"\0")
-        h.update(a)  # the C-order bytes (a is C-contiguous: hashed in place, not copied)
+        h.update(a.data)  # the C-order bytes (a is C-contiguous: hashed in place, no copy)
     return h.hexdigest()
 
 
