@@ -326,8 +326,8 @@ def _run_compiled(sim: ModelSim, ctrl: ControllerCore, s: ModelState,
                   poses: np.ndarray, progress: Callable[[float], object] | None) -> None:
     """:func:`_run_stepwise` as :func:`fastdyn.cache_run` calls of ~1 % of the samples each
     (the same kernels in the same order: the same numbers, without ~20 us of Python per
-    sample). The law's and the model's parameters are read off the objects the stepwise path
-    would use."""
+    sample). The law's and the model's parameters are theirs (``kernel_params``: the tuples
+    their own compiled steps pass)."""
     law = ctrl.law
     n = len(times)
     every = max(1, n // 100)
@@ -336,17 +336,13 @@ def _run_compiled(sim: ModelSim, ctrl: ControllerCore, s: ModelState,
     pose_d, vel_d, acc_d = (fastdyn.as_f64(a) for a in ref.arrays)
     if len(pose_d) < n:
         raise ValueError(f"cacher: {len(pose_d)} reference samples for {n} times")
+    law_params, sim_params = law.kernel_params(), sim.kernel_params()
     sat = np.zeros(1, dtype=np.int64)
     for k0 in range(0, n, every):
         if progress is not None:
             progress(k0 / n)
-        bad = fastdyn.cache_run(
-            k0, min(n, k0 + every), q, qd, th, om, pose_d, vel_d, acc_d,
-            law._Ivec, law.b, law.kp, law.kd, law.emax, law.feedback, law.gravity_compensation,
-            law._consts, law._inertia, law._g0,
-            n_sub, h, sim.I, sim.b, sim.K, sim.D, sim.compliant,
-            sim._consts, sim._inertia, sim._g0,
-            efforts, qs, poses, sat)
+        bad = fastdyn.cache_run(k0, min(n, k0 + every), q, qd, th, om, pose_d, vel_d, acc_d,
+                                *law_params, n_sub, h, *sim_params, efforts, qs, poses, sat)
         if bad >= 0:
             raise _non_finite(float(times[bad]))
     law.saturations += int(sat[0])

@@ -73,7 +73,19 @@ __all__ = [
     "osc_law",
     "cache_run",
     "MODE_CODES",
+    "LawParams",
+    "ModelKernelParams",
 ]
+
+_F64 = NDArray[np.float64]
+#: :func:`osc_law`'s parameters after its inputs (``OscLaw.kernel_params``): actuator inertia,
+#: viscous friction, kp, kd, effort limit, feedback, gravity compensation, arm constants, link
+#: inertias, gravity.
+LawParams = tuple[_F64, _F64, _F64, _F64, _F64, bool, bool, _F64, _F64, float]
+#: :func:`model_substeps`'s parameters after the state, torque and sub-steps
+#: (``ModelSim.kernel_params``): actuator inertia, viscous friction, spring stiffness and
+#: damping, compliant, arm constants, link inertias, gravity.
+ModelKernelParams = tuple[_F64, _F64, _F64, _F64, bool, _F64, _F64, float]
 
 #: OSC law modes as integers for the compiled law.
 MODE_CODES = {"hold": 0, "none": 1, "online": 2, "cached": 3}

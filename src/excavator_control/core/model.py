@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from .compliance import ComplianceParams, compliance_gains
 from .config import check_joint_vector as _v3
 from .config import to_mapping
 from .shapes import Vec3
+
+if TYPE_CHECKING:
+    from .fastdyn import ModelKernelParams
 
 __all__ = [
     "ComplianceParams",
@@ -149,6 +152,14 @@ class ModelSim:
         th = q0 + (g / self.K if self.compliant else 0.0)
         return ModelState(0.0, q0.copy(), np.zeros(3), th, np.zeros(3))
 
+    def kernel_params(self) -> ModelKernelParams:
+        """The model's parameters in the order :func:`fastdyn.model_substeps` takes them after
+        the state, torque and sub-steps: actuator inertia, viscous friction, spring stiffness
+        and damping, compliant, the arm's constants, link inertias, gravity (also
+        :mod:`cacher`'s compiled loop)."""
+        return (self.I, self.b, self.K, self.D, self.compliant, self._consts, self._inertia,
+                self._g0)
+
     def substeps(self, dt: float) -> tuple[int, float]:
         """``(n, h)``: the sub-steps of one step of ``dt`` s (``n`` of ``h = dt / n`` s, the
         fewest with ``h <= step_s``)."""
@@ -165,23 +176,7 @@ class ModelSim:
             return self._step_reference(s, tau, dt)
         n, h = self.substeps(dt)
         q, qd, th, om = s.q.copy(), s.qd.copy(), s.theta_a.copy(), s.omega_a.copy()
-        fast.model_substeps(
-            q,
-            qd,
-            th,
-            om,
-            fast.as_f64(tau),
-            n,
-            h,
-            self.I,
-            self.b,
-            self.K,
-            self.D,
-            self.compliant,
-            self._consts,
-            self._inertia,
-            self._g0,
-        )
+        fast.model_substeps(q, qd, th, om, fast.as_f64(tau), n, h, *self.kernel_params())
         return ModelState(s.t + dt, q, qd, th, om)
 
     def _step_reference(self, s: ModelState, tau: np.ndarray, dt: float) -> ModelState:

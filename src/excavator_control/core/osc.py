@@ -24,11 +24,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .arm import ArmModel
 from .kinematics import wrap_angle
+
+if TYPE_CHECKING:
+    from .fastdyn import LawParams
 
 __all__ = ["TaskGains", "OscOutput", "OscLaw", "MODES", "LAW_MODES"]
 
@@ -165,31 +169,21 @@ class OscLaw:
         qd = f(qd)
         out = np.empty((6, 3))
         try:
-            clipped = fast.osc_law(
-                code,
-                q,
-                qd,
-                f(x_d),
-                f(xd_d),
-                f(xdd_d),
-                ff_in,
-                self._Ivec,
-                self.b,
-                self.kp,
-                self.kd,
-                self.emax,
-                self.feedback,
-                self.gravity_compensation,
-                self._consts,
-                self._inertia,
-                self._g0,
-                out,
-            )
+            clipped = fast.osc_law(code, q, qd, f(x_d), f(xd_d), f(xdd_d), ff_in,
+                                   *self.kernel_params(), out)
         except ZeroDivisionError:
             raise np.linalg.LinAlgError("Singular matrix") from None
         if clipped:
             self.saturations += 1
         return OscOutput(out[0], out[1], out[2], out[3], out[4], out[5])
+
+    def kernel_params(self) -> LawParams:
+        """The law's parameters in the order :func:`fastdyn.osc_law` takes them after the
+        inputs: actuator inertia, viscous friction, kp, kd, effort limit, feedback, gravity
+        compensation, the arm's constants, link inertias, gravity (the current gains: live
+        updates included). :mod:`cacher`'s compiled loop takes the same tuple."""
+        return (self._Ivec, self.b, self.kp, self.kd, self.emax, self.feedback,
+                self.gravity_compensation, self._consts, self._inertia, self._g0)
 
     def compute_reference(
         self,
