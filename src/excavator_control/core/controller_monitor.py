@@ -47,7 +47,7 @@ COUNTERS = (
     "cycles", "overruns", "commands", "states", "states_rejected", "repeated_states",
     "stale_cycles", "step_errors", "goals_accepted", "goals_rejected", "goals_succeeded",
     "goals_canceled", "goals_aborted", "gain_updates", "action_thread_errors",
-    "publish_failures",
+    "publish_failures", "unmatched_endpoints",
 )  # fmt: skip
 
 
@@ -314,7 +314,7 @@ class ControllerMonitor:
             "achieved_command_rate_hz": self.cmd_rate.rate(now_wall),
             **{k: c[k] for k in ("cycles", "commands", "overruns", "repeated_states",
                                  "stale_cycles", "step_errors", "action_thread_errors",
-                                 "publish_failures")},
+                                 "publish_failures", "unmatched_endpoints")},
             "period_dev_p50_s": dev[0], "period_dev_p99_s": dev[1], "period_dev_max_s": dev[2],
             "compute_p50_s": comp[0], "compute_p99_s": comp[1], "compute_max_s": comp[2],
             "switch_interval_s": sys.getswitchinterval(),

@@ -42,6 +42,7 @@ class InterfaceFigures:
             "neutral_keepalives": 0,
             "monitor_trips": 0,
             "publish_failures": 0,  # writes the middleware refused (node_kit/publish.py)
+            "unmatched_endpoints": 0,  # listed in the graph, not matched (node_kit/matching.py)
         }
         self.last_reading_reject = ""
         #: sequence of the last accepted reading (None: none yet)
@@ -170,6 +171,7 @@ class InterfaceFigures:
             "speed_governed": core.counters["speed_governed"],
             "neutral_keepalives": self.counters["neutral_keepalives"],
             "publish_failures": self.counters["publish_failures"],
+            "unmatched_endpoints": self.counters["unmatched_endpoints"],
         }
         g50, g99, gmax = self._cmd_gaps.stats()
         cvals.update(

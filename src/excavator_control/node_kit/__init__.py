@@ -15,6 +15,9 @@ Read in this order (about 1000 lines, docs/driver_contract.md says what a driver
   time-critical nodes).
 - :mod:`~excavator_control.node_kit.publish`: ``guarded(node, publisher)``, a publisher whose
   writes refused by the middleware are counted and logged instead of raised.
+- :mod:`~excavator_control.node_kit.matching`: :class:`MatchWatch`, which names (ERROR log,
+  ``unmatched_endpoints`` on ``/diagnostics``) publishers and subscriptions that the ROS graph
+  lists with compatible QoS but DDS has not matched.
 
 ``excavator_sim/nodes/valve_sim.py`` is the worked example. The modules were
 ``excavator_control.nodes.{common,params,qos,realtime}``; those names still import.

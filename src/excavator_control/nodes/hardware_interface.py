@@ -68,6 +68,7 @@ from excavator_control.node_kit.common import (
     run_node,
     time_to_ns,
 )
+from excavator_control.node_kit.matching import MatchWatch
 from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
@@ -130,8 +131,16 @@ class HardwareInterface(Node):
                                                            COMMAND))
         self.pub_diag = guarded(self, self.create_publisher(DiagnosticArray, "/diagnostics",
                                                             STATUS))
-        self.create_subscription(SensorReading, "/valve/sensors", self._on_reading, SENSOR)
-        self.create_subscription(JointTorqueCommand, TORQUE_TOPIC, self._on_torque, COMMAND)
+        sub_sensors = self.create_subscription(SensorReading, "/valve/sensors", self._on_reading,
+                                               SENSOR)
+        sub_torque = self.create_subscription(JointTorqueCommand, TORQUE_TOPIC, self._on_torque,
+                                              COMMAND)
+        #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
+        self.match = MatchWatch(self, self._log)
+        self.match.reader(sub_sensors, "/valve/sensors")
+        self.match.reader(sub_torque, TORQUE_TOPIC)
+        self.match.writer(self.pub_cmd, "/valve/command")
+        self.match.writer(self.pub_js, "/joint_states")
         self.create_service(Trigger, "~/reset", self._on_reset)
         # timers (wall clock: they must run while sim time stands still)
         self.create_timer(1.0 / p.check_rate_hz, self._on_check, clock=self._steady)
@@ -402,6 +411,7 @@ class HardwareInterface(Node):
     def _on_diagnostics(self) -> None:
         self.counters["publish_failures"] = (self.pub_cmd.failures + self.pub_js.failures
                                              + self.pub_diag.failures)
+        self.counters["unmatched_endpoints"] = self.match.check(self._wall())
         statuses = self.figures.statuses(
             self._wall(), self._now(), self.core, self.monitor, stale=self._stale,
             last_spool=self._last_spool,

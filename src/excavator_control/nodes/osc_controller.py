@@ -81,6 +81,7 @@ from excavator_control.node_kit.common import (
     run_node,
     time_to_ns,
 )
+from excavator_control.node_kit.matching import MatchWatch
 from excavator_control.node_kit.params import (
     declare_dataclass,
     reject_unknown_parameters,
@@ -143,7 +144,12 @@ class OscController(Node):
             ControllerStatus, "/osc/status", STATUS))
         self.pub_diag = guarded(self, self.create_publisher(
             DiagnosticArray, "/diagnostics", STATUS))
-        self.create_subscription(JointState, "/joint_states", self._on_joint_state, SENSOR)
+        sub_js = self.create_subscription(JointState, "/joint_states", self._on_joint_state,
+                                          SENSOR)
+        #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
+        self.match = MatchWatch(self, self._log)
+        self.match.reader(sub_js, "/joint_states")
+        self.match.writer(self.pub_cmd, "/joint_torque_command")
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_hw_diagnostics, STATUS)
         self.add_on_set_parameters_callback(self._on_set_parameters)  # applies the live gains
         # runs first: validates every change through OscControllerParams, refuses read-only ones

@@ -202,6 +202,7 @@ class GoalServer:
         c = self.ctl
         c.counters["publish_failures"] = sum(
             p.failures for p in (c.pub_cmd, c.pub_track, c.pub_status, c.pub_diag))
+        c.counters["unmatched_endpoints"] = c.match.check(time.monotonic())
         statuses = c.mon.diagnostics(
             time.monotonic(), c.state, c.goals.active,
             "sensor" if c.sensor_cycle else "timer",

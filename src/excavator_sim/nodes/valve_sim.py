@@ -56,6 +56,7 @@ from excavator_control.node_kit.common import (
     run_node,
     time_to_ns,
 )
+from excavator_control.node_kit.matching import MatchWatch
 from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
@@ -102,7 +103,7 @@ class ValveSim(Node):
         self.t_ns: int | None = None  # time of the current state (= its reading's stamp)
         self.counters = {"late_ticks": 0, "skipped_steps": 0, "lockstep_timeouts": 0,
                          "lockstep_mismatched": 0, "lockstep_resends": 0,
-                         "publish_failures": 0}
+                         "publish_failures": 0, "unmatched_endpoints": 0}
         self._diag_prev: dict[str, int] = {}
         # lockstep state
         self._started = False
@@ -130,6 +131,10 @@ class ValveSim(Node):
                           if self.lockstep else None)
         self.sub_cmd = self.create_subscription(ValveCommand, "/valve/command", self._on_command,
                                                 COMMAND)
+        #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
+        self.match = MatchWatch(self, self._throttle)
+        self.match.writer(self.pub_sensors, "/valve/sensors")
+        self.match.reader(self.sub_cmd, "/valve/command")
         # messages prepared once (the hot path only overwrites their fields)
         self._reading_msg = SensorReading(joint_names=self.names)
         self._true_msg = TrueState(joint_names=self.names)
@@ -327,6 +332,7 @@ class ValveSim(Node):
         # docs/driver_contract.md section 7).
         self.counters["publish_failures"] = (self.pub_sensors.failures + self.pub_true.failures
                                              + self.pub_diag.failures)
+        self.counters["unmatched_endpoints"] = self.match.check(self._wall())
         with self._lock:
             msg = self._diagnostics_message()
         self.pub_diag.publish(msg)
