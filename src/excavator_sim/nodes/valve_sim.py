@@ -81,30 +81,9 @@ class ValveSim(Node):
         self.params = p = declare_dataclass(self, ValveSimParams)
         self.rt_params = declare_dataclass(self, RealtimeParams)
         reject_unknown_parameters(self)
-        self.lockstep = self.rt_lockstep = p.time_mode == "lockstep"
-        self._throttle = ThrottledLog(self.get_logger(), period_s=2.0)
-        # publishers / subscriptions, before the plant is loaded and built (seconds under
-        # load): a reader discovered while this node had not yet registered the message type
-        # once left the /valve/sensors writer unmatched for good (a Fast DDS type-lookup
-        # error; README "Known limits"; node_kit/matching.py names it)
-        # (a write the middleware refuses is counted and logged, not raised: the integration
-        # thread goes on; node_kit/publish.py)
-        self.pub_sensors = guarded(self, self.create_publisher(SensorReading, "/valve/sensors",
-                                                               SENSOR))
-        self.pub_true = guarded(self, self.create_publisher(TrueState, "/sim/true_state",
-                                                            SENSOR))
-        self.pub_diag = guarded(self, self.create_publisher(DiagnosticArray, "/diagnostics",
-                                                            STATUS))
-        self.pub_clock = (self.create_publisher(ClockMsg, "/clock", SENSOR)
-                          if self.lockstep else None)
-        self.sub_cmd = self.create_subscription(ValveCommand, "/valve/command", self._on_command,
-                                                COMMAND)
-        #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
-        self.match = MatchWatch(self, self._throttle)
-        self.match.writer(self.pub_sensors, "/valve/sensors")
-        self.match.reader(self.sub_cmd, "/valve/command")
         plant_path = resolve_config_path(p.plant_file, key="plant_file")
         plant_params, arm_params = load_plant_params(plant_path)
+        self.lockstep = self.rt_lockstep = p.time_mode == "lockstep"
         self.dt_ns = int(round(1e9 / p.sensor_rate_hz))
         self.dt = self.dt_ns * 1e-9
         self.true_every = max(1, int(round(p.sensor_rate_hz / p.true_state_rate_hz)))
@@ -115,6 +94,7 @@ class ValveSim(Node):
             self.driver.configure_decay(p.command_decay_after_s, p.command_decay_tau_s)
         self.names = list(self.driver.names)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._throttle = ThrottledLog(self.get_logger(), period_s=2.0)
         self._rate = RateMeter(window_s=2.0)
         #: realtime: receive time - sensor_stamp of each ValveCommand (the answer latency of
         #: the controller side: HI + DDS both ways), s, over the last ~2 s
@@ -138,6 +118,23 @@ class ValveSim(Node):
         self._lock = threading.Lock()
         self._stop_loop = threading.Event()
         self._thread: threading.Thread | None = None
+        # publishers / subscriptions
+        # (a write the middleware refuses is counted and logged, not raised: the integration
+        # thread goes on; node_kit/publish.py)
+        self.pub_sensors = guarded(self, self.create_publisher(SensorReading, "/valve/sensors",
+                                                               SENSOR))
+        self.pub_true = guarded(self, self.create_publisher(TrueState, "/sim/true_state",
+                                                            SENSOR))
+        self.pub_diag = guarded(self, self.create_publisher(DiagnosticArray, "/diagnostics",
+                                                            STATUS))
+        self.pub_clock = (self.create_publisher(ClockMsg, "/clock", SENSOR)
+                          if self.lockstep else None)
+        self.sub_cmd = self.create_subscription(ValveCommand, "/valve/command", self._on_command,
+                                                COMMAND)
+        #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
+        self.match = MatchWatch(self, self._throttle)
+        self.match.writer(self.pub_sensors, "/valve/sensors")
+        self.match.reader(self.sub_cmd, "/valve/command")
         # messages prepared once (the hot path only overwrites their fields)
         self._reading_msg = SensorReading(joint_names=self.names)
         self._true_msg = TrueState(joint_names=self.names)
