@@ -222,6 +222,11 @@ def _model_and_law(model: ModelParams, arm: ArmParams,
     return sim, ctrl
 
 
+def _kernels(sim: ModelSim, ctrl: ControllerCore) -> bool:
+    """Whether the model and the law run compiled (then the whole-table kernel can too)."""
+    return bool(fastdyn.AVAILABLE and ctrl.law.use_kernel and sim.use_kernel)
+
+
 def warm_up(model: ModelParams, arm: ArmParams, spec: CacheSpec) -> None:
     """Load the compiled kernels (numba's on-disk cache: ~0.5-1 s once per process) with one
     step of the model and the law as :func:`cache_trajectory` builds them, so that a table's
@@ -231,7 +236,7 @@ def warm_up(model: ModelParams, arm: ArmParams, spec: CacheSpec) -> None:
     s = sim.initial_state(q0)
     dt = 1.0 / spec.rate_hz
     sim.step(s, ctrl.step(0.0, s.q, s.qd).out.effort, dt)
-    if fastdyn.AVAILABLE and ctrl.law.use_kernel and sim.use_kernel:
+    if _kernels(sim, ctrl):
         # the whole-table kernel too, on two samples holding the start pose
         x = np.tile(ctrl.arm_model.tip_pose(q0), (2, 1))
         ref = _Fixed((x, np.zeros((2, 3)), np.zeros((2, 3))))
@@ -273,8 +278,7 @@ def cache_trajectory(
     # trajectory's end plus settle_s: the last sample by construction of n, which the
     # compiled loop relies on (it runs mode online throughout)
     finish = np.flatnonzero(times >= trajectory.end_time_s + spec.settle_s)
-    compiled = (fastdyn.AVAILABLE and ctrl.law.use_kernel and sim.use_kernel
-                and (finish.size == 0 or int(finish[0]) >= n - 1))
+    compiled = _kernels(sim, ctrl) and (finish.size == 0 or int(finish[0]) >= n - 1)
     run = _run_compiled if compiled else _run_stepwise
     run(sim, ctrl, s, ref, times, dt, efforts, qs, poses, progress)
     if progress is not None:

@@ -22,6 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from rclpy.qos import QoSCompatibility, qos_check_compatible
+
 from excavator_control.core.stats import ThrottledLog
 
 __all__ = ["MatchWatch"]
@@ -55,8 +57,6 @@ class MatchWatch:
 
     def _counts(self, w: _Watched) -> tuple[int, int]:
         """(compatible endpoints of the other side in the ROS graph, matched by DDS)."""
-        from rclpy.qos import QoSCompatibility, qos_check_compatible
-
         ours = w.endpoint.qos_profile
         if w.writer:
             infos = self._node.get_subscriptions_info_by_topic(w.topic)
