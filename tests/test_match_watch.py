@@ -7,7 +7,13 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 from excavator_control.core.stats import ThrottledLog
-from excavator_control.node_kit.matching import MatchWatch
+from excavator_control.node_kit.matching import (
+    MatchWatch,
+    as_in_graph,
+    delivered_to,
+    node_fq_name,
+    readers_value,
+)
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 
 STARTS_NODES = False
@@ -98,3 +104,71 @@ def test_a_failing_graph_query_is_skipped() -> None:
     watch.writer(_Endpoint(SENSOR), "/x")
     node.fail = True
     assert watch.check(0.0) == 0 and not logger.lines
+
+
+def _sub(qos, node: str, ns: str = "/"):
+    return SimpleNamespace(qos_profile=qos, node_name=node, node_namespace=ns)
+
+
+def test_readers_names_the_nodes_a_writer_delivers_to_once_dds_matched_them() -> None:
+    node = _Node()
+    watch = MatchWatch(node, ThrottledLog(_Logger()))
+    pub = _Endpoint(STATUS)
+    watch.writer(pub, "/osc/tracking")
+    watch.graph_writer("/osc/follow_trajectory/_action/status")
+    watch.reader(_Endpoint(SENSOR), "/joint_states")  # readers are not listed
+    node.subs["/osc/tracking"] = [_sub(STATUS, "recorder"), _sub(SENSOR, "plotter", "/lab")]
+    node.subs["/osc/follow_trajectory/_action/status"] = [_sub(STATUS, "recorder")]
+    # the graph lists the recorder's reader, DDS has not matched it yet: not confirmed
+    r = watch.readers()
+    assert set(r) == {"/osc/tracking", "/osc/follow_trajectory/_action/status"}, r
+    assert r["/osc/tracking"].startswith("unconfirmed:"), r
+    assert delivered_to(r["/osc/tracking"]) == set()
+    # a graph-only writer (an action server's) rests on the graph: listed = delivered
+    assert delivered_to(r["/osc/follow_trajectory/_action/status"]) == {"/recorder"}
+    pub.matched = 2  # matched both: both compatible with a reliable writer
+    assert delivered_to(watch.readers()["/osc/tracking"]) == {"/recorder", "/lab/plotter"}
+    # check() skips graph-only writers (no DDS count to compare) and counts nothing here
+    assert watch.check(100.0) == 0
+    node.fail = True  # a failing graph query leaves the topic out, never raises
+    assert watch.readers() == {}
+
+
+def test_readers_values_round_trip() -> None:
+    assert readers_value(["/a", "/b"], True) == "/a /b"
+    assert delivered_to(readers_value(["/a", "/b"], True)) == {"/a", "/b"}
+    assert delivered_to(readers_value(["/a"], False)) == set()
+    assert delivered_to(readers_value([], True)) == set()
+    assert node_fq_name("/", "recorder") == "/recorder"
+    assert node_fq_name("/lab", "recorder") == "/lab/recorder"
+    assert node_fq_name("/lab/", "recorder") == "/lab/recorder"
+
+
+def test_our_default_durations_are_compared_as_the_graph_reports_them() -> None:
+    """The ROS graph reports a remote reader's unset deadline / lease as infinite and its
+    liveliness as automatic; our profile says 0 (default). Compared raw, rclpy calls every
+    such reader incompatible with our writer (a real graph did: no reader was ever counted)."""
+    from rclpy.duration import Infinite
+    from rclpy.qos import LivelinessPolicy, QoSCompatibility, QoSProfile, qos_check_compatible
+
+    def graph_view(q: QoSProfile) -> QoSProfile:
+        return QoSProfile(history=q.history, depth=q.depth, reliability=q.reliability,
+                          durability=q.durability, deadline=Infinite, lifespan=Infinite,
+                          liveliness=LivelinessPolicy.AUTOMATIC,
+                          liveliness_lease_duration=Infinite)
+
+    assert qos_check_compatible(STATUS, graph_view(STATUS))[0] == QoSCompatibility.ERROR
+    assert qos_check_compatible(as_in_graph(STATUS), graph_view(STATUS))[0] == QoSCompatibility.OK
+    assert STATUS.deadline.nanoseconds == 0  # a copy: the shared profile is untouched
+    # a best-effort writer still does not match a reliable reader
+    assert qos_check_compatible(as_in_graph(SENSOR), graph_view(COMMAND))[0] == (
+        QoSCompatibility.ERROR)
+    node = _Node()
+    watch = MatchWatch(node, ThrottledLog(_Logger()))
+    pub = _Endpoint(STATUS)
+    watch.writer(pub, "/osc/tracking")
+    node.subs["/osc/tracking"] = [SimpleNamespace(qos_profile=graph_view(STATUS),
+                                                  node_name="recorder", node_namespace="/")]
+    assert watch.readers()["/osc/tracking"].startswith("unconfirmed:")
+    pub.matched = 1
+    assert watch.readers()["/osc/tracking"] == "/recorder"

@@ -2,7 +2,10 @@
 lockstep graph started by the launcher is in the bag from its first sample.
 
 The recorder subscribes its configured topics at start-up and reports "recording" on
-``/recorder/status`` (also written into the bag); the goal tool waits for that. The test
+``/recorder/status`` (also written into the bag); the goal tool waits for that and for the
+controller's ``osc_controller: readers`` diagnostics to list the recorder (DDS matches the
+writers' side separately: without that wait 3 of 8 clean-clone suites lost the goal's first
+action status). The test
 checks the bag: /osc/tracking was recorded before the goal was accepted, the goal's first
 recorded tracking sample is its first control cycle (``time_from_start_s`` within 2.5 control
 periods, stamp right after the acceptance), and the feedback and status were recording

@@ -15,18 +15,64 @@ stays lower for ``hold_s`` (then "matched again" when it recovers). The nodes ca
 :meth:`MatchWatch.check` from their diagnostics timers (a few graph queries, ~0.1 ms each) and
 put :attr:`MatchWatch.unmatched` on ``/diagnostics``. It names the condition; it does not repair
 it (restarting the node that logs it is the known remedy).
+
+:meth:`MatchWatch.readers` answers the other half of "is this topic being recorded": which
+nodes a writer of ours delivers to. A reader's own match (the recorder's "recording") does not
+say that the writer has matched it too: DDS matches each side on its own discovery message, and
+in a clean-clone suite (2026-12-18) the controller's writers matched the recorder's readers up to
+~1 s after the recorder had reported "recording", so a goal's first action status was lost. The
+controller puts :meth:`MatchWatch.readers` on ``/diagnostics`` (:data:`READERS_STATUS`) and
+``excavator_goal --wait-recorder`` waits until the recorder is among the readers of every goal
+topic. A node is listed once the ROS graph of *our* process lists its subscription; rmw_fastrtps
+adds a remote reader to the graph from the same Fast DDS discovery callback
+(``on_subscriber_discovery``) in which the reader is matched with the participant's local
+writers. For a writer rclpy exposes (a ``Publisher``) the DDS matched count is checked as well;
+an action server's feedback and status writers are not exposed, so theirs rest on the graph.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any
 
-from rclpy.qos import QoSCompatibility, qos_check_compatible
+from rclpy.duration import Infinite
+from rclpy.qos import LivelinessPolicy, QoSCompatibility, QoSProfile, qos_check_compatible
 
 from excavator_control.core.stats import ThrottledLog
 
-__all__ = ["MatchWatch"]
+__all__ = [
+    "READERS_STATUS",
+    "MatchWatch",
+    "as_in_graph",
+    "delivered_to",
+    "node_fq_name",
+    "readers_value",
+]
+
+#: Name of the controller's ``/diagnostics`` status listing :meth:`MatchWatch.readers`.
+READERS_STATUS = "osc_controller: readers"
+
+_UNCONFIRMED = "unconfirmed:"
+
+
+def readers_value(nodes: list[str], confirmed: bool) -> str:
+    """A :data:`READERS_STATUS` value: the readers' node names, space-separated, prefixed with
+    ``unconfirmed:`` while DDS has matched fewer readers than the ROS graph lists."""
+    names = " ".join(nodes)
+    return names if confirmed else f"{_UNCONFIRMED} {names}".rstrip()
+
+
+def delivered_to(value: str) -> set[str]:
+    """The node names a :data:`READERS_STATUS` value confirms (none while unconfirmed)."""
+    if value.startswith(_UNCONFIRMED):
+        return set()
+    return set(value.split())
+
+
+def node_fq_name(namespace: str, name: str) -> str:
+    """``/ns/name`` (``/name`` in the root namespace), as ROS 2 prints node names."""
+    return namespace.rstrip("/") + "/" + name
 
 
 @dataclass
@@ -36,6 +82,21 @@ class _Watched:
     writer: bool
     since: float | None = None
     reported: bool = False
+
+
+def as_in_graph(qos: QoSProfile) -> QoSProfile:
+    """``qos`` with its "default" durations (0) and liveliness as the middleware applies them
+    and the ROS graph reports them (infinite, automatic). Without this, rclpy's
+    ``qos_check_compatible`` finds our own profile (deadline 0 = default) incompatible with
+    every reader the graph lists ("Subscription has a deadline, but publisher does not": the
+    graph says infinite)."""
+    out = copy.copy(qos)
+    for attr in ("deadline", "lifespan", "liveliness_lease_duration"):
+        if getattr(out, attr).nanoseconds == 0:
+            setattr(out, attr, Infinite)
+    if out.liveliness == LivelinessPolicy.SYSTEM_DEFAULT:
+        out.liveliness = LivelinessPolicy.AUTOMATIC
+    return out
 
 
 class MatchWatch:
@@ -55,20 +116,48 @@ class MatchWatch:
     def reader(self, subscription: Any, topic: str) -> None:
         self._watched.append(_Watched(subscription, topic, False))
 
-    def _counts(self, w: _Watched) -> tuple[int, int]:
-        """(compatible endpoints of the other side in the ROS graph, matched by DDS)."""
-        ours = w.endpoint.qos_profile
+    def graph_writer(self, topic: str) -> None:
+        """A writer of ours that rclpy does not expose (an action server's feedback and status):
+        :meth:`readers` lists its readers from the ROS graph alone; :meth:`check` skips it."""
+        self._watched.append(_Watched(None, topic, True))
+
+    def readers(self) -> dict[str, str]:
+        """Watched writer topic -> :func:`readers_value` of the nodes it delivers to: the nodes
+        of the subscriptions the ROS graph lists on the topic (with QoS compatible with ours),
+        confirmed when DDS has matched at least that many (see the module docstring). Never
+        raises (a topic whose query fails is left out)."""
+        out: dict[str, str] = {}
+        for w in self._watched:
+            if not w.writer:
+                continue
+            try:
+                if w.endpoint is None:
+                    infos, confirmed = self._node.get_subscriptions_info_by_topic(w.topic), True
+                else:
+                    infos, matched = self._other_side(w)
+                    confirmed = matched >= len(infos)
+            except Exception:  # noqa: BLE001 - e.g. the node is being destroyed
+                continue
+            nodes = sorted({node_fq_name(i.node_namespace, i.node_name) for i in infos})
+            out[w.topic] = readers_value(nodes, confirmed)
+        return out
+
+    def _other_side(self, w: _Watched) -> tuple[list[Any], int]:
+        """(the other side's endpoints in the ROS graph with QoS compatible with ours, the
+        number DDS has matched)."""
+        ours = as_in_graph(w.endpoint.qos_profile)
         if w.writer:
             infos = self._node.get_subscriptions_info_by_topic(w.topic)
             matched = w.endpoint.get_subscription_count()
         else:
             infos = self._node.get_publishers_info_by_topic(w.topic)
             matched = w.endpoint.get_publisher_count()
-        compatible = 0
+        compatible = []
         for info in infos:
-            pub_qos, sub_qos = (ours, info.qos_profile) if w.writer else (info.qos_profile, ours)
+            theirs = as_in_graph(info.qos_profile)  # (a no-op on what the graph reports)
+            pub_qos, sub_qos = (ours, theirs) if w.writer else (theirs, ours)
             if qos_check_compatible(pub_qos, sub_qos)[0] != QoSCompatibility.ERROR:
-                compatible += 1
+                compatible.append(info)
         return compatible, matched
 
     def check(self, now: float) -> int:
@@ -77,8 +166,11 @@ class MatchWatch:
         is skipped)."""
         n = 0
         for w in self._watched:
+            if w.endpoint is None:  # a graph-only writer: no DDS count to compare
+                continue
             try:
-                listed, matched = self._counts(w)
+                infos, matched = self._other_side(w)
+                listed = len(infos)
             except Exception:  # noqa: BLE001 - e.g. the node is being destroyed
                 continue
             if listed > matched:

@@ -60,6 +60,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from excavator_control.core.analysis_topics import ACTION_FEEDBACK, ACTION_STATUS
 from excavator_control.core.controller import ControlStep
 from excavator_control.core.controller_config import (
     LIVE_PARAMETERS,
@@ -150,12 +151,18 @@ class OscController(Node):
         self.match = MatchWatch(self, self._log)
         self.match.reader(sub_js, "/joint_states")
         self.match.writer(self.pub_cmd, "/joint_torque_command")
+        self.match.writer(self.pub_track, "/osc/tracking")
+        self.match.writer(self.pub_status, "/osc/status")
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_hw_diagnostics, STATUS)
         self.add_on_set_parameters_callback(self._on_set_parameters)  # applies the live gains
         # runs first: validates every change through OscControllerParams, refuses read-only ones
         watch_parameters(self, OscControllerParams, lambda: self.params, live=LIVE_PARAMETERS)
         # the action server, status and diagnostics: a helper node in its own thread
         self.goal_server = GoalServer(self)
+        # (the action server's feedback and status writers are inside rcl_action: the graph
+        # lists their readers)
+        for topic in (ACTION_FEEDBACK, ACTION_STATUS):
+            self.match.graph_writer(topic)
         # timers (steady clock: they run while sim time stands still)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         if not p.lockstep:

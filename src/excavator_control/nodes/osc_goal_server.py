@@ -21,9 +21,10 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import MultiThreadedExecutor
 
-from excavator_control.core.controller_monitor import ActiveGoal
+from excavator_control.core.controller_monitor import OK, ActiveGoal
 from excavator_control.core.goals import GoalRejected, GoalRequest
 from excavator_control.node_kit.common import diagnostic_array, diagnostic_status
+from excavator_control.node_kit.matching import READERS_STATUS
 from excavator_msgs.action import FollowTrajectory
 from excavator_msgs.msg import ControllerStatus
 
@@ -209,5 +210,7 @@ class GoalServer:
             {"model_hash": c.model_hash[:12], "controller_hash": c.controller_hash[:12],
              "table_dir": str(c.library.directory),
              "effort_saturations": c.core.law.saturations})
+        # who each writer delivers to (excavator_goal --wait-recorder waits for the recorder)
+        statuses.append((READERS_STATUS, OK, "readers of this node's writers", c.match.readers()))
         c.pub_diag.publish(diagnostic_array(
             c.get_clock().now().to_msg(), [diagnostic_status(*st) for st in statuses]))

@@ -15,8 +15,10 @@ canceled first).
 
 With ``--wait-recorder`` the goal is sent only once the recorder's ``/recorder/status`` says
 "recording" for the goal's topics (``/osc/tracking``, ``/osc/status`` and the action's feedback
-and status), so the bag holds the goal from its first sample; exit 3 if that does not happen
-within ``--recorder-timeout``.
+and status: the recorder's readers have matched the controller's writers) and the controller's
+``osc_controller: readers`` diagnostics list the recorder's node for each (the writers have
+matched the readers: DDS matches the two sides separately), so the bag holds the goal from its
+first sample; exit 3 if that does not happen within ``--recorder-timeout``.
 
 With ``--json`` every feedback line is a JSON object ``{"feedback": {...}}`` and the last line
 is ``{"status": "succeeded"|"aborted"|"canceled"|"rejected"|"timeout", "result": {...}}``.
@@ -119,7 +121,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--wait-recorder",
         action="store_true",
         help="send the goal only once the recorder reports 'recording' on /recorder/status for "
-        "the goal's topics (tracking, status, action feedback and status)",
+        "the goal's topics (tracking, status, action feedback and status) and the "
+        "controller's writers of them have matched the recorder",
     )
     ap.add_argument(
         "--recorder-timeout",
@@ -231,6 +234,112 @@ def recorder_waiting(status_msg: Any, topics: tuple[str, ...]) -> list[str]:
         return list(topics)
     rec = {s.name for s in status_msg.status if s.message == "recording"}
     return [t for t in topics if t not in rec]
+
+
+def writers_waiting(
+    diag_msg: Any, recorders: set[str], topics: tuple[str, ...]
+) -> list[str] | None:
+    """Topics of ``topics`` whose writers do not yet deliver to every node of ``recorders``,
+    by the controller's ``osc_controller: readers`` status in a ``/diagnostics``
+    DiagnosticArray (node_kit/matching.py); None if the array has no such status (it is
+    another node's)."""
+    from excavator_control.node_kit.matching import READERS_STATUS, delivered_to
+
+    for s in diag_msg.status:
+        if s.name == READERS_STATUS:
+            values = {kv.key: kv.value for kv in s.values}
+            return [t for t in topics if not recorders <= delivered_to(values.get(t, ""))]
+    return None
+
+
+#: /diagnostics arrays of the controller without a readers status after which the goal tool
+#: takes the recorder's word alone (a controller older than that status)
+_NO_READERS_STATUS_AFTER = 4
+
+
+def _wait_for_recorder(ns: argparse.Namespace, node: Any, spin_until: Any) -> int | None:
+    """``--wait-recorder``: wait until the recorder reports "recording" for the goal's topics
+    (its readers have matched the controller's writers) and the controller reports the
+    recorder among the readers of each (the writers have matched the recorder's readers: DDS
+    matches the two sides separately, node_kit/matching.py). Exit code on failure, else
+    None."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from excavator_control.node_kit.matching import READERS_STATUS, node_fq_name
+    from excavator_control.nodes.recorder import GOAL_TOPICS, STATUS_TOPIC
+
+    deadline = time.monotonic() + ns.recorder_timeout
+
+    def left() -> float:
+        return max(0.0, deadline - time.monotonic())
+
+    last: list[Any] = [None]
+    sub = node.create_subscription(
+        DiagnosticArray,
+        STATUS_TOPIC,
+        lambda m: last.__setitem__(0, m),
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.TRANSIENT_LOCAL),
+    )
+    try:
+        if not spin_until(lambda: not recorder_waiting(last[0], GOAL_TOPICS), left()):
+            missing = recorder_waiting(last[0], GOAL_TOPICS)
+            print(
+                f"excavator_goal: the recorder does not report 'recording' on {STATUS_TOPIC} "
+                f"for {', '.join(missing)} after {ns.recorder_timeout:g} s "
+                + ("(no recorder status at all: is the recorder running?)"
+                   if last[0] is None else ""),
+                file=sys.stderr,
+            )
+            return EXIT_TIMEOUT
+    finally:
+        node.destroy_subscription(sub)
+
+    def recorder_nodes() -> set[str]:
+        # the node(s) publishing the recorder's status, once the graph knows their names
+        names = {node_fq_name(i.node_namespace, i.node_name)
+                 for i in node.get_publishers_info_by_topic(STATUS_TOPIC)}
+        return set() if any("_NODE_NAME_UNKNOWN_" in n for n in names) else names
+
+    recorders: set[str] = set()
+
+    def found() -> bool:
+        recorders.update(recorder_nodes())
+        return bool(recorders)
+
+    if not spin_until(found, left()):
+        print(f"excavator_goal: the ROS graph names no node publishing {STATUS_TOPIC} after "
+              f"{ns.recorder_timeout:g} s", file=sys.stderr)
+        return EXIT_TIMEOUT
+    waiting: list[list[str] | None] = [None]
+    without = [0]
+
+    def on_diag(m: Any) -> None:
+        w = writers_waiting(m, recorders, GOAL_TOPICS)
+        if w is not None:
+            waiting[0] = w
+        elif any(s.name.startswith("osc_controller:") for s in m.status):
+            without[0] += 1
+
+    dsub = node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    try:
+        ok = spin_until(lambda: waiting[0] == [] or (
+            waiting[0] is None and without[0] >= _NO_READERS_STATUS_AFTER), left())
+    finally:
+        node.destroy_subscription(dsub)
+    if waiting[0] is None and without[0] >= _NO_READERS_STATUS_AFTER:
+        print(f"excavator_goal: warning: the controller's /diagnostics have no "
+              f"'{READERS_STATUS}' status (an older controller?): sending the goal on the "
+              "recorder's 'recording' alone", file=sys.stderr)
+    elif not ok:
+        which = ", ".join(waiting[0]) if waiting[0] else "every goal topic (no " \
+            f"'{READERS_STATUS}' on /diagnostics: is osc_controller running?)"
+        print(f"excavator_goal: the controller's writers of {which} have not matched the "
+              f"recorder ({' '.join(sorted(recorders))}) after {ns.recorder_timeout:g} s",
+              file=sys.stderr)
+        return EXIT_TIMEOUT
+    return None
 
 
 def _approach(ns: argparse.Namespace, node: Any, spin_until: Any, follow: Any) -> int | None:
@@ -403,38 +512,9 @@ def main(argv: list[str] | None = None) -> int:
             )
             return EXIT_TIMEOUT
         if ns.wait_recorder:
-            from diagnostic_msgs.msg import DiagnosticArray
-            from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-            from excavator_control.nodes.recorder import GOAL_TOPICS, STATUS_TOPIC
-
-            last: list[Any] = [None]
-            sub = node.create_subscription(
-                DiagnosticArray,
-                STATUS_TOPIC,
-                lambda m: last.__setitem__(0, m),
-                QoSProfile(
-                    depth=1,
-                    reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                ),
-            )
-            if not spin_until(
-                lambda: not recorder_waiting(last[0], GOAL_TOPICS), ns.recorder_timeout
-            ):
-                missing = recorder_waiting(last[0], GOAL_TOPICS)
-                print(
-                    f"excavator_goal: the recorder does not report 'recording' on {STATUS_TOPIC} "
-                    f"for {', '.join(missing)} after {ns.recorder_timeout:g} s "
-                    + (
-                        "(no recorder status at all: is the recorder running?)"
-                        if last[0] is None
-                        else ""
-                    ),
-                    file=sys.stderr,
-                )
-                return EXIT_TIMEOUT
-            node.destroy_subscription(sub)
+            code = _wait_for_recorder(ns, node, spin_until)
+            if code is not None:
+                return code
         def follow(goal: Any, quiet: bool) -> tuple[int | None, Any]:
             """Send ``goal``, wait for its result: (exit code if it ended early, wrapped result)."""
             nonlocal goal_handle
