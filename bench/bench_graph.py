@@ -9,7 +9,10 @@ processes on an isolated ROS domain (tests/ros_helpers.py) and, for each control
 - ``goals``: a goal every ``--goal-period`` s whose validation loads a large feedforward table
   (``--table-s`` s at 2 kHz, ~10 MB: tens of ms to load; the file is touched before each goal
   so the controller's table cache never hits) and is then rejected (start pose far away); goal
-  validation runs in the controller's action thread, beside the control path.
+  validation runs in the controller's action thread, beside the control path;
+- ``follow``: the controller following the excavation trajectory with its cached table (the
+  paper's method: the table is made by compensation_cacher at the start of the bench), the
+  arm moving; the phase measures the first ``--duration`` s of the 13 s goal.
 
 Per phase it prints:
 
@@ -22,7 +25,8 @@ Per phase it prints:
 - spool chatter: RMS of the valve command's sample-to-sample change per joint (the fast inner
   torque loop rings on the encoder quantisation; latency makes it worse: docs/model.md);
 - CPU (% of one core, from /proc) and RSS per node;
-- in ``goals``: goal validation time p50/max (the controller's diagnostics).
+- in ``goals``: goal validation time p50/max (the controller's diagnostics); in ``follow``:
+  whether the controller was still following at the phase's end.
 
 Usage (repo root, venv active):
 ``python bench/bench_graph.py [--duration 10] [--rates 200 500] [--nice -10]``
@@ -162,6 +166,16 @@ class Recorder:
                             out.append(float(kv.value))
         return out
 
+    def watchdog(self) -> tuple[int, int, bool]:
+        """hardware_interface's watchdog (holds, trips, fault latched) by its latest status."""
+        for arr in reversed(list(self.diags)):
+            for st in arr.status:
+                if st.name == "hardware_interface: watchdog":
+                    v = {kv.key: kv.value for kv in st.values}
+                    return (int(v.get("watchdog_holds", 0)), int(v.get("watchdog_trips", 0)),
+                            st.level == b"\x02")
+        return 0, 0, False
+
     def controller_diag(self, after_ns: int) -> dict | None:
         from excavator_control.nodes.common import level_int  # noqa: F401
 
@@ -234,11 +248,31 @@ VARIANTS = {
 }
 
 
+def make_follow_table(work: Path) -> None:
+    """The excavation trajectory and its cached table (compensation_cacher simulating the
+    controller of config/osc_controller.yaml, as the main job does) in the bench's
+    directories."""
+    import subprocess
+
+    from excavator_control.tools.main_job import cacher_overrides
+
+    shutil.copy(CONFIG / "trajectories" / "excavation.yaml", work / "trajectories")
+    r = subprocess.run(
+        [console_script("compensation_cacher"), "--ros-args", "--params-file",
+         str(CONFIG / "compensation_cacher.yaml"), "-p", "trajectories:=[excavation]",
+         "-p", f"trajectory_dir:={work / 'trajectories'}",
+         "-p", f"table_dir:={work / 'tables'}", *cacher_overrides()],
+        capture_output=True, text=True, timeout=300)
+    if r.returncode != 0:
+        raise RuntimeError("compensation_cacher failed:\n" + (r.stdout + r.stderr)[-3000:])
+
+
 def run_rate(rate: float, args, work: Path, traj_name: str, table: Path,
              variant: str = "events") -> list[dict]:
     from rclpy.action import ActionClient
 
     from excavator_msgs.action import FollowTrajectory
+    from excavator_msgs.msg import ControllerStatus
 
     executor, combined, cycle = VARIANTS[variant]
     g = RosGraph(work / f"rate_{int(rate)}_{variant}", cwd=ROOT)
@@ -285,9 +319,28 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path,
         if not probe.spin_until(lambda: client.server_is_ready() and len(rec.status) > 0, 30.0):
             raise RuntimeError("graph did not come up:\n" + g.outputs()[-3000:])
         probe.spin_for(args.warmup)
-        for phase in ("idle", "goals"):
+        for phase in ("idle", "goals", "follow"):
             if phase == "goals" and args.goal_period <= 0:
                 continue
+            if phase == "follow":
+                if not args.follow:
+                    continue
+                # the last rejected goals of the previous phase end first (the arm holds)
+                probe.spin_for(1.0)
+                if rec.watchdog()[2]:  # a latched fault (counted in the previous phase)
+                    from std_srvs.srv import Trigger
+                    reset = probe.node.create_client(Trigger, "/hardware_interface/reset")
+                    fut = reset.call_async(Trigger.Request())
+                    probe.spin_until(fut.done, 10.0)
+                    probe.spin_until(lambda: not rec.watchdog()[2], 5.0)
+                    probe.spin_for(1.0)  # the controller learns the fault is cleared
+                client.send_goal_async(FollowTrajectory.Goal(
+                    trajectory_name="excavation", compensation_mode="cached"))
+                if not probe.spin_until(lambda: rec.status.last is not None and (
+                        rec.status.last.state == ControllerStatus.STATE_FOLLOWING), 10.0):
+                    raise RuntimeError("the excavation goal did not start:\n"
+                                       + g.outputs()[-3000:])
+            wd0 = rec.watchdog()
             cpu0 = {k: cpu_seconds(p.pid) for k, p in procs.items()}
             st0 = rec.status.last
             t0 = time.monotonic()
@@ -315,6 +368,8 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path,
             )
             diag = rec.controller_diag(t0_ns) or {}
             st1 = rec.status.last
+            following = st1.state == ControllerStatus.STATE_FOLLOWING
+            wd1 = rec.watchdog()
             msgs = rec.take()
             to_cmd, to_valve = latency(msgs)
             results.append(
@@ -329,6 +384,8 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path,
                     rss=rss,
                     diag=diag,
                     sent=sent,
+                    following=following,
+                    watchdog=(wd1[0] - wd0[0], wd1[1] - wd0[1]),
                     cycles=st1.cycles - st0.cycles,
                     overruns=st1.overruns - st0.overruns,
                     to_cmd=to_cmd,
@@ -363,6 +420,9 @@ def report(r: dict) -> None:
         f" ({r['sent']} goals validated, each loading the table: validation p50 "
         f"{ms('validation_p50_s')} ms, max {ms('validation_max_s')} ms)"
         if r["phase"] == "goals"
+        else (" (excavation, cached: " + ("still following at the end)" if r["following"]
+                                         else "NOT following at the end: it ended early)"))
+        if r["phase"] == "follow"
         else ""
     )
     print(title)
@@ -387,6 +447,8 @@ def report(r: dict) -> None:
             f"max {np.max(a) * 1e3 if len(a) else math.nan:.2f}  (n = {len(a)})"
         )
     print(f"  command stamp gaps: {r['gaps']}")
+    print(f"  hardware_interface watchdog: {r['watchdog'][0]} holds (neutral: no fresh torque "
+          f"command), {r['watchdog'][1]} trips (latched fault)")
     if len(r["answer"]):
         print(f"  valve_sim answer latency (receive - sensor stamp), median of its 0.5 s "
               f"windows (ms): {np.median(r['answer']) * 1e3:.2f}")
@@ -423,7 +485,8 @@ def summary(floor: dict, results: list[dict]) -> None:
     print(f"\nsummary (floor round trip p50 {rt * 1e3:.2f} ms, same invocation; the floor's "
           f"CPU sim / HI / ctrl {fc['sim']:.0f} / {fc['hi']:.0f} / {fc['ctrl']:.0f} %)")
     print("  variant              phase  inner p50/floor  inner p99 ms  graph p50/p99 ms  "
-          "overruns %  CPU sim/HI/ctrl %  CPU / floor's       chatter boom")
+          "overruns %  CPU sim/HI/ctrl %  CPU / floor's       chatter boom  watchdog trips")
+    # (phases: idle = holding; goals = goals validated and rejected; follow = the excavation)
     for r in results:
         cpu = r["cpu"]
         sim = cpu.get("valve_sim", cpu.get("driver_side", math.nan))
@@ -437,7 +500,8 @@ def summary(floor: dict, results: list[dict]) -> None:
         print(f"  {r['variant']:<20} {r['phase']:<6} {pct(r['inner'], 50) / rt:>14.2f}x "
               f"{pct(r['inner'], 99) * 1e3:>12.2f}  {pct(r['to_valve'], 50) * 1e3:>7.2f} / "
               f"{pct(r['to_valve'], 99) * 1e3:<7.2f} {ov:>9.2f}  "
-              f"{sim:>4.0f} / {hi:>3.0f} / {ctl:>3.0f}   {ratios:<18} {r['chatter'][0]:.3f}")
+              f"{sim:>4.0f} / {hi:>3.0f} / {ctl:>3.0f}   {ratios:<18} {r['chatter'][0]:.3f}"
+              f"         {r['watchdog'][1]}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -457,6 +521,8 @@ def main(argv: list[str] | None = None) -> int:
         default=0.25,
         help="s between goals in the 'goals' phase; 0 = skip it (default 0.25)",
     )
+    ap.add_argument("--no-follow", dest="follow", action="store_false",
+                    help="skip the 'follow' phase (the excavation goal with its cached table)")
     ap.add_argument(
         "--table-s",
         type=float,
@@ -480,6 +546,8 @@ def main(argv: list[str] | None = None) -> int:
         (work / "trajectories").mkdir()
         (work / "tables").mkdir()
         name, table = make_long_trajectory(work / "trajectories", args.table_s)
+        if args.follow:
+            make_follow_table(work)
         start_load = os.getloadavg()[0]
         print(
             f"bench_graph: {os.cpu_count()} cores, load average "

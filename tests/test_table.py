@@ -164,6 +164,21 @@ def test_created_utc_defaults_to_now() -> None:
 
 
 # --------------------------------------------------------------------------- playback
+def test_effort_at_gives_the_values_of_effort_many(saved) -> None:
+    """effort_at (the controller's once-per-cycle call, scalar arithmetic) and effort_many
+    (numpy) are the same operations: identical values at control times of any rate, on and
+    between samples, before the start and after the end."""
+    _, tab = saved
+    ts = np.concatenate([
+        np.arange(-50, 2600) / 500.0, np.arange(0, 230) / 113.0, tab.time_s,
+        np.nextafter(tab.time_s, -np.inf), np.nextafter(tab.time_s, np.inf), [1e9, -1e9]])
+    many = tab.effort_many(ts)
+    for i, t in enumerate(ts):
+        np.testing.assert_array_equal(tab.effort_at(float(t)), many[i])
+    with pytest.raises(ValueError, match="finite"):
+        tab.effort_at(float("nan"))
+
+
 def test_effort_interpolation_and_hold(saved) -> None:
     _, tab = saved
     np.testing.assert_array_equal(tab.effort_at(0.0), tab.effort_nm[0])

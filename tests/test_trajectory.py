@@ -160,6 +160,25 @@ def test_sample_many_matches_sample(excavation) -> None:
         np.testing.assert_array_equal(accs[i], a)
 
 
+def test_sample_gives_the_values_of_sample_many_at_every_control_time(excavation) -> None:
+    """sample (the controller's once-per-cycle call, scalar arithmetic) and sample_many
+    (numpy) are the same operations: identical values at every 500 Hz and 113 Hz control
+    time, at the knots and next to them, before the start and after the end."""
+    knots = excavation.knot_times_s
+    ts = np.concatenate([np.arange(-100, 7600) / 500.0, np.arange(0, 1700) / 113.0, knots,
+                         np.nextafter(knots, -np.inf), np.nextafter(knots, np.inf)])
+    many = excavation.sample_many(ts)
+    for i, t in enumerate(ts):
+        for got, want in zip(excavation.sample(float(t)), many, strict=True):
+            np.testing.assert_array_equal(got, want[i])
+    step = load_trajectory(TRAJ_DIR / "step_x.yaml")
+    ts = np.array([-1.0, 0.0, np.nextafter(step.t_step_s, 0.0), step.t_step_s, 9.0])
+    many = step.sample_many(ts)
+    for i, t in enumerate(ts):
+        for got, want in zip(step.sample(float(t)), many, strict=True):
+            np.testing.assert_array_equal(got, want[i])
+
+
 def test_sample_rejects_bad_times(excavation) -> None:
     with pytest.raises(ValueError, match="finite"):
         excavation.sample(float("nan"))

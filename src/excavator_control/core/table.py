@@ -392,7 +392,14 @@ class FeedforwardTable:
         t = float(t_s)
         if not math.isfinite(t):
             raise ValueError(f"effort_at: time must be finite, got {t_s!r}")
-        effort: NDArray[np.float64] = self._interp(self.effort_nm, np.array([t]))[0]
+        # once per control cycle: _interp's operations on Python floats and two rows (the same
+        # IEEE operations in the same order: bit-identical, tests/test_table.py), ~10x cheaper
+        n = self.n_samples
+        pos = min(max(t * self.rate_hz, 0.0), float(n - 1))
+        i0 = min(math.floor(pos), n - 2)
+        frac = pos - i0
+        e = self.effort_nm
+        effort: NDArray[np.float64] = e[i0] * (1.0 - frac) + e[i0 + 1] * frac
         return effort
 
     def effort_many(self, ts_s: ArrayLike) -> NDArray[np.float64]:

@@ -18,6 +18,7 @@ Files of them: :mod:`.trajectory_file`; feasibility: :mod:`.trajectory_check`.
 
 from __future__ import annotations
 
+import bisect
 import math
 import os
 import re
@@ -256,6 +257,14 @@ def _clean(v: float) -> float:
     return float(v) + 0.0
 
 
+def _as_time(t_s: float) -> float:
+    """One sample time as a float; ValueError (as :func:`_as_times`) if not finite."""
+    t = float(t_s)
+    if not math.isfinite(t):
+        raise ValueError("sample: time must be finite")
+    return t
+
+
 def _as_times(ts_s: ArrayLike) -> NDArray[np.float64]:
     ts = np.asarray(ts_s, dtype=float)
     if ts.ndim != 1:
@@ -286,6 +295,7 @@ class MinimumJerkTrajectory:
     source: str | None = field(default=None, compare=False)
     _t: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _p: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _t_list: list[float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         _check_name(self.name, self.source)
@@ -312,6 +322,7 @@ class MinimumJerkTrajectory:
         object.__setattr__(self, "waypoints", wps)
         object.__setattr__(self, "_t", t)
         object.__setattr__(self, "_p", p)
+        object.__setattr__(self, "_t_list", [float(v) for v in t])
 
     @property
     def start_time_s(self) -> float:
@@ -370,8 +381,24 @@ class MinimumJerkTrajectory:
         }
 
     def sample(self, t_s: float) -> PoseSample:
-        pose, vel, acc = self.sample_many(np.array([float(t_s)]))
-        return pose[0], vel[0], acc[0]
+        # The controller's once-per-cycle call: the same IEEE operations as sample_many, in
+        # the same order, on Python floats and (3,) rows (bit-identical results,
+        # tests/test_trajectory.py), ~10x cheaper than sample_many on a 1-element array.
+        t = _as_time(t_s)
+        tk = self._t_list
+        tc = min(max(t, tk[0]), tk[-1])
+        seg = min(max(bisect.bisect_right(tk, tc) - 1, 0), len(tk) - 2)
+        t0 = tk[seg]
+        dur = tk[seg + 1] - t0
+        tau = min(max((tc - t0) / dur, 0.0), 1.0)
+        tau2 = tau * tau
+        s = tau2 * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+        ds = tau2 * (30.0 + tau * (-60.0 + 30.0 * tau)) / dur
+        dds = tau * (60.0 + tau * (-180.0 + 120.0 * tau)) / (dur * dur)
+        p = self._p
+        dp = p[seg + 1] - p[seg]
+        pose = p[seg + 1].copy() if tau >= 1.0 else p[seg] + dp * s  # exact end points
+        return pose, dp * ds, dp * dds
 
     def sample_many(self, ts_s: ArrayLike) -> PoseSample:
         ts = _as_times(ts_s)
@@ -510,8 +537,8 @@ class StepTrajectory:
         }
 
     def sample(self, t_s: float) -> PoseSample:
-        pose, vel, acc = self.sample_many(np.array([float(t_s)]))
-        return pose[0], vel[0], acc[0]
+        after = _as_time(t_s) >= self.t_step_s
+        return np.array(self.end if after else self.start, dtype=float), np.zeros(3), np.zeros(3)
 
     def sample_many(self, ts_s: ArrayLike) -> PoseSample:
         ts = _as_times(ts_s)
