@@ -9,6 +9,9 @@ Prints, per operation, the median and 99th percentile of the wall time of one ca
   sub-step alone;
 - ``HardwareCore.update_sensors + compute_spool`` (one sensor sample through the interface);
 - ``OscLaw.compute`` (mode ``online``, the most expensive);
+- ``MinimumJerkTrajectory.sample`` and ``FeedforwardTable.effort_at`` (a control cycle while
+  following: the reference pose and the cached feedforward), against ``sample_many`` /
+  ``effort_many`` on one time (the controller's path before 2026-12-18);
 - ``ModelSim.step`` over 2 ms (the cacher's model, 4 sub-steps of 0.5 ms);
 
 each for the compiled path (numba, closed-form rigid body) and for the reference path it
@@ -222,6 +225,29 @@ def main(argv: list[str] | None = None) -> int:
             ),
         )
     )
+
+    # 4b) the reference and the feedforward of one control cycle while following a goal:
+    # the scalar path the controller calls, against the vectorised one on a 1-element array
+    # (the controller's path before 2026-12-18, the same values)
+    from excavator_control.core.table import FeedforwardTable
+    from excavator_control.core.trajectory import load_trajectory
+
+    traj = load_trajectory(a.config_dir / "trajectories" / "excavation.yaml")
+    t_cyc = [k / 500.0 for k in range(int(traj.end_time_s * 500))]
+    mc = len(t_cyc)
+    rows.append(("MinimumJerkTrajectory.sample (excavation)",
+                 _time_calls(lambda i: traj.sample(t_cyc[i % mc]), n),
+                 _time_calls(lambda i: traj.sample_many(np.array([t_cyc[i % mc]])), n)))
+    n_tab = int(traj.end_time_s * 500) + 1
+    tab_t = np.arange(n_tab) / 500.0
+    table = FeedforwardTable.create(
+        np.column_stack([np.sin(tab_t), np.cos(tab_t), tab_t]), rate_hz=500.0,
+        joint_names=tuple(parm.joint_names), trajectory_name=traj.name,
+        trajectory_hash=traj.content_hash, model={}, controller={},
+        creator_tool="bench_model", creator_version="0", created_utc="2026-01-01T00:00:00Z")
+    rows.append(("FeedforwardTable.effort_at",
+                 _time_calls(lambda i: table.effort_at(t_cyc[i % mc]), n),
+                 _time_calls(lambda i: table.effort_many(np.array([t_cyc[i % mc]])), n)))
 
     # 5) the cacher's model, 2 ms
     ms0 = sim.initial_state(q_init)
