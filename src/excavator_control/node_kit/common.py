@@ -39,7 +39,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 # re-exported: the rolling figures of diagnostics are ROS-free (core.stats)
 from excavator_control.core.stats import RateMeter, StatsWindow, ThrottledLog
@@ -54,6 +54,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "early_stop_handlers",
+    "exit_at_start_up",
     "OK",
     "WARN",
     "ERROR",
@@ -244,6 +245,22 @@ class StallDump:
             faulthandler.cancel_dump_traceback_later()
 
 
+def exit_at_start_up(rc: int) -> NoReturn:
+    """End the process at once with ``rc``, for a node whose constructor failed (a missing
+    parameter, a bad file: its one-line error printed, nothing published yet, nothing to make
+    safe), without destroying the half-built node or shutting rclpy down.
+
+    That teardown destroys the DDS participant created a moment before, while discovery is
+    at its busiest: in a clean-clone suite (2026-12-18, four nodes failing at start-up at once)
+    one ``replay`` died of SIGSEGV after printing its error (rc -11), and a repro hung for
+    minutes in rmw_fastrtps' ``destroy_participant`` (Fast DDS ``DomainParticipant::
+    set_listener`` waiting, the GIL held; py-spy). A process that ends here leaves its
+    participant to the others' lease time, as a killed one does."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)
+
+
 def run_node(
     factory: Callable[[], Node],
     args: list[str] | None = None,
@@ -306,7 +323,15 @@ def run_nodes(
             print(f"{label}: cannot initialise ROS: {exc}", file=sys.stderr)
             return 1
         for factory in factories:
-            nodes.append(factory())
+            try:
+                nodes.append(factory())
+            except ExcavatorError as exc:  # (a user error in the first node: see below)
+                if nodes:
+                    raise
+                text = str(exc)
+                print(text if text.startswith(f"{label}:") else f"{label}: {text}",
+                      file=sys.stderr)
+                exit_at_start_up(1)
             if len(factories) == 1:
                 label = nodes[0].get_name()
         rt = getattr(nodes[0], "rt_params", None)

@@ -17,6 +17,7 @@ from rclpy.node import Node
 
 from excavator_control.core.cacher import CacherParams, run_batch
 from excavator_control.core.errors import ExcavatorError
+from excavator_control.node_kit.common import exit_at_start_up
 
 from .params import check_params_files, declare_dataclass, reject_unknown_parameters
 
@@ -79,6 +80,8 @@ def main(args: list[str] | None = None) -> int:
         text = str(exc)
         prefix = "" if text.startswith("compensation_cacher:") else "compensation_cacher: "
         print(f"{prefix}{text}", file=sys.stderr)
+        if node is None:  # the constructor failed: no teardown (node_kit/common.py)
+            exit_at_start_up(1)
         rc = 1
     finally:
         if node is not None:

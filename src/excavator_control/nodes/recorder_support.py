@@ -22,6 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from excavator_control.core.bagfile import BagError, BagWriter, TopicInfo, normalize_type
 from excavator_control.core.errors import ExcavatorError
+from excavator_control.node_kit.common import exit_at_start_up
 
 __all__ = [
     "BagThread",
@@ -301,6 +302,8 @@ def run_recorder(node_cls: Callable[[], Any], args: list[str] | None,
         pass
     except ExcavatorError as exc:  # a user error (ParameterError, BagError, ...): one line
         print(str(exc) if str(exc).startswith("recorder:") else f"recorder: {exc}", file=sys.stderr)
+        if node is None:  # the constructor failed: no teardown (node_kit/common.py)
+            exit_at_start_up(1)
         rc = 1
     finally:
         # A second Ctrl-C must not interrupt finalising the bag.

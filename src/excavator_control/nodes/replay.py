@@ -33,6 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from excavator_control.core.bagfile import BagError, BagMessage, BagReader
+from excavator_control.node_kit.common import exit_at_start_up
 from excavator_control.node_kit.qos import LATCHED, qos_from_bag_dict
 from excavator_control.nodes.recorder import declare_dataclass_params, import_message_type
 
@@ -319,6 +320,8 @@ def main(args: list[str] | None = None) -> int:
         pass
     except (ValueError, BagError, OSError) as exc:  # BagError names the file
         print(str(exc) if str(exc).startswith("replay:") else f"replay: {exc}", file=sys.stderr)
+        if node is None:  # the constructor failed: no teardown (node_kit/common.py)
+            exit_at_start_up(1)
         rc = 1
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
