@@ -8,7 +8,9 @@ processes on an isolated ROS domain (tests/ros_helpers.py) and, for each control
 - ``idle``: the arm holding;
 - ``goals``: a goal every ``--goal-period`` s whose validation loads a large feedforward table
   (``--table-s`` s at 2 kHz, ~10 MB: tens of ms to load; the file is touched before each goal
-  so the controller's table cache never hits) and is then rejected (start pose far away); goal
+  so the controller's table cache never hits) and is then rejected (the table is made for
+  another controller: its hashes are compared after the whole file is read and checked, so
+  every goal costs the full load; the trajectory starts far from the arm too); goal
   validation runs in the controller's action thread, beside the control path;
 - ``follow``: the controller following the excavation trajectory with its cached table (the
   paper's method: the table is made by compensation_cacher at the start of the bench), the
