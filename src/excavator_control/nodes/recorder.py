@@ -23,7 +23,9 @@
   into the bag too (the analysis compares when a topic's recording began with when a goal was
   accepted). Tools that
   start a goal (``excavator_goal --wait-recorder``, ``excavator_main_job``) wait for
-  ``"recording"`` on the goal's topics before sending it.
+  ``"recording"`` on the goal's topics before sending it, and for the controller's
+  ``osc_controller: readers`` diagnostics to list this node: "recording" is this reader's
+  match only, DDS matches the publisher's side separately (node_kit/matching.py).
 - Message definitions (from ``share/<pkg>/msg`` via the ament index) and type hashes are
   embedded, so the bag decodes without our packages.
 - Stamps are receive times on the node clock (sim time with ``use_sim_time``).
