@@ -307,6 +307,7 @@ def run_nodes(
     old_int = old_term = None
     nodes: list[Node] = []
     executor: Any = None
+    initialised = False  # rclpy.init done (a DDS participant may exist)
     rc = 0
     try:
         old_int = signal.signal(signal.SIGINT, stop.handler)
@@ -322,16 +323,9 @@ def run_nodes(
         except Exception as exc:  # noqa: BLE001 - e.g. an unparsable --params-file
             print(f"{label}: cannot initialise ROS: {exc}", file=sys.stderr)
             return 1
+        initialised = True
         for factory in factories:
-            try:
-                nodes.append(factory())
-            except ExcavatorError as exc:  # (a user error in the first node: see below)
-                if nodes:
-                    raise
-                text = str(exc)
-                print(text if text.startswith(f"{label}:") else f"{label}: {text}",
-                      file=sys.stderr)
-                exit_at_start_up(1)
+            nodes.append(factory())
             if len(factories) == 1:
                 label = nodes[0].get_name()
         rt = getattr(nodes[0], "rt_params", None)
@@ -363,6 +357,8 @@ def run_nodes(
     except ExcavatorError as exc:  # user error (ConfigError, ParameterError, ...): one line
         text = str(exc)
         print(text if text.startswith(f"{label}:") else f"{label}: {text}", file=sys.stderr)
+        if initialised and not nodes:  # the first node's constructor failed: no teardown
+            exit_at_start_up(1)
         rc = 1
     except Exception as exc:  # noqa: BLE001 - report, then still end through the safe output
         import traceback

@@ -82,6 +82,12 @@ class _Watched:
     writer: bool
     since: float | None = None
     reported: bool = False
+    #: our QoS as the graph reports it (:func:`as_in_graph`; None for a graph-only writer)
+    qos: QoSProfile | None = None
+
+    def __post_init__(self) -> None:
+        if self.endpoint is not None:
+            self.qos = as_in_graph(self.endpoint.qos_profile)
 
 
 def as_in_graph(qos: QoSProfile) -> QoSProfile:
@@ -145,7 +151,8 @@ class MatchWatch:
     def _other_side(self, w: _Watched) -> tuple[list[Any], int]:
         """(the other side's endpoints in the ROS graph with QoS compatible with ours, the
         number DDS has matched)."""
-        ours = as_in_graph(w.endpoint.qos_profile)
+        ours = w.qos
+        assert ours is not None  # (only endpoints we hold are compared)
         if w.writer:
             infos = self._node.get_subscriptions_info_by_topic(w.topic)
             matched = w.endpoint.get_subscription_count()

@@ -266,8 +266,8 @@ def _wait_for_recorder(ns: argparse.Namespace, node: Any, spin_until: Any) -> in
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+    from excavator_control.core.recorder_config import GOAL_TOPICS, STATUS_TOPIC
     from excavator_control.node_kit.matching import READERS_STATUS, node_fq_name
-    from excavator_control.nodes.recorder import GOAL_TOPICS, STATUS_TOPIC
 
     deadline = time.monotonic() + ns.recorder_timeout
 
