@@ -241,12 +241,14 @@ def chatter(msgs: dict) -> np.ndarray:
     return np.sqrt(np.mean(np.diff(u, axis=0) ** 2, axis=0))
 
 
-#: graph variants: (label, executor, driver side in one process, controller cycle)
+#: graph variants: executor, driver side in one process, controller cycle, EXCAVATOR_WIRE
+#: (raw: the hot messages as CDR bytes, node_kit/wire.py; typed: rclpy's message objects)
 VARIANTS = {
-    "events": ("events", False, "sensor"),
-    "events-driver-side": ("events", True, "sensor"),
-    "single": ("single", False, "sensor"),
-    "old": ("single", False, "timer"),  # the code path before the real-time work
+    "events": ("events", False, "sensor", "raw"),
+    "events-typed": ("events", False, "sensor", "typed"),
+    "events-driver-side": ("events", True, "sensor", "raw"),
+    "single": ("single", False, "sensor", "raw"),
+    "old": ("single", False, "timer", "typed"),  # the code path before the real-time work
 }
 
 
@@ -276,11 +278,11 @@ def run_rate(rate: float, args, work: Path, traj_name: str, table: Path,
     from excavator_msgs.action import FollowTrajectory
     from excavator_msgs.msg import ControllerStatus
 
-    executor, combined, cycle = VARIANTS[variant]
+    executor, combined, cycle, wire = VARIANTS[variant]
     g = RosGraph(work / f"rate_{int(rate)}_{variant}", cwd=ROOT)
     results = []
     try:
-        env = {"EXCAVATOR_EXECUTOR": executor}
+        env = {"EXCAVATOR_EXECUTOR": executor, "EXCAVATOR_WIRE": wire}
         rt = {"thread_priority": args.priority} if args.priority else {}
 
         def start(script: str, **kw):
@@ -465,7 +467,8 @@ def report(r: dict) -> None:
 
 
 def report_floor(f: dict) -> None:
-    print(f"[floor, {f['executor']}] the graph's topology and messages, no work in the callbacks")
+    print(f"[floor, {f['executor']}, {f['wire']} messages] the graph's topology and messages, "
+          "no work in the callbacks")
     a = f["answer"]
     print(f"  round trip sensor stamp -> ValveCommand received by the sim (ms): p50 {_p(a, 50)}, "
           f"p99 {_p(a, 99)}, max {np.max(a) * 1e3 if len(a) else math.nan:.2f}  (n = {len(a)})")
@@ -480,16 +483,21 @@ def report_floor(f: dict) -> None:
     print("  CPU % of one core: " + ", ".join(f"{k} {v:.0f} %" for k, v in f["cpu"].items()))
 
 
-def summary(floor: dict, results: list[dict]) -> None:
-    """Ratios to the floor of the same run (the figures that count on a noisy machine)."""
-    rt = pct(floor["answer"], 50)
-    fc = floor["cpu"]
-    print(f"\nsummary (floor round trip p50 {rt * 1e3:.2f} ms, same invocation; the floor's "
-          f"CPU sim / HI / ctrl {fc['sim']:.0f} / {fc['hi']:.0f} / {fc['ctrl']:.0f} %)")
+def summary(floors: dict[str, dict], results: list[dict]) -> None:
+    """Ratios to the floor of the same run (the figures that count on a noisy machine): each
+    variant against the floor of its messages (typed or raw, ``VARIANTS``)."""
+    print("\nsummary (same invocation; each variant over the floor of its messages)")
+    for wire, f in floors.items():
+        fc = f["cpu"]
+        print(f"  floor, {wire} messages: round trip p50 {pct(f['answer'], 50) * 1e3:.2f} ms, "
+              f"CPU sim / HI / ctrl {fc['sim']:.0f} / {fc['hi']:.0f} / {fc['ctrl']:.0f} %")
     print("  variant              phase  inner p50/floor  inner p99 ms  graph p50/p99 ms  "
           "overruns %  CPU sim/HI/ctrl %  CPU / floor's       chatter boom  watchdog trips")
     # (phases: idle = holding; goals = goals validated and rejected; follow = the excavation)
     for r in results:
+        floor = floors[VARIANTS[r["variant"]][3]]
+        rt = pct(floor["answer"], 50)
+        fc = floor["cpu"]
         cpu = r["cpu"]
         sim = cpu.get("valve_sim", cpu.get("driver_side", math.nan))
         hi = cpu.get("hardware_interface", math.nan)
@@ -511,12 +519,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0, help="s per phase (default 10)")
     ap.add_argument("--warmup", type=float, default=2.0, help="s before measuring (default 2)")
     ap.add_argument("--rates", type=float, nargs="+", default=[200.0])
-    ap.add_argument("--variants", nargs="+", default=["old", "events", "events-driver-side"],
+    ap.add_argument("--variants", nargs="+",
+                    default=["old", "events-typed", "events", "events-driver-side"],
                     choices=sorted(VARIANTS),
-                    help="graph variants: old = SingleThreadedExecutor + timer cycle (the code "
-                    "path before the real-time work), single, events, events-driver-side "
-                    "(valve_sim + hardware_interface in one process); default old events "
-                    "events-driver-side")
+                    help="graph variants: old = SingleThreadedExecutor + timer cycle + typed "
+                    "messages (the code path before the real-time work), single, events, "
+                    "events-typed (rclpy's typed messages instead of node_kit/wire.py's "
+                    "bytes), events-driver-side (valve_sim + hardware_interface in one "
+                    "process); default old events-typed events events-driver-side")
     ap.add_argument(
         "--goal-period",
         type=float,
@@ -557,16 +567,18 @@ def main(argv: list[str] | None = None) -> int:
             f"nodes at nice {args.nice}, thread_priority {args.priority}; "
             f"table {table.stat().st_size / 1e6:.1f} MB"
         )
-        floor = run_floor(work, args.duration, "events", warmup=args.warmup,
-                          recorder_factory=Recorder)
-        report_floor(floor)
+        floors = {}
+        for wire in sorted({VARIANTS[v][3] for v in args.variants}, reverse=True):
+            floors[wire] = run_floor(work, args.duration, "events", warmup=args.warmup,
+                                     recorder_factory=Recorder, wire=wire)
+            report_floor(floors[wire])
         results = []
         for rate in args.rates:
             for variant in args.variants:
                 for r in run_rate(rate, args, work, name, table, variant):
                     report(r)
                     results.append(r)
-        summary(floor, results)
+        summary(floors, results)
         load = os.getloadavg()
         print(f"load average at the end {' '.join(f'{x:.2f}' for x in load)}")
         if start_load > (os.cpu_count() or 1):  # the graph itself adds ~1.5-2 to the load

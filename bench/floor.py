@@ -36,15 +36,18 @@ def answer_latencies(diags) -> np.ndarray:
 
 
 def run_floor(work: Path, duration: float, executor: str = "events", warmup: float = 2.0,
-              rate: float = 500.0, ctrl_rate: float = 200.0, recorder_factory=None) -> dict:
-    """Start the floor graph, measure for ``duration`` s; returns a dict of figures."""
+              rate: float = 500.0, ctrl_rate: float = 200.0, recorder_factory=None,
+              wire: str = "typed") -> dict:
+    """Start the floor graph, measure for ``duration`` s; returns a dict of figures.
+    ``wire``: ``typed`` (rclpy's message objects) or ``raw`` (node_kit/wire.py's bytes)."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     from excavator_control.nodes.qos import STATUS
 
-    g = RosGraph(work / f"floor_{executor}", cwd=ROOT)
+    g = RosGraph(work / f"floor_{executor}_{wire}", cwd=ROOT)
     try:
-        common = ["--executor", executor, "--rate", str(rate), "--ctrl-rate", str(ctrl_rate)]
+        common = ["--executor", executor, "--rate", str(rate), "--ctrl-rate", str(ctrl_rate),
+                  "--wire", wire]
         procs = {
             role: g.start([sys.executable, str(FLOOR), role, *common], name=f"floor_{role}")
             for role in ("sim", "hi", "ctrl")
@@ -68,7 +71,7 @@ def run_floor(work: Path, duration: float, executor: str = "events", warmup: flo
         cpu = {k: (cpu_seconds(p.pid) - cpu0[k]) / wall * 100.0 for k, p in procs.items()}
         probe.spin_until(lambda: reports.received > n0 + int(duration) - 1, 3.0)
         lat = answer_latencies(reports.since(n0))
-        out = {"executor": executor, "wall": wall, "cpu": cpu, "answer": lat}
+        out = {"executor": executor, "wire": wire, "wall": wall, "cpu": cpu, "answer": lat}
         if rec is not None:
             out["msgs"] = rec.take()
         for p in procs.values():

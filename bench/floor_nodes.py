@@ -23,7 +23,9 @@ JointTorqueCommand answering it, then the ValveCommand; ``ctrl`` answers every J
 ``bench/bench_graph.py`` starts them (and the real graph) in the same invocation so that its
 figures are ratios to this floor. Run alone: ``python bench/floor_nodes.py sim`` etc.
 ``--executor single|events`` picks rclpy's executor, as ``EXCAVATOR_EXECUTOR`` does for the
-nodes.
+nodes; ``--wire raw`` (real-time roles) takes and sends the messages as CDR bytes with the
+nodes' own ``node_kit/wire.py`` (their default; ``typed``, the default here, is rclpy's message
+objects, as ``EXCAVATOR_WIRE=typed`` makes the nodes do).
 """
 
 from __future__ import annotations
@@ -234,7 +236,105 @@ def role_ctrl(node, args, stop: threading.Event) -> None:
     node.create_subscription(JointState, "/joint_states", on_js, SENSOR)
 
 
+def role_sim_raw(node, args, stop: threading.Event) -> None:
+    from excavator_control.node_kit.wire import Decoder, Encoder
+
+    pub = node.create_publisher(SensorReading, "/valve/sensors", SENSOR)
+    rep = node.create_publisher(DiagnosticArray, "/floor/report", STATUS)
+    lat: list[int] = []
+    lock = threading.Lock()
+    dec = Decoder(ValveCommand, ["sensor_stamp.sec", "sensor_stamp.nanosec"])
+    enc = Encoder(SensorReading, SensorReading(joint_names=NAMES, encoder_counts=[0] * 3,
+                                               pressure_a_pa=[0.0] * 3, pressure_b_pa=[0.0] * 3),
+                  ["header.stamp.sec", "header.stamp.nanosec", "sequence", "encoder_counts",
+                   "pressure_a_pa", "pressure_b_pa"])
+
+    def on_cmd(raw: bytes) -> None:
+        now = time.clock_gettime_ns(time.CLOCK_REALTIME)
+        sec, nsec = dec.decode(raw)
+        with lock:
+            lat.append(now - (sec * 1_000_000_000 + nsec))
+
+    node.create_subscription(ValveCommand, "/valve/command", on_cmd, COMMAND, raw=True)
+
+    def loop() -> None:
+        dt = int(1e9 / args.rate)
+        t = time.clock_gettime_ns(time.CLOCK_REALTIME)
+        seq = 0
+        next_report = t + 1_000_000_000
+        while not stop.is_set():
+            t += dt
+            delay = (t + 100_000 - time.clock_gettime_ns(time.CLOCK_REALTIME)) * 1e-9
+            if delay > 0 and stop.wait(delay):
+                break
+            sec, nsec = divmod(t, 1_000_000_000)
+            pub.publish(enc.encode(sec, nsec, seq, [100 + seq % 3, -300, -480],
+                                   [5.0e6, 3.0e6, 1.0e6], [1.0e5, 1.0e5, 1.0e5]))
+            seq += 1
+            if t >= next_report:
+                next_report += 1_000_000_000
+                with lock:
+                    vals, lat[:] = list(lat), []
+                st = DiagnosticStatus(name="floor: sim", message="answer latency ns")
+                st.values = [KeyValue(key="answer_latency_ns", value=",".join(map(str, vals)))]
+                arr = DiagnosticArray(status=[st])
+                arr.header.stamp = _msg(t)
+                rep.publish(arr)
+
+    threading.Thread(target=loop, daemon=True).start()
+
+
+def role_hi_raw(node, args, stop: threading.Event) -> None:
+    from excavator_control.node_kit.wire import Decoder, Encoder
+
+    pub_cmd = node.create_publisher(ValveCommand, "/valve/command", COMMAND)
+    pub_js = node.create_publisher(JointState, "/joint_states", SENSOR)
+    dec = Decoder(SensorReading, ["header.stamp.sec", "header.stamp.nanosec"])
+    cmd = Encoder(ValveCommand, ValveCommand(joint_names=NAMES, spool=[0.0] * 3),
+                  ["header.stamp.sec", "header.stamp.nanosec", "sensor_stamp.sec",
+                   "sensor_stamp.nanosec", "spool"])
+    js = Encoder(JointState, JointState(name=NAMES, position=[0.0] * 3, velocity=[0.0] * 3,
+                                        effort=[0.0] * 3),
+                 ["header.stamp.sec", "header.stamp.nanosec", "position", "velocity", "effort"])
+    torque = Decoder(JointTorqueCommand, ["state_stamp.sec", "state_stamp.nanosec"])
+
+    def on_reading(raw: bytes) -> None:
+        sec, nsec = dec.decode(raw)
+        now_s, now_ns = divmod(time.time_ns(), 1_000_000_000)
+        pub_cmd.publish(cmd.encode(now_s, now_ns, sec, nsec, [0.0, 0.0, 0.0]))
+        pub_js.publish(js.encode(sec, nsec, [0.1, -0.9, -1.4], [0.0, 0.0, 0.0],
+                                 [1.0e3, 5.0e2, 1.0e2]))
+
+    node.create_subscription(SensorReading, "/valve/sensors", on_reading, SENSOR, raw=True)
+    node.create_subscription(JointTorqueCommand, "/joint_torque_command", torque.decode,
+                             COMMAND, raw=True)
+
+
+def role_ctrl_raw(node, args, stop: threading.Event) -> None:
+    from excavator_control.node_kit.wire import Decoder, Encoder
+
+    pub = node.create_publisher(JointTorqueCommand, "/joint_torque_command", COMMAND)
+    period = int(1e9 / args.ctrl_rate)
+    due = [0]
+    dec = Decoder(JointState, ["header.stamp.sec", "header.stamp.nanosec"])
+    out = Encoder(JointTorqueCommand, JointTorqueCommand(joint_names=NAMES, effort=[0.0] * 3),
+                  ["header.stamp.sec", "header.stamp.nanosec", "state_stamp.sec",
+                   "state_stamp.nanosec", "effort"])
+
+    def on_js(raw: bytes) -> None:
+        sec, nsec = dec.decode(raw)
+        t = sec * 1_000_000_000 + nsec
+        if t + 1000 < due[0]:
+            return
+        due[0] = max(due[0] + period, t - period // 2)
+        now_s, now_ns = divmod(time.time_ns(), 1_000_000_000)
+        pub.publish(out.encode(now_s, now_ns, sec, nsec, [1.0e3, 5.0e2, 1.0e2]))
+
+    node.create_subscription(JointState, "/joint_states", on_js, SENSOR, raw=True)
+
+
 ROLES = {"sim": role_sim, "hi": role_hi, "ctrl": role_ctrl}
+RAW_ROLES = {"sim": role_sim_raw, "hi": role_hi_raw, "ctrl": role_ctrl_raw}
 LOCKSTEP_ROLES = {"sim": role_sim_lockstep, "hi": role_hi_lockstep, "ctrl": role_ctrl_lockstep}
 
 
@@ -245,6 +345,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ctrl-rate", type=float, default=200.0, help="controller rate, Hz")
     ap.add_argument("--executor", choices=("single", "events"), default="events")
     ap.add_argument("--lockstep", action="store_true", help="the lockstep protocol")
+    ap.add_argument("--wire", choices=("typed", "raw"), default="typed",
+                    help="rclpy's message objects or CDR bytes (node_kit/wire.py); real time")
     args, rest = ap.parse_known_args(argv)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -253,7 +355,8 @@ def main(argv: list[str] | None = None) -> int:
 
     rclpy.init(args=rest, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f"floor_{args.role}")
-    (LOCKSTEP_ROLES if args.lockstep else ROLES)[args.role](node, args, stop)
+    roles = LOCKSTEP_ROLES if args.lockstep else RAW_ROLES if args.wire == "raw" else ROLES
+    roles[args.role](node, args, stop)
     if args.executor == "events":
         from rclpy.experimental import EventsExecutor
 

@@ -9,6 +9,11 @@ q = 0, encoder counts at int32 min/max, pressures of -1e8 / 1e300 Pa):
 - ``/valve/sensors`` (hardware_interface), ``/joint_torque_command`` (hardware_interface),
 - ``/joint_states`` (osc_controller), ``/valve/command`` (valve_sim).
 
+Each input also gets bytes that are no message of its type (``Publisher.publish`` sends bytes
+as they are): empty, the bare encapsulation header, a valid message cut short, its byte order
+flag flipped, random bytes; the nodes read their inputs as bytes (node_kit/wire.py) and must
+reject these like any other malformed message.
+
 Checks: every node is still running; each node counted rejections (their /diagnostics; the
 graph's depth-1 profiles overwrite a burst, so a node sees a fraction of what was sent);
 and no bad input moved the arm: the true tip (``/sim/true_state``) stays within
@@ -114,6 +119,27 @@ def _valve_cases(now_ns: int) -> list:
                          (["boom", "boom", "arm"], [0.0] * 3), ([], []))]
 
 
+def _garbage(valid) -> list[bytes]:
+    """Bytes that no message of ``valid``'s type serializes to (or that decode to nonsense)."""
+    import random
+
+    from rclpy.serialization import serialize_message
+
+    raw = serialize_message(valid)
+    rng = random.Random(len(raw))
+    return [b"", b"\x00\x01\x00\x00", raw[: len(raw) // 2], b"\x00\x00" + raw[2:],
+            bytes(rng.randrange(256) for _ in range(len(raw))),
+            raw[:4] + b"\xff\xff\xff\x7f" * ((len(raw) - 4) // 4)]
+
+
+def _with_garbage(make):
+    """``make``'s cases followed by undecodable bytes built from its first case."""
+    def cases(now_ns: int) -> list:
+        typed = make(now_ns)
+        return typed + _garbage(typed[0])
+    return cases
+
+
 def _counter(diags, status: str, key: str) -> int:
     best = 0
     for arr in diags:
@@ -145,10 +171,10 @@ def test_fuzzed_inputs_never_crash_a_node_nor_move_the_arm(tmp_path) -> None:
         assert probe.spin_until(lambda: len(true) > 50, 60.0), g.outputs()[-3000:]
         probe.spin_for(1.0)
         inputs = [
-            ("/valve/sensors", SensorReading, SENSOR, _sensor_cases),
-            ("/joint_torque_command", JointTorqueCommand, COMMAND, _torque_cases),
-            ("/joint_states", JointState, SENSOR, _state_cases),
-            ("/valve/command", ValveCommand, COMMAND, _valve_cases),
+            ("/valve/sensors", SensorReading, SENSOR, _with_garbage(_sensor_cases)),
+            ("/joint_torque_command", JointTorqueCommand, COMMAND, _with_garbage(_torque_cases)),
+            ("/joint_states", JointState, SENSOR, _with_garbage(_state_cases)),
+            ("/valve/command", ValveCommand, COMMAND, _with_garbage(_valve_cases)),
         ]
         pubs = {t: probe.publisher(t, typ, qos) for t, typ, qos, _ in inputs}
         for t in pubs:

@@ -47,7 +47,6 @@ import time
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -64,20 +63,28 @@ from excavator_control.node_kit.common import (
     ThrottledLog,
     diagnostic_array,
     diagnostic_status,
-    ns_to_time,
     run_node,
-    time_to_ns,
 )
 from excavator_control.node_kit.matching import MatchWatch
 from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
 from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
+from excavator_control.node_kit.wire import Decoder, Encoder, wire_enabled
 from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
 
 __all__ = ["HardwareInterface", "HardwareInterfaceParams", "main"]
 
 TORQUE_TOPIC = "/joint_torque_command"
+#: the fields read from the raw messages and written per message (node_kit/wire.py)
+READING_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "sequence", "joint_names",
+                  "encoder_counts", "pressure_a_pa", "pressure_b_pa")
+TORQUE_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "state_stamp.sec",
+                 "state_stamp.nanosec", "joint_names", "effort")
+VALVE_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "sensor_stamp.sec",
+                "sensor_stamp.nanosec", "spool")
+JOINT_STATE_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "position", "velocity",
+                      "effort")
 
 
 class HardwareInterface(Node):
@@ -95,6 +102,7 @@ class HardwareInterface(Node):
         # core objects
         self.core = HardwareCore(self.hw_params, self.safety_params)
         self.names = list(self.hw_params.joint_names)
+        self._names_t = tuple(self.names)
         hp = self.hw_params
         self.monitor = LoopMonitor(self.safety_params, self.names,
                                    np.radians(hp.joint_lower_deg), np.radians(hp.joint_upper_deg))
@@ -106,12 +114,12 @@ class HardwareInterface(Node):
         self.figures = InterfaceFigures()
         self.counters = self.figures.counters
         self._last_stamp_ns: int | None = None
-        self._last_stamp_msg = TimeMsg()
+        self._last_stamp = (0, 0)  # the latest accepted reading's stamp: sec, nanosec
         self._sim_t = 0.0  # lockstep: the latest reading's time (sim time), s
         #: lockstep: which reading to answer when (core/lockstep.py)
         self.lockstep = LockstepAnswers(p.lockstep_wait_s)
-        self._last_cmd_msg: ValveCommand | None = None
-        self._last_js: JointState | None = None
+        self._last_cmd_msg: Any = None  # the last ValveCommand sent (bytes: node_kit/wire.py)
+        self._last_js: Any = None  # the last JointState sent
         self._stale = True
         self._timeout_reported = False
         self._fault_seen = ""
@@ -120,10 +128,21 @@ class HardwareInterface(Node):
         self._latched_by_monitor = False
         self._torque_pub_count = 0
         self._torque_pub_checked = -1e9
-        # messages prepared once (the hot path only overwrites their fields)
-        self._cmd_msg = ValveCommand(joint_names=self.names)
-        self._own_stamp = TimeMsg()
-        self._js_msg = JointState(name=self.names)
+        # the hot messages as CDR bytes (node_kit/wire.py: no rclpy message objects per
+        # reading); the shapes (joint names, lengths) fixed once
+        n = len(self.names)
+        raw = wire_enabled()
+        self._reading_wire = Decoder(SensorReading, READING_FIELDS)
+        self._torque_wire = Decoder(JointTorqueCommand, TORQUE_FIELDS)
+        self._cmd_wire = Encoder(ValveCommand, ValveCommand(joint_names=self.names,
+                                                            spool=[0.0] * n), VALVE_FIELDS,
+                                 typed=not raw)
+        self._js_wire = Encoder(JointState, JointState(
+            name=self.names, position=[0.0] * n, velocity=[0.0] * n, effort=[0.0] * n),
+            JOINT_STATE_FIELDS, typed=not raw)
+        for enc in (self._cmd_wire, self._js_wire):
+            if enc.fallback and raw:
+                self.get_logger().warning(f"wire: {enc.fallback}")
         # publishers / subscriptions / service
         # (a write the middleware refuses is counted and logged, not raised: node_kit/publish.py)
         self.pub_js = guarded(self, self.create_publisher(JointState, "/joint_states", SENSOR))
@@ -131,10 +150,12 @@ class HardwareInterface(Node):
                                                            COMMAND))
         self.pub_diag = guarded(self, self.create_publisher(DiagnosticArray, "/diagnostics",
                                                             STATUS))
-        sub_sensors = self.create_subscription(SensorReading, "/valve/sensors", self._on_reading,
-                                               SENSOR)
-        sub_torque = self.create_subscription(JointTorqueCommand, TORQUE_TOPIC, self._on_torque,
-                                              COMMAND)
+        sub_sensors = self.create_subscription(
+            SensorReading, "/valve/sensors", self._on_reading_raw if raw else self._on_reading,
+            SENSOR, raw=raw)
+        sub_torque = self.create_subscription(
+            JointTorqueCommand, TORQUE_TOPIC, self._on_torque_raw if raw else self._on_torque,
+            COMMAND, raw=raw)
         #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
         self.match = MatchWatch(self, self._log)
         self.match.reader(sub_sensors, "/valve/sensors")
@@ -165,27 +186,23 @@ class HardwareInterface(Node):
             return time.time_ns() * 1e-9
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _stamp_now(self) -> TimeMsg:
-        if self._system_clock:
-            # one Time object of our own, overwritten in place (the valve command's header
-            # takes it; nothing else holds it)
-            st = self._own_stamp
-            st.sec, st.nanosec = divmod(time.time_ns(), 1_000_000_000)
-            return st
-        return self.get_clock().now().to_msg()
+    def _stamp_now(self) -> tuple[int, int]:
+        """The node clock now: sec, nanosec."""
+        ns = time.time_ns() if self._system_clock else self.get_clock().now().nanoseconds
+        return divmod(ns, 1_000_000_000)
 
-    def _publish_spool(self, u: list[float] | np.ndarray, sensor_stamp: TimeMsg,
-                       stamp: TimeMsg | None = None) -> ValveCommand:
-        msg = self._cmd_msg  # prepared: joint names set once
-        msg.header.stamp = stamp if stamp is not None else self._stamp_now()
-        msg.sensor_stamp = sensor_stamp
-        msg.spool = u if isinstance(u, list) else u.tolist()
+    def _publish_spool(self, u: list[float] | np.ndarray, sensor_stamp: tuple[int, int],
+                       stamp: tuple[int, int] | None = None) -> None:
+        """A ValveCommand: spool ``u``, ``sensor_stamp`` (sec, nanosec) of the reading it
+        answers, header.stamp ``stamp`` (default: now)."""
+        spool = u if isinstance(u, list) else u.tolist()
+        sec, nsec = stamp if stamp is not None else self._stamp_now()
+        msg = self._cmd_wire.encode(sec, nsec, sensor_stamp[0], sensor_stamp[1], spool)
         t0 = time.perf_counter()
         self.pub_cmd.publish(msg)
         self.figures.published(time.perf_counter() - t0)
-        self._last_spool = msg.spool
+        self._last_spool = spool
         self._last_cmd_msg = msg
-        return msg
 
     def _latch(self, fault: str) -> None:
         """Latch a fault of the loop monitor (spool neutral until ~/reset), like the
@@ -219,11 +236,25 @@ class HardwareInterface(Node):
         self.figures.reading_rejected(reason)
         self._log.log("reading:" + reason[:12], f"SensorReading rejected: {reason}", self._wall())
 
+    def _on_reading_raw(self, raw: bytes) -> None:
+        try:
+            fields = self._reading_wire.decode(raw)
+        except ValueError as exc:
+            self._reject_reading(str(exc))
+            return
+        self._reading(*fields)
+
     def _on_reading(self, msg: SensorReading) -> None:
-        p = self.params
+        """A typed SensorReading (the same path as the raw one's)."""
         st = msg.header.stamp
-        stamp_ns = st.sec * 1_000_000_000 + st.nanosec
-        if stamp_ns == self._last_stamp_ns and msg.sequence == self.figures.last_seq:
+        self._reading(st.sec, st.nanosec, msg.sequence, msg.joint_names, msg.encoder_counts,
+                      msg.pressure_a_pa, msg.pressure_b_pa)
+
+    def _reading(self, sec: int, nsec: int, sequence: int, names: Any, counts: Any, p_a: Any,
+                 p_b: Any) -> None:
+        p = self.params
+        stamp_ns = sec * 1_000_000_000 + nsec
+        if stamp_ns == self._last_stamp_ns and sequence == self.figures.last_seq:
             # a re-sent reading (lockstep: the sim repeats an unanswered one)
             self.figures.duplicate_reading(self._wall())
             if p.lockstep:
@@ -234,10 +265,8 @@ class HardwareInterface(Node):
             return
         try:
             # Python floats all the way (three joints: numpy's per-call overhead would be most
-            # of this callback's cost); the message's arrays index like lists
-            counts, p_a, p_b = msg.encoder_counts, msg.pressure_a_pa, msg.pressure_b_pa
-            names = msg.joint_names
-            if names != self.names:
+            # of this callback's cost); the fields index like lists
+            if names != self._names_t and list(names) != self.names:
                 # the core's mapping (the same as for torque commands; CommandRejected is a
                 # ValueError: the reading is rejected with its reason)
                 idx = self.core.order_of(list(names)).tolist()
@@ -270,22 +299,18 @@ class HardwareInterface(Node):
             if fault:
                 self._latch(fault)
                 u = self.core.neutral().tolist()
-            self._publish_spool(u, msg.header.stamp)
+            self._publish_spool(u, (sec, nsec))
             if self.core.fault != self._fault_seen or self.core.holding != self._holding_seen:
                 self._note_fault()
         w = self._wall()
-        self.figures.reading_accepted(w, msg.sequence)
+        self.figures.reading_accepted(w, sequence)
         self._last_stamp_ns = stamp_ns
-        self._last_stamp_msg = msg.header.stamp
+        self._last_stamp = (sec, nsec)
         if p.lockstep:
             self._sim_t = t
         else:
             self.figures.stamp_offset_s = self._now() - t
-        js = self._js_msg  # prepared: joint names set once
-        js.header.stamp = msg.header.stamp
-        js.position = est.pos
-        js.velocity = est.vel
-        js.effort = est.eff
+        js = self._js_wire.encode(sec, nsec, est.pos, est.vel, est.eff)
         t0 = time.perf_counter()
         self.pub_js.publish(js)
         self.figures.published(time.perf_counter() - t0)
@@ -295,26 +320,42 @@ class HardwareInterface(Node):
                 self._answer_pending()
 
     # -- torque commands -----------------------------------------------------------------
+    def _on_torque_raw(self, raw: bytes) -> None:
+        try:
+            fields = self._torque_wire.decode(raw)
+        except ValueError as exc:
+            self.counters["torque_commands"] += 1
+            self.core.counters["rejected"] += 1
+            self.core.last_reject_reason = str(exc)
+            self._log.log("torque:undecodable", f"JointTorqueCommand rejected: {exc}",
+                          self._wall())
+            return
+        self._torque(*fields)
+
     def _on_torque(self, msg: JointTorqueCommand) -> None:
+        """A typed JointTorqueCommand (the same path as the raw one's)."""
+        hs, ss = msg.header.stamp, msg.state_stamp
+        self._torque(hs.sec, hs.nanosec, ss.sec, ss.nanosec, msg.joint_names, msg.effort)
+
+    def _torque(self, h_sec: int, h_nsec: int, s_sec: int, s_nsec: int, names: Any,
+                effort: Any) -> None:
         if self.params.lockstep:
-            if not self.lockstep.command(time_to_ns(msg.state_stamp),
-                                         time_to_ns(msg.header.stamp)):
+            if not self.lockstep.command(s_sec * 1_000_000_000 + s_nsec,
+                                         h_sec * 1_000_000_000 + h_nsec):
                 return
         self.counters["torque_commands"] += 1
         try:
             now = self._now()
             if not self.params.lockstep:
                 try:
-                    hs, ss = msg.header.stamp, msg.state_stamp
-                    self.monitor.check_stamp("JointTorqueCommand",
-                                             hs.sec + hs.nanosec * 1e-9, now)
+                    self.monitor.check_stamp("JointTorqueCommand", h_sec + h_nsec * 1e-9, now)
                     self.monitor.check_stamp("JointTorqueCommand state_stamp",
-                                             ss.sec + ss.nanosec * 1e-9, now)
+                                             s_sec + s_nsec * 1e-9, now)
                 except ValueError as exc:
                     self.core.counters["rejected"] += 1
                     self.core.last_reject_reason = str(exc)
                     raise CommandRejected(str(exc)) from None
-            self.core.set_command(now, msg.joint_names, msg.effort)
+            self.core.set_command(now, names, effort)
             self.figures.command_accepted(self._wall())
         except CommandRejected as exc:
             reason = str(exc)
@@ -338,7 +379,7 @@ class HardwareInterface(Node):
                 self._latch(fault)
                 u = self.core.neutral().tolist()
         self._note_fault()
-        st = ns_to_time(stamp_ns)
+        st = divmod(stamp_ns, 1_000_000_000)
         self._publish_spool(u, st, stamp=st)
         self.lockstep.answered(stamp_ns)
 
@@ -370,7 +411,7 @@ class HardwareInterface(Node):
             if hold or (self.core.fault and self.core.fault != self._fault_seen):
                 # a hold or a fault began here, not in the reading path: neutral at once
                 self._note_fault()
-                self._publish_spool(self.core.neutral(), self._last_stamp_msg)
+                self._publish_spool(self.core.neutral(), self._last_stamp)
             stale = self.core.sensors_stale(now)
         if stale:
             self.monitor.restart()
@@ -380,7 +421,7 @@ class HardwareInterface(Node):
                 self.get_logger().error("sensor timeout: no SensorReading on /valve/sensors; "
                                         "sending neutral")
             self.counters["neutral_keepalives"] += 1
-            self._publish_spool(self.core.neutral(), self._last_stamp_msg)
+            self._publish_spool(self.core.neutral(), self._last_stamp)
         elif self._timeout_reported:
             self._timeout_reported = False
             self.get_logger().info("sensor readings back")
@@ -425,7 +466,7 @@ class HardwareInterface(Node):
     def safe_stop(self) -> None:
         """Publish a neutral ValveCommand and wait (briefly) until it is acknowledged."""
         self.core.neutral()
-        self._publish_spool(np.zeros(len(self.names)), self._last_stamp_msg)
+        self._publish_spool(np.zeros(len(self.names)), self._last_stamp)
         try:
             self.pub_cmd.wait_for_all_acked(Duration(seconds=0.3))
         except Exception:  # noqa: BLE001 - older rclpy / no subscribers

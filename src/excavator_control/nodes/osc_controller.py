@@ -53,7 +53,6 @@ import time
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -76,11 +75,10 @@ from excavator_control.core.controller_monitor import (
 )
 from excavator_control.core.controller_setup import build_controller, warm_up
 from excavator_control.core.goals import GoalRejected
+from excavator_control.core.osc import MODES
 from excavator_control.node_kit.common import (
     ThrottledLog,
-    ns_to_time,
     run_node,
-    time_to_ns,
 )
 from excavator_control.node_kit.matching import MatchWatch
 from excavator_control.node_kit.params import (
@@ -91,8 +89,17 @@ from excavator_control.node_kit.params import (
 from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
+from excavator_control.node_kit.wire import Decoder, Encoder, wire_enabled
 from excavator_control.nodes.osc_goal_server import GoalServer
 from excavator_msgs.msg import ControllerStatus, JointTorqueCommand, TaskSpaceTracking
+
+#: the fields read from the raw joint states and written per message (node_kit/wire.py)
+STATE_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "name", "position", "velocity")
+COMMAND_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "state_stamp.sec",
+                  "state_stamp.nanosec", "effort")
+TRACKING_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "time_from_start_s",
+                   "desired_pose", "desired_velocity", "actual_pose", "actual_velocity", "error",
+                   "effort_feedforward", "effort_feedback", "effort_total")
 
 __all__ = ["OscController", "OscControllerParams", "GoalRejected", "main"]
 
@@ -129,12 +136,17 @@ class OscController(Node):
         self.state: State | None = None
         self._stepped_ns: int | None = None  # stamp of the state of the last step
         self._effort: list[float] | None = None  # latest command
-        # messages prepared once (the hot path only overwrites their fields; built once more
-        # to load their conversion code before the first real cycle)
-        self._cmd_msg = JointTorqueCommand(joint_names=self.names)
-        self._track_msg = TaskSpaceTracking(joint_names=self.names)
-        TaskSpaceTracking(desired_pose=np.zeros(3), actual_pose=np.zeros(3), error=np.zeros(3),
-                          effort_total=[0.0, 0.0, 0.0])
+        # the hot messages as CDR bytes (node_kit/wire.py: no rclpy message objects per
+        # joint state; the shapes, joint names and lengths, fixed once)
+        self._raw = wire_enabled()
+        n = len(self.names)
+        self._state_wire = Decoder(JointState, STATE_FIELDS)
+        self._cmd_wire = Encoder(JointTorqueCommand, JointTorqueCommand(
+            joint_names=self.names, effort=[0.0] * n), COMMAND_FIELDS, typed=not self._raw)
+        #: /osc/tracking per mode (the mode string is part of the message's shape)
+        self._track_wire: dict[str, Encoder] = {}
+        for mode in ("hold", *MODES):  # all built (and checked) before the first cycle
+            self._tracking_encoder(mode)
         # publishers / subscriptions (all publishers live on this node; publish is thread-safe)
         # (a write the middleware refuses is counted and logged, not raised: node_kit/publish.py)
         self.pub_cmd = guarded(self, self.create_publisher(
@@ -145,8 +157,9 @@ class OscController(Node):
             ControllerStatus, "/osc/status", STATUS))
         self.pub_diag = guarded(self, self.create_publisher(
             DiagnosticArray, "/diagnostics", STATUS))
-        sub_js = self.create_subscription(JointState, "/joint_states", self._on_joint_state,
-                                          SENSOR)
+        sub_js = self.create_subscription(
+            JointState, "/joint_states",
+            self._on_joint_state_raw if self._raw else self._on_joint_state, SENSOR, raw=self._raw)
         #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
         self.match = MatchWatch(self, self._log)
         self.match.reader(sub_js, "/joint_states")
@@ -182,23 +195,52 @@ class OscController(Node):
         return time.time_ns() if self._system_clock else self.get_clock().now().nanoseconds
 
     # ---------------------------------------------------------------------- joint states
-    def _parse(self, msg: JointState) -> State:
-        """A plausible state from ``msg`` (our joint order) or ValueError with the reason."""
-        q, qd = self.order.reorder(msg.name, msg.position, msg.velocity)
-        stamp_ns = time_to_ns(msg.header.stamp)
+    def _tracking_encoder(self, mode: str) -> Encoder:
+        enc = self._track_wire.get(mode)
+        if enc is None:
+            n = len(self.names)
+            enc = self._track_wire[mode] = Encoder(TaskSpaceTracking, TaskSpaceTracking(
+                mode=mode, joint_names=self.names, effort_feedforward=[0.0] * n,
+                effort_feedback=[0.0] * n, effort_total=[0.0] * n), TRACKING_FIELDS,
+                typed=not self._raw)
+            if enc.fallback and self._raw:
+                self.get_logger().warning(f"wire: {enc.fallback}")
+        return enc
+
+    def _parse(self, stamp_ns: int, names: Any, position: Any, velocity: Any) -> State:
+        """A plausible state (our joint order) or ValueError with the reason."""
+        q, qd = self.order.reorder(names, position, velocity)
         now = None if self.params.lockstep else self._now_ns() * 1e-9
         self.gate.check(stamp_ns * 1e-9, q, qd, now)
         return State(stamp_ns, q, qd, time.monotonic())
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state_raw(self, raw: bytes) -> None:
         w0 = time.perf_counter()
         try:
-            st = self._parse(msg)
+            sec, nsec, names, pos, vel = self._state_wire.decode(raw)
         except ValueError as exc:
-            self.counters["states_rejected"] += 1
-            self.mon.last_state_reject = str(exc)
-            self._log.log("state", f"JointState rejected (not commanding on it): {exc}",
-                          time.monotonic())
+            self._reject_state(exc)
+            return
+        self._joint_state(w0, sec, nsec, names, pos, vel)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        """A typed JointState (the same path as the raw one's)."""
+        st = msg.header.stamp
+        self._joint_state(time.perf_counter(), st.sec, st.nanosec, msg.name, msg.position,
+                          msg.velocity)
+
+    def _reject_state(self, exc: ValueError) -> None:
+        self.counters["states_rejected"] += 1
+        self.mon.last_state_reject = str(exc)
+        self._log.log("state", f"JointState rejected (not commanding on it): {exc}",
+                      time.monotonic())
+
+    def _joint_state(self, w0: float, sec: int, nsec: int, names: Any, position: Any,
+                     velocity: Any) -> None:
+        try:
+            st = self._parse(sec * 1_000_000_000 + nsec, names, position, velocity)
+        except ValueError as exc:
+            self._reject_state(exc)
             return
         self.counters["states"] += 1
         self.mon.state_rate.tick(st.wall)
@@ -227,18 +269,19 @@ class OscController(Node):
             # on it after all) is answered
             return
         if not lockstep:
-            stamp = self._stamp_msg(None)
+            stamp = self._stamp(None)
         elif self._answer_every:
-            stamp = msg.header.stamp
+            stamp = (sec, nsec)
         else:  # the time up to which this command stands: the next cycle's due time
-            stamp = ns_to_time(round(self.cycle.next_due_s * 1e9))
-        self._publish_command(stamp, msg.header.stamp)
+            stamp = self._stamp(round(self.cycle.next_due_s * 1e9))
+        self._publish_command(stamp, (sec, nsec))
         if cs is not None:  # the command first: tracking is for the record, not for the loop
             self._publish_tracking(cs, st)
         self.mon.finish_cycle(time.perf_counter() - w0)
 
-    def _stamp_msg(self, ns: int | None) -> TimeMsg:
-        return ns_to_time(self._now_ns() if ns is None else ns)
+    def _stamp(self, ns: int | None) -> tuple[int, int]:
+        """``ns`` (default: the node clock now) as a message's sec, nanosec."""
+        return divmod(self._now_ns() if ns is None else ns, 1_000_000_000)
 
     # ---------------------------------------------------------------------- control
     def _on_control_timer(self) -> None:
@@ -261,7 +304,7 @@ class OscController(Node):
             cs = self._step(st)
             if cs is None:
                 return
-        self._publish_command(self._stamp_msg(None), self._stamp_msg(st.stamp_ns))
+        self._publish_command(self._stamp(None), self._stamp(st.stamp_ns))
         if cs is not None:  # the command first: tracking is for the record, not for the loop
             self._publish_tracking(cs, st)
         self.mon.finish_cycle(time.perf_counter() - w0)
@@ -328,32 +371,22 @@ class OscController(Node):
         self.mon.commanding = True
         return cs
 
-    def _publish_command(self, stamp: TimeMsg, state_stamp: TimeMsg) -> None:
+    def _publish_command(self, stamp: tuple[int, int], state_stamp: tuple[int, int]) -> None:
+        """The latest effort; ``stamp`` and ``state_stamp`` as (sec, nanosec)."""
         if self._effort is None:
             return
-        msg = self._cmd_msg
-        msg.header.stamp = stamp
-        msg.state_stamp = state_stamp
-        msg.effort = self._effort
-        self.pub_cmd.publish(msg)
+        self.pub_cmd.publish(self._cmd_wire.encode(stamp[0], stamp[1], state_stamp[0],
+                                                   state_stamp[1], self._effort))
         self.counters["commands"] += 1
         self.mon.cmd_rate.tick(time.monotonic())
 
     def _publish_tracking(self, cs: ControlStep, st: State) -> None:
         out = cs.out
-        m = self._track_msg  # prepared: joint names set once, fields overwritten
-        m.mode = cs.mode
-        m.time_from_start_s = float(cs.time_from_start_s)
-        m.desired_pose = cs.x_d
-        m.desired_velocity = cs.xd_d
-        m.actual_pose = out.pose
-        m.actual_velocity = out.velocity
-        m.error = out.error
-        m.header.stamp = self._stamp_msg(st.stamp_ns)
-        m.effort_feedforward = out.effort_ff.tolist()
-        m.effort_feedback = out.effort_fb.tolist()
-        m.effort_total = out.effort.tolist()
-        self.pub_track.publish(m)
+        sec, nsec = self._stamp(st.stamp_ns)
+        self.pub_track.publish(self._tracking_encoder(cs.mode).encode(
+            sec, nsec, float(cs.time_from_start_s), cs.x_d.tolist(), cs.xd_d.tolist(),
+            out.pose.tolist(), out.velocity.tolist(), out.error.tolist(), out.effort_ff.tolist(),
+            out.effort_fb.tolist(), out.effort.tolist()))
 
     # ---------------------------------------------------------------------- parameters
     def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:

@@ -61,6 +61,7 @@ from excavator_control.node_kit.params import declare_dataclass, reject_unknown_
 from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
+from excavator_control.node_kit.wire import Decoder, Encoder, wire_enabled
 from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
 from excavator_sim.core.plant import Plant, load_plant_params
 from excavator_sim.core.sim_driver import CommandInvalid, SimDriver, ValveSimParams
@@ -69,6 +70,13 @@ __all__ = ["CommandInvalid", "SimDriver", "ValveSim", "ValveSimParams", "main"]
 
 #: realtime thread: wake this long after a grid point (covers the sleep's wake-up latency)
 _WAKE_LEAD_NS = 100_000
+#: the fields read from the raw valve commands and written per message (node_kit/wire.py)
+COMMAND_FIELDS = ("sensor_stamp.sec", "sensor_stamp.nanosec", "joint_names", "spool")
+READING_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "sequence", "encoder_counts",
+                  "pressure_a_pa", "pressure_b_pa")
+TRUE_STATE_FIELDS = ("header.stamp.sec", "header.stamp.nanosec", "position_rad",
+                     "velocity_rad_s", "actuator_position_rad", "actuator_velocity_rad_s",
+                     "hydraulic_torque_nm", "spring_torque_nm", "spool", "tip_pose")
 
 
 class ValveSim(Node):
@@ -129,15 +137,28 @@ class ValveSim(Node):
                                                             STATUS))
         self.pub_clock = (self.create_publisher(ClockMsg, "/clock", SENSOR)
                           if self.lockstep else None)
-        self.sub_cmd = self.create_subscription(ValveCommand, "/valve/command", self._on_command,
-                                                COMMAND)
+        raw = wire_enabled()
+        self.sub_cmd = self.create_subscription(
+            ValveCommand, "/valve/command", self._on_command_raw if raw else self._on_command,
+            COMMAND, raw=raw)
         #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
         self.match = MatchWatch(self, self._throttle)
         self.match.writer(self.pub_sensors, "/valve/sensors")
         self.match.reader(self.sub_cmd, "/valve/command")
-        # messages prepared once (the hot path only overwrites their fields)
-        self._reading_msg = SensorReading(joint_names=self.names)
-        self._true_msg = TrueState(joint_names=self.names)
+        # the hot messages as CDR bytes (node_kit/wire.py: no rclpy message objects per
+        # step); the shapes (joint names, lengths) fixed once
+        n = len(self.names)
+        self._command_wire = Decoder(ValveCommand, COMMAND_FIELDS)
+        self._reading_wire = Encoder(SensorReading, SensorReading(
+            joint_names=self.names, encoder_counts=[0] * n, pressure_a_pa=[0.0] * n,
+            pressure_b_pa=[0.0] * n), READING_FIELDS, typed=not raw)
+        self._true_wire = Encoder(TrueState, TrueState(
+            joint_names=self.names, **{f: [0.0] * n for f in TRUE_STATE_FIELDS[2:-1]}),
+            TRUE_STATE_FIELDS, typed=not raw)
+        for enc in (self._reading_wire, self._true_wire):
+            if enc.fallback and raw:
+                self.get_logger().warning(f"wire: {enc.fallback}")
+        self._reading_bytes: Any = None  # the last reading sent (re-sent as it was)
         self._clock_msg = ClockMsg()
         # timers
         if self.lockstep:
@@ -173,49 +194,55 @@ class ValveSim(Node):
 
     def _publish_reading(self, resend: bool = False) -> None:
         assert self.t_ns is not None
-        msg = self._reading_msg  # prepared once: joint names set, fields overwritten
-        stamp = msg.header.stamp
-        stamp.sec, stamp.nanosec = divmod(self.t_ns, 1_000_000_000)
+        sec, nsec = divmod(self.t_ns, 1_000_000_000)
         if self.pub_clock is not None:
-            self._clock_msg.clock = stamp
+            clock = self._clock_msg.clock
+            clock.sec, clock.nanosec = sec, nsec
             self.pub_clock.publish(self._clock_msg)
-        if not resend:
-            self.sequence += 1
-            self._rate.tick(self._wall())
+        if not resend or self._reading_bytes is None:
+            if not resend:
+                self.sequence += 1
+                self._rate.tick(self._wall())
             counts, p_a, p_b = self.driver.reading
-            msg.sequence = self.sequence
-            msg.encoder_counts = counts.tolist()
-            msg.pressure_a_pa = p_a.tolist()
-            msg.pressure_b_pa = p_b.tolist()
-        self.pub_sensors.publish(msg)
+            self._reading_bytes = self._reading_wire.encode(
+                sec, nsec, max(self.sequence, 0), counts.tolist(), p_a.tolist(), p_b.tolist())
+        self.pub_sensors.publish(self._reading_bytes)
         if not resend and self.sequence % self.true_every == 0:
-            self._publish_true_state(stamp)
+            self._publish_true_state(sec, nsec)
 
-    def _publish_true_state(self, stamp: Any) -> None:
+    def _publish_true_state(self, sec: int, nsec: int) -> None:
         d = self.driver
         s = d.state
-        msg = self._true_msg
-        msg.header.stamp = stamp
-        msg.position_rad = s.q.tolist()
-        msg.velocity_rad_s = s.qd.tolist()
-        msg.actuator_position_rad = s.theta_a.tolist()
-        msg.actuator_velocity_rad_s = s.omega_a.tolist()
-        msg.hydraulic_torque_nm = s.tau_h.tolist()
-        msg.spring_torque_nm = d.plant.spring_torque(s).tolist()
-        msg.spool = s.spool.tolist()
-        msg.tip_pose = [float(x) for x in d.plant.arm.tip_pose(s.q)]
-        self.pub_true.publish(msg)
+        self.pub_true.publish(self._true_wire.encode(
+            sec, nsec, s.q.tolist(), s.qd.tolist(), s.theta_a.tolist(), s.omega_a.tolist(),
+            s.tau_h.tolist(), d.plant.spring_torque(s).tolist(), s.spool.tolist(),
+            [float(x) for x in d.plant.arm.tip_pose(s.q)]))
 
     # -- commands ------------------------------------------------------------------------
-    def _on_command(self, msg: ValveCommand) -> None:
+    def _on_command_raw(self, raw: bytes) -> None:
         rx_ns = time.time_ns()
+        try:
+            sec, nsec, names, spool = self._command_wire.decode(raw)
+        except ValueError as exc:
+            with self._lock:
+                self.driver.counters["rejected"] += 1
+                self.driver.last_reject_reason = str(exc)
+            self._throttle.log("reject:undecodable", f"ValveCommand rejected: {exc}",
+                               self._wall())
+            return
+        self._command(rx_ns, sec * 1_000_000_000 + nsec, names, spool)
+
+    def _on_command(self, msg: ValveCommand) -> None:
+        """A typed ValveCommand (the same path as the raw one's)."""
+        self._command(time.time_ns(), time_to_ns(msg.sensor_stamp), msg.joint_names, msg.spool)
+
+    def _command(self, rx_ns: int, sensor_ns: int, names: Any, spool: Any) -> None:
         t_rx = rx_ns * 1e-9
         if not self.lockstep:
-            self._answer_latency.add((rx_ns - time_to_ns(msg.sensor_stamp)) * 1e-9)
+            self._answer_latency.add((rx_ns - sensor_ns) * 1e-9)
         try:
             with self._lock:
-                u = self.driver.set_command(t_rx, list(msg.joint_names),
-                                            np.asarray(msg.spool, dtype=float))
+                u = self.driver.set_command(t_rx, list(names), np.asarray(spool, dtype=float))
         except CommandInvalid as exc:
             reason = str(exc)
             self._throttle.log("reject:" + reason[:12], f"ValveCommand rejected: {reason}",
@@ -223,7 +250,7 @@ class ValveSim(Node):
             u = None
         if not self.lockstep:
             return
-        if self.t_ns is None or not self._started or time_to_ns(msg.sensor_stamp) != self.t_ns:
+        if self.t_ns is None or not self._started or sensor_ns != self.t_ns:
             self.counters["lockstep_mismatched"] += 1
             return
         # the answer to the current reading (a rejected answer steps with the spool neutral)
