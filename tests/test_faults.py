@@ -10,10 +10,10 @@ the nodes by seconds on the loaded machine). A fault starts from an armed HI and
 the HI kills, an arm at rest (``_settled``).
 
 Lockstep:
-- SIGKILL of osc_controller 0.3 s into hold_test: the HI's neutral within
-  ``watchdog_timeout_s`` + 2 control periods of its receipt of the last torque command (sim
-  time), valve_sim applies it; the fault stays latched with a fresh controller (goals refused)
-  until ``/hardware_interface/reset``; then the recovery move (core/goals.py
+- SIGKILL of osc_controller 0.3 s into a goal (hold_test's move, held to 8 s): the HI's
+  neutral within ``watchdog_timeout_s`` + 2 control periods of its receipt of the last torque
+  command (sim time), valve_sim applies it; the fault stays latched with a fresh controller
+  (goals refused) until ``/hardware_interface/reset``; then the recovery move (core/goals.py
   approach_waypoints, as ``excavator_goal --approach``) and a short goal succeed.
 
 Real time (the graph at raised priority, as test_graph.py):
@@ -82,6 +82,12 @@ SHORT_GOAL = ((0.0, START[0], START[1], -120.0), (0.5, START[0] + 0.01, START[1]
               (0.6, START[0] + 0.01, START[1], -120.0))
 #: the kill comes this far into the goal (s, its feedback), the HI moving the valves
 KILL_AFTER_S = 0.3
+#: the goal killed: hold_test's move (3 cm in 1.5 s) with its final pose held to 8 s. The
+#: probe sees the kill condition only once it has taken the valve commands of that moment; on
+#: a loaded machine a lockstep graph can be seconds of sim time ahead of it, and hold_test's
+#: own 2 s (+ 1 s settle) ended before the probe saw them (a clean-clone suite, 2026-12-18)
+KILL_GOAL = ((0.0, START[0], START[1], -120.0), (1.5, START[0] + 0.03, START[1], -120.0),
+             (8.0, START[0] + 0.03, START[1], -120.0))
 #: niceness of the real-time graph's sessions (test_graph.RT_NICE is -5): a real machine runs
 #: its control nodes at real-time priority; here it keeps the other sessions' jobs on the
 #: shared 2 cores (load 8-10 while this was written) from starving the nodes into watchdog
@@ -201,13 +207,13 @@ def _recover_and_run(g: RosGraph, probe, w, p: dict, lockstep: bool,
 
 
 def _kill_controller_mid_goal(g, probe, w, p, lockstep: bool, timeout: float) -> KillFigures:
-    """hold_test (mode none) running for > KILL_AFTER_S, the HI moving the valves: SIGKILL of the
-    controller. Figures from the nodes' stamps."""
+    """KILL_GOAL (mode none) running for > KILL_AFTER_S, the HI moving the valves: SIGKILL of
+    the controller. Figures from the nodes' stamps."""
     goals = GoalClient(probe)
     for attempt in range(1 if lockstep else 4):
         if not lockstep:
             _ensure_holding(g, probe, w, procs=p)
-        handle, fb = goals.send(make_goal("hold_test", mode="none"))
+        handle, fb = goals.send(make_goal(waypoints=KILL_GOAL, mode="none"))
         result = handle.get_result_async()
         assert probe.spin_until(
             lambda fb=fb, result=result: (fb and fb[-1].time_from_start_s > KILL_AFTER_S
@@ -217,7 +223,7 @@ def _kill_controller_mid_goal(g, probe, w, p, lockstep: bool, timeout: float) ->
             break
         why = result.result().result.message
         if lockstep:
-            raise AssertionError(f"hold_test ended before the kill: {why}")
+            raise AssertionError(f"the goal ended before the kill: {why}")
         # a stall of the loaded machine latched the watchdog or staled the joint states
         print(f"\nnote: attempt {attempt + 1}: the goal ended before the kill: {why}")
     else:

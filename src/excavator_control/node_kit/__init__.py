@@ -21,6 +21,10 @@ Read in this order (about 1000 lines, docs/driver_contract.md says what a driver
   lists with compatible QoS but DDS has not matched, and lists the nodes a writer delivers to
   (the controller's ``osc_controller: readers``, which ``excavator_goal --wait-recorder``
   reads).
+- :mod:`~excavator_control.node_kit.wire`: :class:`Encoder` / :class:`Decoder`, the hot
+  messages as CDR bytes (raw subscriptions, prepared bytes published as they are) without
+  rclpy's per-message conversion; checked against rclpy's serializer, ``EXCAVATOR_WIRE=typed``
+  for the typed path.
 
 ``excavator_sim/nodes/valve_sim.py`` is the worked example. The modules were
 ``excavator_control.nodes.{common,params,qos,realtime}``; those names still import.

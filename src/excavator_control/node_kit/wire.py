@@ -44,6 +44,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from excavator_control.core.errors import ExcavatorError
+
 __all__ = ["Decoder", "Encoder", "UnsupportedLayout", "compile_layout", "wire_enabled"]
 
 #: environment variable: ``typed`` = rclpy's typed messages instead of this module
@@ -78,8 +80,9 @@ _STRING = re.compile(r"^string(?:<=\d+)?$")
 _Field = tuple[str, int, int, Any]
 
 
-class UnsupportedLayout(ValueError):
-    """The message has a field this module does not lay out (wstring, byte arrays, ...)."""
+class UnsupportedLayout(ExcavatorError):
+    """The message has a field this module does not lay out (wstring, byte arrays, ...), or a
+    field named as variable is not numeric."""
 
 
 class _Builder:
