@@ -8,7 +8,13 @@ feeds their callbacks prepared messages directly and times them (median and p99 
 controller's joint state -> cycle. Publishing goes to DDS with no subscriber. Run it next to
 ``git stash`` / another checkout to compare code paths in the same minute.
 
-``python bench/bench_callbacks.py [--n 5000]``
+``--wire raw typed`` (default both, in this order, one invocation): ``raw`` feeds the raw
+subscriptions' callbacks bytes (``node_kit/wire.py``, the default path), ``typed`` the typed
+callbacks rclpy's message objects with ``EXCAVATOR_WIRE=typed`` (the nodes then publish typed
+messages too). In-process neither includes rclpy's take: the typed path's conversion of each
+received message into a Python object (~17 us for a SensorReading) is not in its figure.
+
+``python bench/bench_callbacks.py [--n 5000] [--wire raw typed]``
 """
 
 from __future__ import annotations
@@ -27,8 +33,21 @@ sys.path.insert(0, str(ROOT / "src"))
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=5000)
+    ap.add_argument("--wire", nargs="+", choices=("raw", "typed"), default=["raw", "typed"])
     args = ap.parse_args(argv)
+    import os
+
+    for wire in args.wire:
+        os.environ["EXCAVATOR_WIRE"] = wire
+        print(f"[{wire}]")
+        run(args.n, wire == "raw")
+    return 0
+
+
+def run(n: int, raw: bool) -> None:
+    """Time the two nodes' hot callbacks ``n`` times each (``raw``: fed bytes)."""
     import rclpy
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
     from excavator_control.nodes.hardware_interface import HardwareInterface
@@ -50,16 +69,23 @@ def main(argv: list[str] | None = None) -> int:
                         pressure_a_pa=[6.0e6, 4.0e6, 1.0e6], pressure_b_pa=[1e5, 1e5, 1e5])
     cmd = JointTorqueCommand(joint_names=["boom", "arm", "bucket"], effort=[3000.0, 1000.0, 50.0])
     times = []
-    for k in range(args.n):
+    for k in range(n):
         t = time.time_ns()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
         msg.sequence = k
         if k % 2 == 0:
             cmd.header.stamp = msg.header.stamp
             cmd.state_stamp = msg.header.stamp
-            hi._on_torque(cmd)
+            if raw:
+                hi._on_torque_raw(serialize_message(cmd))
+            else:
+                hi._on_torque(cmd)
+        raw_msg = serialize_message(msg) if raw else None
         w0 = time.thread_time()
-        hi._on_reading(msg)
+        if raw_msg is not None:
+            hi._on_reading_raw(raw_msg)
+        else:
+            hi._on_reading(msg)
         times.append(time.thread_time() - w0)
     a = np.array(times[100:]) * 1e6
     print(f"hardware_interface reading -> valve command + joint state: p50 {np.median(a):.1f} us, "
@@ -87,15 +113,17 @@ def main(argv: list[str] | None = None) -> int:
 
     timed = ctl.pub_cmd = _TimedPublisher(ctl.pub_cmd)
     times, cyc, to_cmd = [], [], []
-    for k in range(args.n):
+    for _ in range(n):
         t = time.time_ns()
         js.header.stamp.sec, js.header.stamp.nanosec = divmod(t, 1_000_000_000)
         c0 = ctl.counters["cycles"]
         timed.at = None
+        raw_js = serialize_message(js) if raw else None
         w0 = time.thread_time()
-        ctl._on_joint_state(js)
-        if hasattr(ctl, "_on_control_timer") and ctl.counters["cycles"] == c0 and k % 2 == 0:
-            pass
+        if raw_js is not None:
+            ctl._on_joint_state_raw(raw_js)
+        else:
+            ctl._on_joint_state(js)
         dt = time.thread_time() - w0
         (cyc if ctl.counters["cycles"] > c0 else times).append(dt)
         if ctl.counters["cycles"] > c0 and timed.at is not None:
@@ -111,7 +139,6 @@ def main(argv: list[str] | None = None) -> int:
           " us of it")
     ctl.destroy_node()
     rclpy.shutdown(context=ctx)
-    return 0
 
 
 if __name__ == "__main__":

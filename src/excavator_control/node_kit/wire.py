@@ -200,6 +200,10 @@ def compile_layout(msg: Any) -> _Layout:
     return _Layout(b)
 
 
+def _one_tuple(v: tuple[Any, ...]) -> tuple[Any, ...]:
+    return v
+
+
 def _get_path(msg: Any, path: str) -> Any:
     for part in path.split("."):
         msg = getattr(msg, part)
@@ -314,7 +318,9 @@ class Decoder:
         self.msg_type = msg_type
         self.paths = tuple(fields)
         self._layout: _Layout | None = None
-        self._getters: tuple[tuple[int, int, int, Any], ...] = ()
+        #: the learned shape's reader: unpacked values + constants -> the fields
+        self._pick: Callable[[tuple[Any, ...]], tuple[Any, ...]] = _one_tuple
+        self._consts: tuple[Any, ...] = ()
         self._next_learn = -math.inf
         self._learnable = True  # False: a field this module does not lay out
         self.learned = 0
@@ -327,8 +333,7 @@ class Decoder:
             vals = lay.struct.unpack_from(raw)
             if lay.matches(vals):
                 self.fast += 1
-                return tuple(vals[a] if k == 0 else vals[a:b] if k == 1 else c
-                             for k, a, b, c in self._getters)
+                return self._pick(vals + self._consts)
         return self._slow(raw)
 
     def _slow(self, raw: bytes) -> tuple[Any, ...]:
@@ -354,21 +359,27 @@ class Decoder:
         except UnsupportedLayout:
             self._learnable = False  # this type cannot be read fast: stop trying
             return
-        getters = []
+        # one itemgetter over the unpacked values followed by the shape's constants (its
+        # strings: part of the shape, so the learned values)
+        keys: list[Any] = []
+        consts: list[Any] = []
         for p in self.paths:
             f = lay.fields.get(p)
             if f is None:
                 raise KeyError(f"{self.msg_type.__name__} has no field {p!r}")
             kind, a, b, const = f
             if kind in ("str", "strs"):
-                getters.append((2, a, b, const if kind == "str" else tuple(const)))
+                keys.append(len(lay.values) + len(consts))
+                consts.append(const if kind == "str" else tuple(const))
             else:
-                getters.append((0 if kind == "num" else 1, a, b, None))
+                keys.append(a if kind == "num" else slice(a, b))
+        get = operator.itemgetter(*keys)
+        pick: Callable[[tuple[Any, ...]], tuple[Any, ...]] = get
+        if len(keys) == 1:  # (an itemgetter of one key returns the item, not a tuple)
+            pick = lambda v: (get(v),)  # noqa: E731
         if len(raw) < lay.struct.size:
             return
         vals = lay.struct.unpack_from(raw)
-        g = tuple(getters)
-        fast = tuple(vals[a] if k == 0 else vals[a:b] if k == 1 else c for k, a, b, c in g)
-        if lay.matches(vals) and fast == out:
-            self._layout, self._getters = lay, g
+        if lay.matches(vals) and pick(vals + tuple(consts)) == out:
+            self._layout, self._pick, self._consts = lay, pick, tuple(consts)
             self.learned += 1
