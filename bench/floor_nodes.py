@@ -69,28 +69,53 @@ def role_sim(node, args, stop: threading.Event) -> None:
     rep = node.create_publisher(DiagnosticArray, "/floor/report", STATUS)
     lat: list[int] = []
     lock = threading.Lock()
+    raw = args.wire == "raw"
+    if raw:
+        from excavator_control.node_kit.wire import Decoder, Encoder
 
-    def on_cmd(m: ValveCommand) -> None:
+        dec = Decoder(ValveCommand, ["sensor_stamp.sec", "sensor_stamp.nanosec"])
+        enc = Encoder(SensorReading, SensorReading(
+            joint_names=NAMES, encoder_counts=[0] * 3, pressure_a_pa=[0.0] * 3,
+            pressure_b_pa=[0.0] * 3), ["header.stamp.sec", "header.stamp.nanosec", "sequence",
+                                      "encoder_counts", "pressure_a_pa", "pressure_b_pa"])
+
+        def sensor_stamp(m: bytes) -> int:
+            sec, nsec = dec.decode(m)
+            return sec * 1_000_000_000 + nsec
+
+        def reading(t: int, seq: int):
+            sec, nsec = divmod(t, 1_000_000_000)
+            return enc.encode(sec, nsec, seq, [100 + seq % 3, -300, -480],
+                              [5.0e6, 3.0e6, 1.0e6], [1.0e5, 1.0e5, 1.0e5])
+    else:
+        msg = SensorReading()
+        msg.joint_names = NAMES
+
+        def sensor_stamp(m: ValveCommand) -> int:
+            return _ns(m.sensor_stamp)
+
+        def reading(t: int, seq: int):
+            _fill_reading(msg, t, seq)
+            return msg
+
+    def on_cmd(m) -> None:
         now = time.clock_gettime_ns(time.CLOCK_REALTIME)
         with lock:
-            lat.append(now - _ns(m.sensor_stamp))
+            lat.append(now - sensor_stamp(m))
 
-    node.create_subscription(ValveCommand, "/valve/command", on_cmd, COMMAND)
+    node.create_subscription(ValveCommand, "/valve/command", on_cmd, COMMAND, raw=raw)
 
     def loop() -> None:
         dt = int(1e9 / args.rate)
         t = time.clock_gettime_ns(time.CLOCK_REALTIME)
         seq = 0
         next_report = t + 1_000_000_000
-        msg = SensorReading()
-        msg.joint_names = NAMES
         while not stop.is_set():
             t += dt
             delay = (t + 100_000 - time.clock_gettime_ns(time.CLOCK_REALTIME)) * 1e-9
             if delay > 0 and stop.wait(delay):
                 break
-            _fill_reading(msg, t, seq)
-            pub.publish(msg)
+            pub.publish(reading(t, seq))
             seq += 1
             if t >= next_report:
                 next_report += 1_000_000_000
@@ -236,54 +261,6 @@ def role_ctrl(node, args, stop: threading.Event) -> None:
     node.create_subscription(JointState, "/joint_states", on_js, SENSOR)
 
 
-def role_sim_raw(node, args, stop: threading.Event) -> None:
-    from excavator_control.node_kit.wire import Decoder, Encoder
-
-    pub = node.create_publisher(SensorReading, "/valve/sensors", SENSOR)
-    rep = node.create_publisher(DiagnosticArray, "/floor/report", STATUS)
-    lat: list[int] = []
-    lock = threading.Lock()
-    dec = Decoder(ValveCommand, ["sensor_stamp.sec", "sensor_stamp.nanosec"])
-    enc = Encoder(SensorReading, SensorReading(joint_names=NAMES, encoder_counts=[0] * 3,
-                                               pressure_a_pa=[0.0] * 3, pressure_b_pa=[0.0] * 3),
-                  ["header.stamp.sec", "header.stamp.nanosec", "sequence", "encoder_counts",
-                   "pressure_a_pa", "pressure_b_pa"])
-
-    def on_cmd(raw: bytes) -> None:
-        now = time.clock_gettime_ns(time.CLOCK_REALTIME)
-        sec, nsec = dec.decode(raw)
-        with lock:
-            lat.append(now - (sec * 1_000_000_000 + nsec))
-
-    node.create_subscription(ValveCommand, "/valve/command", on_cmd, COMMAND, raw=True)
-
-    def loop() -> None:
-        dt = int(1e9 / args.rate)
-        t = time.clock_gettime_ns(time.CLOCK_REALTIME)
-        seq = 0
-        next_report = t + 1_000_000_000
-        while not stop.is_set():
-            t += dt
-            delay = (t + 100_000 - time.clock_gettime_ns(time.CLOCK_REALTIME)) * 1e-9
-            if delay > 0 and stop.wait(delay):
-                break
-            sec, nsec = divmod(t, 1_000_000_000)
-            pub.publish(enc.encode(sec, nsec, seq, [100 + seq % 3, -300, -480],
-                                   [5.0e6, 3.0e6, 1.0e6], [1.0e5, 1.0e5, 1.0e5]))
-            seq += 1
-            if t >= next_report:
-                next_report += 1_000_000_000
-                with lock:
-                    vals, lat[:] = list(lat), []
-                st = DiagnosticStatus(name="floor: sim", message="answer latency ns")
-                st.values = [KeyValue(key="answer_latency_ns", value=",".join(map(str, vals)))]
-                arr = DiagnosticArray(status=[st])
-                arr.header.stamp = _msg(t)
-                rep.publish(arr)
-
-    threading.Thread(target=loop, daemon=True).start()
-
-
 def role_hi_raw(node, args, stop: threading.Event) -> None:
     from excavator_control.node_kit.wire import Decoder, Encoder
 
@@ -334,7 +311,7 @@ def role_ctrl_raw(node, args, stop: threading.Event) -> None:
 
 
 ROLES = {"sim": role_sim, "hi": role_hi, "ctrl": role_ctrl}
-RAW_ROLES = {"sim": role_sim_raw, "hi": role_hi_raw, "ctrl": role_ctrl_raw}
+RAW_ROLES = {"sim": role_sim, "hi": role_hi_raw, "ctrl": role_ctrl_raw}
 LOCKSTEP_ROLES = {"sim": role_sim_lockstep, "hi": role_hi_lockstep, "ctrl": role_ctrl_lockstep}
 
 
