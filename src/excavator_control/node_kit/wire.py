@@ -44,7 +44,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from excavator_control.core.errors import ExcavatorError
+from excavator_control.core.errors import ConfigError, ExcavatorError
 
 __all__ = ["Decoder", "Encoder", "UnsupportedLayout", "compile_layout", "wire_enabled"]
 
@@ -55,12 +55,11 @@ WIRE_ENV = "EXCAVATOR_WIRE"
 def wire_enabled() -> bool:
     """False when ``EXCAVATOR_WIRE`` asks for typed messages; ConfigError for a value that is
     neither ``typed`` nor ``raw`` (naming the variable)."""
-    from excavator_control.core.errors import ConfigError
-
     value = os.environ.get(WIRE_ENV, "raw").strip().lower() or "raw"
     if value not in ("raw", "typed"):
         raise ConfigError(f"environment {WIRE_ENV}={value!r}: expected 'raw' or 'typed'")
     return value == "raw"
+
 
 #: plain CDR, little-endian: the first two bytes of the encapsulation header
 CDR_LE = b"\x00\x01"
