@@ -46,7 +46,8 @@ from typing import Any
 
 from excavator_control.core.errors import ConfigError, ExcavatorError
 
-__all__ = ["Decoder", "Encoder", "UnsupportedLayout", "compile_layout", "wire_enabled"]
+__all__ = ["Decoder", "Encoder", "UnsupportedLayout", "compile_layout", "node_encoder",
+           "wire_enabled"]
 
 #: environment variable: ``typed`` = rclpy's typed messages instead of this module
 WIRE_ENV = "EXCAVATOR_WIRE"
@@ -298,6 +299,16 @@ class Encoder:
         for path, v in zip(self.variable, values, strict=True):
             _set_path(msg, path, v if isinstance(v, (int, float)) else list(v))
         return msg
+
+
+def node_encoder(node: Any, msg_type: type, prototype: Any, variable: Sequence[str]) -> Encoder:
+    """An :class:`Encoder` for ``node``'s publisher: typed messages when ``EXCAVATOR_WIRE``
+    says so; one warning on the node's log when the check against rclpy fell back to them."""
+    raw = wire_enabled()
+    enc = Encoder(msg_type, prototype, variable, typed=not raw)
+    if enc.fallback and raw:
+        node.get_logger().warning(f"wire: {enc.fallback}")
+    return enc
 
 
 class Decoder:

@@ -70,7 +70,7 @@ from excavator_control.node_kit.params import declare_dataclass, reject_unknown_
 from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
-from excavator_control.node_kit.wire import Decoder, Encoder, wire_enabled
+from excavator_control.node_kit.wire import Decoder, node_encoder, wire_enabled
 from excavator_msgs.msg import JointTorqueCommand, SensorReading, ValveCommand
 
 __all__ = ["HardwareInterface", "HardwareInterfaceParams", "main"]
@@ -134,15 +134,11 @@ class HardwareInterface(Node):
         raw = wire_enabled()
         self._reading_wire = Decoder(SensorReading, READING_FIELDS)
         self._torque_wire = Decoder(JointTorqueCommand, TORQUE_FIELDS)
-        self._cmd_wire = Encoder(ValveCommand, ValveCommand(joint_names=self.names,
-                                                            spool=[0.0] * n), VALVE_FIELDS,
-                                 typed=not raw)
-        self._js_wire = Encoder(JointState, JointState(
+        self._cmd_wire = node_encoder(self, ValveCommand, ValveCommand(
+            joint_names=self.names, spool=[0.0] * n), VALVE_FIELDS)
+        self._js_wire = node_encoder(self, JointState, JointState(
             name=self.names, position=[0.0] * n, velocity=[0.0] * n, effort=[0.0] * n),
-            JOINT_STATE_FIELDS, typed=not raw)
-        for enc in (self._cmd_wire, self._js_wire):
-            if enc.fallback and raw:
-                self.get_logger().warning(f"wire: {enc.fallback}")
+            JOINT_STATE_FIELDS)
         # publishers / subscriptions / service
         # (a write the middleware refuses is counted and logged, not raised: node_kit/publish.py)
         self.pub_js = guarded(self, self.create_publisher(JointState, "/joint_states", SENSOR))
@@ -266,7 +262,7 @@ class HardwareInterface(Node):
         try:
             # Python floats all the way (three joints: numpy's per-call overhead would be most
             # of this callback's cost); the fields index like lists
-            if names != self._names_t and list(names) != self.names:
+            if tuple(names) != self._names_t:  # (a tuple from bytes, a list typed)
                 # the core's mapping (the same as for torque commands; CommandRejected is a
                 # ValueError: the reading is rejected with its reason)
                 idx = self.core.order_of(list(names)).tolist()

@@ -89,7 +89,7 @@ from excavator_control.node_kit.params import (
 from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
-from excavator_control.node_kit.wire import Decoder, Encoder, wire_enabled
+from excavator_control.node_kit.wire import Decoder, Encoder, node_encoder, wire_enabled
 from excavator_control.nodes.osc_goal_server import GoalServer
 from excavator_msgs.msg import ControllerStatus, JointTorqueCommand, TaskSpaceTracking
 
@@ -138,11 +138,11 @@ class OscController(Node):
         self._effort: list[float] | None = None  # latest command
         # the hot messages as CDR bytes (node_kit/wire.py: no rclpy message objects per
         # joint state; the shapes, joint names and lengths, fixed once)
-        self._raw = wire_enabled()
+        raw = wire_enabled()
         n = len(self.names)
         self._state_wire = Decoder(JointState, STATE_FIELDS)
-        self._cmd_wire = Encoder(JointTorqueCommand, JointTorqueCommand(
-            joint_names=self.names, effort=[0.0] * n), COMMAND_FIELDS, typed=not self._raw)
+        self._cmd_wire = node_encoder(self, JointTorqueCommand, JointTorqueCommand(
+            joint_names=self.names, effort=[0.0] * n), COMMAND_FIELDS)
         #: /osc/tracking per mode (the mode string is part of the message's shape)
         self._track_wire: dict[str, Encoder] = {}
         for mode in ("hold", *MODES):  # all built (and checked) before the first cycle
@@ -159,7 +159,7 @@ class OscController(Node):
             DiagnosticArray, "/diagnostics", STATUS))
         sub_js = self.create_subscription(
             JointState, "/joint_states",
-            self._on_joint_state_raw if self._raw else self._on_joint_state, SENSOR, raw=self._raw)
+            self._on_joint_state_raw if raw else self._on_joint_state, SENSOR, raw=raw)
         #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
         self.match = MatchWatch(self, self._log)
         self.match.reader(sub_js, "/joint_states")
@@ -199,12 +199,9 @@ class OscController(Node):
         enc = self._track_wire.get(mode)
         if enc is None:
             n = len(self.names)
-            enc = self._track_wire[mode] = Encoder(TaskSpaceTracking, TaskSpaceTracking(
+            enc = self._track_wire[mode] = node_encoder(self, TaskSpaceTracking, TaskSpaceTracking(
                 mode=mode, joint_names=self.names, effort_feedforward=[0.0] * n,
-                effort_feedback=[0.0] * n, effort_total=[0.0] * n), TRACKING_FIELDS,
-                typed=not self._raw)
-            if enc.fallback and self._raw:
-                self.get_logger().warning(f"wire: {enc.fallback}")
+                effort_feedback=[0.0] * n, effort_total=[0.0] * n), TRACKING_FIELDS)
         return enc
 
     def _parse(self, stamp_ns: int, names: Any, position: Any, velocity: Any) -> State:

@@ -61,7 +61,7 @@ from excavator_control.node_kit.params import declare_dataclass, reject_unknown_
 from excavator_control.node_kit.publish import guarded
 from excavator_control.node_kit.qos import COMMAND, SENSOR, STATUS
 from excavator_control.node_kit.realtime import RealtimeParams
-from excavator_control.node_kit.wire import Decoder, Encoder, wire_enabled
+from excavator_control.node_kit.wire import Decoder, node_encoder, wire_enabled
 from excavator_msgs.msg import SensorReading, TrueState, ValveCommand
 from excavator_sim.core.plant import Plant, load_plant_params
 from excavator_sim.core.sim_driver import CommandInvalid, SimDriver, ValveSimParams
@@ -149,16 +149,13 @@ class ValveSim(Node):
         # step); the shapes (joint names, lengths) fixed once
         n = len(self.names)
         self._command_wire = Decoder(ValveCommand, COMMAND_FIELDS)
-        self._reading_wire = Encoder(SensorReading, SensorReading(
+        self._reading_wire = node_encoder(self, SensorReading, SensorReading(
             joint_names=self.names, encoder_counts=[0] * n, pressure_a_pa=[0.0] * n,
-            pressure_b_pa=[0.0] * n), READING_FIELDS, typed=not raw)
-        self._true_wire = Encoder(TrueState, TrueState(
+            pressure_b_pa=[0.0] * n), READING_FIELDS)
+        self._true_wire = node_encoder(self, TrueState, TrueState(
             joint_names=self.names, **{f: [0.0] * n for f in TRUE_STATE_FIELDS[2:-1]}),
-            TRUE_STATE_FIELDS, typed=not raw)
-        for enc in (self._reading_wire, self._true_wire):
-            if enc.fallback and raw:
-                self.get_logger().warning(f"wire: {enc.fallback}")
-        self._reading_bytes: Any = None  # the last reading sent (re-sent as it was)
+            TRUE_STATE_FIELDS)
+        self._reading_bytes: Any = None  # the last reading sent (a re-send sends it again)
         self._clock_msg = ClockMsg()
         # timers
         if self.lockstep:
@@ -199,13 +196,12 @@ class ValveSim(Node):
             clock = self._clock_msg.clock
             clock.sec, clock.nanosec = sec, nsec
             self.pub_clock.publish(self._clock_msg)
-        if not resend or self._reading_bytes is None:
-            if not resend:
-                self.sequence += 1
-                self._rate.tick(self._wall())
+        if not resend:
+            self.sequence += 1
+            self._rate.tick(self._wall())
             counts, p_a, p_b = self.driver.reading
             self._reading_bytes = self._reading_wire.encode(
-                sec, nsec, max(self.sequence, 0), counts.tolist(), p_a.tolist(), p_b.tolist())
+                sec, nsec, self.sequence, counts.tolist(), p_a.tolist(), p_b.tolist())
         self.pub_sensors.publish(self._reading_bytes)
         if not resend and self.sequence % self.true_every == 0:
             self._publish_true_state(sec, nsec)
