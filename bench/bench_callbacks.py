@@ -111,6 +111,9 @@ def run(n: int, raw: bool) -> None:
             self.at = time.thread_time()
             self.pub.publish(m)
 
+        def __getattr__(self, name):  # (the rest of the publisher: failures, topic, ...)
+            return getattr(self.pub, name)
+
     timed = ctl.pub_cmd = _TimedPublisher(ctl.pub_cmd)
     times, cyc, to_cmd = [], [], []
     for _ in range(n):

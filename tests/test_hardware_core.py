@@ -672,3 +672,29 @@ def test_spool_rate_limit_and_saturation():
 def test_hardware_params_validation(kw, match):
     with pytest.raises(ValueError, match=match):
         _params(**kw)
+
+
+def test_torque_commands_as_tuples_lists_and_arrays_are_the_same_command():
+    """The raw wire hands over tuples (node_kit/wire.py), typed messages array.array: the
+    same efforts, the same mapping of another joint order, the same rejections."""
+    import array
+
+    want = [1200.0, -300.0, 40.0]
+    for conv in (tuple, list, np.array, lambda v: array.array("d", v)):
+        hw = HardwareCore(HardwareParams())
+        hw.set_command(0.0, tuple(NAMES) if conv is tuple else NAMES, conv(want))
+        assert hw._tau_d == want and all(type(v) is float for v in hw._tau_d)
+        hw.set_command(0.002, ("bucket", "boom", "arm"), conv([40.0, 1200.0, -300.0]))
+        assert hw._tau_d == want
+        with pytest.raises(CommandRejected, match="non-finite effort"):
+            hw.set_command(0.004, tuple(NAMES), conv([1.0, math.inf, 0.0]))
+        with pytest.raises(CommandRejected, match="non-finite effort"):
+            hw.set_command(0.004, tuple(NAMES), conv([math.nan, 0.0, 0.0]))
+        with pytest.raises(CommandRejected, match="beyond the sanity bound"):
+            hw.set_command(0.004, tuple(NAMES), conv([0.0, -2e5, 0.0]))
+        with pytest.raises(CommandRejected, match="do not match"):
+            hw.set_command(0.004, ("boom", "arm", "stick"), conv(want))
+        assert hw.counters["rejected"] == 4
+        hw.set_command(0.006, tuple(NAMES), conv([0.0, 0.0, 1e4]))  # saturated, not refused
+        assert hw._tau_d[2] == pytest.approx(HardwareParams().effort_limit_nm[2])
+        assert hw.counters["saturated"] == 1

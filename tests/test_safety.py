@@ -117,3 +117,28 @@ def test_params_are_validated() -> None:
         SafetyParams(pressure_max_pa=1e300)
     with pytest.raises(ValueError, match="stamp_tolerance_s"):
         SafetyParams(stamp_tolerance_s=1e9)
+
+
+def test_readings_as_tuples_lists_and_arrays_judged_alike() -> None:
+    """The node hands the monitor the raw wire's tuples (node_kit/wire.py), typed messages'
+    arrays, or lists: the same verdicts and reasons for each."""
+    pa, pb = [5e6, 5e6, 5e6], [1e5, 1e5, 1e5]
+    bad_q = [Q[0], 2.0**31 / 572.96, Q[2]]
+    for conv in (tuple, list, np.array):
+        m = monitor()
+        m.check_reading(conv(Q.tolist()), conv(pa), conv(pb))
+        with pytest.raises(ValueError, match="implausible angle of 'arm'"):
+            m.check_reading(conv(bad_q), conv(pa), conv(pb))
+        with pytest.raises(ValueError, match="implausible pressure_a of 'arm': nan"):
+            m.check_reading(conv(Q.tolist()), conv([5e6, math.nan, 1e5]), conv(pb))
+        with pytest.raises(ValueError, match="implausible pressure_b of 'bucket'"):
+            m.check_reading(conv(Q.tolist()), conv(pa), conv([1e5, 1e5, 3e7]))
+
+
+def test_overspeed_bound_is_inclusive_and_a_nan_velocity_is_not_an_overspeed() -> None:
+    m = monitor()
+    vmax = m._vmax_l  # (limit x overspeed factor)
+    assert m.after_cycle(0.0, [vmax[0], -vmax[1], 0.0], [0.5] * 3, 0.001) == ""
+    assert m.after_cycle(0.002, (0.0, math.nan, 0.0), (0.5,) * 3, 0.001) == ""
+    fault = m.after_cycle(0.004, (0.0, -vmax[1] * 1.001, 0.0), (0.5,) * 3, 0.001)
+    assert fault.startswith("overspeed: 'arm'"), fault

@@ -530,3 +530,41 @@ def test_table_filename_sanitises() -> None:
     assert table_filename("dig pass/1", mh, ch) == "dig_pass_1__12345678__abcdef01.fftable.npz"
     with pytest.raises(ValueError, match="model_hash"):
         table_filename("x", "short", ch)
+
+
+def test_loaded_arrays_are_the_tables_own_and_read_only(saved) -> None:
+    """load_table reads each array straight into a new array the table keeps (no second copy,
+    core/table.adopting); a table built from a caller's arrays still copies them."""
+    path, _ = saved
+    a, b = load_table(path), load_table(path)
+    for t in (a, b):
+        for arr in (t.time_s, t.effort_nm, *t.extras.values()):
+            assert not arr.flags.writeable and arr.flags.c_contiguous and arr.dtype == np.float64
+    assert not np.shares_memory(a.effort_nm, b.effort_nm)
+    np.testing.assert_array_equal(a.effort_nm, b.effort_nm)
+    effort = np.array(a.effort_nm)  # a caller's own, writable array
+    own = FeedforwardTable(**{**{k: getattr(a, k) for k in (
+        "joint_names", "rate_hz", "trajectory_name", "trajectory_hash", "model", "model_hash",
+        "controller", "controller_hash", "created_utc", "creator", "extras", "units", "info")},
+        "time_s": np.array(a.time_s), "effort_nm": effort})
+    effort[0, 0] = 1e9
+    assert own.effort_nm[0, 0] == a.effort_nm[0, 0] and effort.flags.writeable
+
+
+def test_a_deflated_table_loads_like_a_stored_one(saved, tmp_path) -> None:
+    """Members compressed by another writer (zip -9) take zipfile's own read and CRC check."""
+    path, table = saved
+    packed = tmp_path / "deflated.fftable.npz"
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(packed, "w", zipfile.ZIP_DEFLATED) as dst:
+        for info in src.infolist():
+            dst.writestr(info.filename, src.read(info))
+    got = load_table(packed)
+    np.testing.assert_array_equal(got.effort_nm, table.effort_nm)
+    assert got.payload_sha256() == table.payload_sha256()
+    data = bytearray(packed.read_bytes())  # a flipped byte in a deflated member: refused
+    with zipfile.ZipFile(packed) as zf:
+        info = zf.getinfo("effort_nm.npy")
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    data[start + info.compress_size // 2] ^= 0xFF
+    packed.write_bytes(bytes(data))
+    _refused(packed, "corrupt array 'effort_nm'")

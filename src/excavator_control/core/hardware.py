@@ -331,6 +331,7 @@ class HardwareCore:
         self._gov: list[tuple[float, float]] | None = None if f >= 1.0 else [
             (f * v, v) for v in map(float, sp.joint_velocity_limit_rad_s)]
         self.names = list(p.joint_names)
+        self._names_t = tuple(self.names)
         self._cpr = np.asarray(p.encoder_counts_per_rad, dtype=float)
         self._off = np.asarray(p.encoder_offset_counts, dtype=float)
         self._sign = np.asarray(p.encoder_sign, dtype=float)
@@ -503,10 +504,11 @@ class HardwareCore:
         CommandRejected (counted). ``effort``: a list, an ``array.array`` (a message's field)
         or an array."""
         try:
-            if isinstance(effort, array.array):
+            tp = type(effort)
+            if tp is tuple or tp is list:  # (a tuple: the raw wire's fields)
+                vals = list(map(float, effort))
+            elif isinstance(effort, array.array):
                 vals = effort.tolist()
-            elif isinstance(effort, list):
-                vals = [float(e) for e in effort]
             else:
                 arr = np.asarray(effort, dtype=float)
                 if arr.shape != (len(names),):
@@ -518,22 +520,29 @@ class HardwareCore:
                 raise CommandRejected(
                     f"effort has {len(vals)} values for {len(names)} joint names"
                 )
-            if names != self.names:  # (a list equal to ours needs no mapping)
+            # (names equal to ours, as a list or a tuple, need no mapping)
+            if (names != self._names_t) if type(names) is tuple else (names != self.names):
                 idx = self.order_of(list(names)).tolist()
                 vals = [vals[i] for i in idx]
-            if not all(math.isfinite(e) for e in vals):
-                raise CommandRejected(f"non-finite effort {vals}")
-            if max(abs(e) for e in vals) > self.p.reject_effort_nm:
-                raise CommandRejected(
-                    f"effort {vals} beyond the sanity bound {self.p.reject_effort_nm} N m"
-                )
+            # finite and within the sanity bound, in one pass (a loop: no generators per
+            # command; NaN fails the comparison)
+            bound = self.p.reject_effort_nm
+            for e in vals:
+                if not -bound <= e <= bound:
+                    if not all(math.isfinite(x) for x in vals):
+                        raise CommandRejected(f"non-finite effort {vals}")
+                    raise CommandRejected(
+                        f"effort {vals} beyond the sanity bound {self.p.reject_effort_nm} N m"
+                    )
         except CommandRejected as exc:
             self.counters["rejected"] += 1
             self.last_reject_reason = str(exc)
             raise
-        if any(abs(e) > m for e, m in zip(vals, self._emax_l, strict=True)):
-            self.counters["saturated"] += 1
-            vals = [min(max(e, -m), m) for e, m in zip(vals, self._emax_l, strict=True)]
+        for e, m in zip(vals, self._emax_l, strict=True):
+            if e > m or e < -m:
+                self.counters["saturated"] += 1
+                vals = [min(max(e, -m), m) for e, m in zip(vals, self._emax_l, strict=True)]
+                break
         self._tau_d = vals
         if self._t_cmd is None or (not self.armed and t - self._t_cmd > self.p.watchdog_latch_s):
             self._t_stream = t  # a new command stream starts (before arming, gaps restart it)

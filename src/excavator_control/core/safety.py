@@ -43,7 +43,7 @@ from .shapes import floats as _floats
 
 if TYPE_CHECKING:
     from .shapes import Floats
-from .shapes import within
+from .shapes import all_in, seq, within
 
 __all__ = ["SafetyParams", "LoopMonitor"]
 
@@ -144,6 +144,7 @@ class LoopMonitor:
         # the same bounds as Python floats for shapes.within (every reading, at the sensor rate)
         self._bounds = tuple(zip(self._lo.tolist(), self._hi.tolist(), strict=True))
         self._vmax_l = self._vmax.tolist()
+        self._vbounds = tuple((-m, m) for m in self._vmax_l)  # |v| <= vmax (NaN: outside)
         self._t: deque[float] = deque()  # reading times in the rate window, s
         self._lat: deque[float] = deque()  # answer latencies in the rate window, s
         self._u: deque[list[float]] = deque()  # joint velocities in the oscillation window
@@ -179,9 +180,9 @@ class LoopMonitor:
         (non-finite values included). Arrays or sequences of floats, (3,)."""
         pmin, pmax = self.p.pressure_min_pa, self.p.pressure_max_pa
         if (
-            within(_floats(q), self._bounds)
-            and all(pmin <= v <= pmax for v in _floats(p_a))
-            and all(pmin <= v <= pmax for v in _floats(p_b))
+            within(seq(q), self._bounds)
+            and all_in(seq(p_a), pmin, pmax)
+            and all_in(seq(p_b), pmin, pmax)
         ):  # (NaN fails every comparison)
             return
         qa = np.asarray(q, dtype=float)
@@ -229,15 +230,16 @@ class LoopMonitor:
         bound, per-joint sums of the velocities and their squares) and exactly (numpy) only
         when those say they could fail, so their decisions are the exact ones."""
         p = self.p
-        vl = _floats(velocity)
-        if any(abs(v) > m for v, m in zip(vl, self._vmax_l, strict=True)):
+        vl = _floats(velocity)  # (a copy: the window keeps it)
+        if not within(vl, self._vbounds):  # (the exact test when it may fail: NaN is not over)
             va = np.asarray(vl)
-            over = np.abs(va) > self._vmax
-            i = int(np.flatnonzero(over)[0])
-            return self._fault(
-                f"overspeed: '{self.names[i]}' at {va[i]:+.2f} rad/s, limit "
-                f"{self._vmax[i] / p.overspeed_factor:.2f} rad/s x {p.overspeed_factor:g}"
-            )
+            over = np.flatnonzero(np.abs(va) > self._vmax)
+            if len(over):
+                i = int(over[0])
+                return self._fault(
+                    f"overspeed: '{self.names[i]}' at {va[i]:+.2f} rad/s, limit "
+                    f"{self._vmax[i] / p.overspeed_factor:.2f} rad/s x {p.overspeed_factor:g}"
+                )
         if u is None:  # not commanding motion: a slow stream is no danger; start afresh
             self.restart()
             return ""

@@ -46,6 +46,25 @@ def within(values: Sequence[float], bounds: Sequence[tuple[float, float]]) -> bo
     On Python floats (``array.tolist()``): for three joints a few us against tens of us for
     numpy's reductions, so the per-message plausibility checks use it and numpy only to say
     what failed."""
-    return len(values) == len(bounds) and all(
-        lo <= v <= hi for v, (lo, hi) in zip(values, bounds, strict=True)
-    )
+    if len(values) != len(bounds):
+        return False
+    for v, (lo, hi) in zip(values, bounds, strict=True):  # (a loop: no generator per call)
+        if not lo <= v <= hi:
+            return False
+    return True
+
+
+def all_in(values: Iterable[float], lo: float, hi: float) -> bool:
+    """Whether every value lies in ``[lo, hi]`` (NaN never does); :func:`within` with one
+    range for all."""
+    for v in values:
+        if not lo <= v <= hi:
+            return False
+    return True
+
+
+def seq(x: Floats) -> Sequence[float]:
+    """A per-joint vector for reading: a list or tuple as it is (no copy), else
+    :func:`floats` (an array, an ``array.array``)."""
+    t = type(x)
+    return x if t is list or t is tuple else floats(x)  # type: ignore[return-value]

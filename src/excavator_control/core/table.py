@@ -14,11 +14,13 @@ final pose, so holding them is the natural continuation; neither extrapolates.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import datetime as _dt
 import json
 import math
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -430,9 +432,30 @@ class FeedforwardTable:
         return save_table(self, path)
 
 
+#: ids of the arrays a FeedforwardTable being built may keep as they are (see adopting)
+_ADOPT: contextvars.ContextVar[frozenset[int]] = contextvars.ContextVar(
+    "_ADOPT", default=frozenset())
+
+
+@contextlib.contextmanager
+def adopting(arrays: Iterable[NDArray[Any]]) -> Iterator[None]:
+    """Within it, a :class:`FeedforwardTable` built from these arrays keeps them instead of
+    copying them (and makes them read-only): for a loader whose arrays are new and nobody
+    else's (``table_file.load_table``; a 10 MB table then is not copied a second time).
+    Any other array given to the table is copied as always."""
+    token = _ADOPT.set(frozenset(id(a) for a in arrays))
+    try:
+        yield
+    finally:
+        _ADOPT.reset(token)
+
+
 def _float_array(
     value: Any, name: str, fail: Callable[[str, str], Exception]
 ) -> NDArray[np.float64]:
+    if (type(value) is np.ndarray and id(value) in _ADOPT.get()
+            and value.dtype == np.float64 and value.flags.c_contiguous):
+        return value
     a = np.asarray(value)
     if a.dtype != np.float64:
         if a.dtype.kind in "iu" or a.dtype == np.float32:

@@ -277,8 +277,10 @@ class HardwareInterface(Node):
             if idx is not None:
                 counts, p_a, p_b = ([x[i] for i in idx] for x in (counts, p_a, p_b))
             t = stamp_ns * 1e-9
+            # the node clock, read once per reading (stamp check, watchdog, stamp offset)
+            now = self._now()
             if not p.lockstep:
-                self.monitor.check_stamp("SensorReading", t, self._now())
+                self.monitor.check_stamp("SensorReading", t, now)
             q, tau = self.core.decode_floats(counts, p_a, p_b)  # once: checked, then filtered
             self.monitor.check_reading(q, p_a, p_b)
             est = self.core.update_decoded(t, q, tau)
@@ -288,7 +290,6 @@ class HardwareInterface(Node):
         if not p.lockstep:
             # the inner loop first: the valve command answering this reading goes out before
             # anything else is done with it
-            now = self._now()
             u = self.core.compute_spool_floats(now)
             moving = not self.core.fault and any(u)
             fault = self.monitor.after_cycle(t, est.vel, u if moving else None, now - t)
@@ -298,14 +299,14 @@ class HardwareInterface(Node):
             self._publish_spool(u, (sec, nsec))
             if self.core.fault != self._fault_seen or self.core.holding != self._holding_seen:
                 self._note_fault()
-        w = self._wall()
+        w = time.monotonic()
         self.figures.reading_accepted(w, sequence)
         self._last_stamp_ns = stamp_ns
         self._last_stamp = (sec, nsec)
         if p.lockstep:
             self._sim_t = t
         else:
-            self.figures.stamp_offset_s = self._now() - t
+            self.figures.stamp_offset_s = now - t
         js = self._js_wire.encode(sec, nsec, est.pos, est.vel, est.eff)
         t0 = time.perf_counter()
         self.pub_js.publish(js)
