@@ -230,7 +230,8 @@ class LoopMonitor:
         bound, per-joint sums of the velocities and their squares) and exactly (numpy) only
         when those say they could fail, so their decisions are the exact ones."""
         p = self.p
-        vl = _floats(velocity)  # (a copy: the window keeps it)
+        # (a copy of floats: the window keeps it)
+        vl = list(velocity) if type(velocity) is list else _floats(velocity)
         if not within(vl, self._vbounds):  # (the exact test when it may fail: NaN is not over)
             va = np.asarray(vl)
             over = np.flatnonzero(np.abs(va) > self._vmax)
