@@ -249,14 +249,18 @@ def test_save_into_missing_directory(tmp_path) -> None:
 # --------------------------------------------------------------------------- corruption
 def test_flipped_bytes_in_arrays_are_refused(saved) -> None:
     path, _ = saved
-    data = bytearray(path.read_bytes())
-    # flip one byte inside the effort data (find the member's payload)
-    with zipfile.ZipFile(path) as zf:
-        info = zf.getinfo("effort_nm.npy")
-    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
-    data[start + info.file_size // 2] ^= 0xFF
-    path.write_bytes(bytes(data))
+    _flip_member_byte(path, "effort_nm.npy")  # inside the effort data
     _refused(path, "corrupt array 'effort_nm'.*CRC")
+
+
+def _flip_member_byte(path: Path, member: str) -> None:
+    """Flip the byte in the middle of ``member``'s data as stored (compressed or not)."""
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(member)
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    data[start + info.compress_size // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
 
 
 @pytest.mark.parametrize("where", [0.1, 0.5, 0.9])
@@ -561,10 +565,5 @@ def test_a_deflated_table_loads_like_a_stored_one(saved, tmp_path) -> None:
     got = load_table(packed)
     np.testing.assert_array_equal(got.effort_nm, table.effort_nm)
     assert got.payload_sha256() == table.payload_sha256()
-    data = bytearray(packed.read_bytes())  # a flipped byte in a deflated member: refused
-    with zipfile.ZipFile(packed) as zf:
-        info = zf.getinfo("effort_nm.npy")
-    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
-    data[start + info.compress_size // 2] ^= 0xFF
-    packed.write_bytes(bytes(data))
+    _flip_member_byte(packed, "effort_nm.npy")  # a flipped byte in a deflated member
     _refused(packed, "corrupt array 'effort_nm'")

@@ -407,6 +407,12 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
         return _parse_metadata(zf, src)
 
 
+#: the metadata keys that are FeedforwardTable fields as they are
+_TABLE_FIELDS = ("joint_names", "rate_hz", "trajectory_name", "trajectory_hash", "model",
+                 "model_hash", "controller", "controller_hash", "created_utc", "creator",
+                 "units", "info")
+
+
 def load_table(
     path: str | os.PathLike[str],
     *,
@@ -486,23 +492,8 @@ def load_table(
     extras = {k: v for k, v in arrays.items() if k not in _RESERVED}
     with adopting(arrays.values()):  # (the arrays just read are the table's: no copies)
         table = FeedforwardTable(
-            time_s=arrays["time_s"],
-            effort_nm=arrays["effort_nm"],
-            joint_names=meta["joint_names"],
-            rate_hz=meta["rate_hz"],
-            trajectory_name=meta["trajectory_name"],
-            trajectory_hash=meta["trajectory_hash"],
-            model=meta["model"],
-            model_hash=meta["model_hash"],
-            controller=meta["controller"],
-            controller_hash=meta["controller_hash"],
-            created_utc=meta["created_utc"],
-            creator=meta["creator"],
-            extras=extras,
-            units=meta["units"],
-            info=meta["info"],
-            source=src,
-        )
+            time_s=arrays["time_s"], effort_nm=arrays["effort_nm"], extras=extras, source=src,
+            **{k: meta[k] for k in _TABLE_FIELDS})
     for key, want in (
         ("trajectory_hash", expect_trajectory_hash),
         ("model_hash", expect_model_hash),
