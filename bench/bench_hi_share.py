@@ -18,7 +18,7 @@ minute, the same peers), and the CPU of each process is read from /proc over ``-
 the torque commands) costs on this machine, cold caches and all; in-process figures
 (``bench/bench_callbacks.py``) are warm and several times lower.
 
-``python bench/bench_hi_share.py [--rounds 3] [--seconds 8] [--other-src DIR]``
+``python bench/bench_hi_share.py [--rounds 4] [--seconds 8] [--other-src DIR]``
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ def run_hi(variant: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--seconds", type=float, default=8.0, help="measured s per variant")
     ap.add_argument("--warmup", type=float, default=3.0, help="s after the first joint state")
     ap.add_argument("--rate", type=float, default=500.0, help="controller rate, Hz")
@@ -119,7 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     med = {v: statistics.median(x[0] for x in cpu[v]) for v in variants}
     print(f"\nmedian over {args.rounds} rounds (load {load0[0]:.1f} -> {load1[0]:.1f}):")
     for v in variants:
-        print(f"  {v:6s} hardware_interface {med[v]:5.1f} % of one core")
+        xs = [x[0] for x in cpu[v]]
+        print(f"  {v:6s} hardware_interface {med[v]:5.1f} % of one core (rounds "
+              f"{min(xs):.1f}-{max(xs):.1f}: differences of a few points are this machine's)")
     if med["node"] > 0:
         own = med["node"] - med["echo"]
         print(f"  the node's own Python: {own:.1f} points = {100 * own / med['node']:.0f} % of "
