@@ -653,9 +653,16 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
     assert probe.wait_matched(pub, 1, 10)
 
     def counters() -> dict:
-        """The HI's lockstep counters from a /diagnostics array received after this call."""
+        """The HI's lockstep counters from a /diagnostics array of the HI received after this
+        call (valve_sim publishes /diagnostics too: wait for the HI's own)."""
         n = s["dg"].received
-        assert probe.spin_until(lambda: s["dg"].received > n, 10), ros_graph.outputs()
+        ok = probe.spin_until(lambda: _status(s["dg"].since(n), "commands") is not None, 10)
+        # (once in a clean clone no array of the HI arrived at all: say what did)
+        assert ok, ("no /diagnostics array of the hardware_interface within 10 s; the probe "
+                    f"received {s['dg'].received} arrays, statuses "
+                    f"{sorted({st.name for a in s['dg'] for st in a.status})}; publishers of "
+                    f"/diagnostics in the graph: {probe.node.count_publishers('/diagnostics')}\n"
+                    + ros_graph.outputs()[-3000:])
         st = _status(s["dg"], "commands")
         return {kv.key: int(kv.value) for kv in st.values if kv.key.startswith("lockstep_")}
 
