@@ -663,7 +663,7 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
                     f"{sorted({st.name for a in s['dg'] for st in a.status})}; publishers of "
                     f"/diagnostics in the graph: {probe.node.count_publishers('/diagnostics')}\n"
                     + ros_graph.outputs()[-3000:])
-        st = _status(s["dg"], "commands")
+        st = _status(s["dg"].since(n), "commands")
         return {kv.key: int(kv.value) for kv in st.values if kv.key.startswith("lockstep_")}
 
     # The HI waits for answers from the moment it discovers our publisher, which can be before

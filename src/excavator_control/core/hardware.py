@@ -520,8 +520,7 @@ class HardwareCore:
                 raise CommandRejected(
                     f"effort has {len(vals)} values for {len(names)} joint names"
                 )
-            # (names equal to ours, as a list or a tuple, need no mapping)
-            if (names != self._names_t) if type(names) is tuple else (names != self.names):
+            if tuple(names) != self._names_t:  # (ours, as a list or a tuple: no mapping)
                 idx = self.order_of(list(names)).tolist()
                 vals = [vals[i] for i in idx]
             # finite and within the sanity bound, in one pass (a loop: no generators per
