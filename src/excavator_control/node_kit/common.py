@@ -32,6 +32,7 @@ line naming the file/parameter and returns 1, without a traceback; any other exc
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import signal
@@ -70,6 +71,7 @@ __all__ = [
     "run_nodes",
     "time_to_ns",
     "time_to_s",
+    "timer_callback",
 ]
 
 #: DiagnosticStatus levels (the values of diagnostic_msgs/DiagnosticStatus.OK, ...).
@@ -104,6 +106,24 @@ def ns_to_time(ns: int) -> TimeMsg:
 
     ns = int(ns)
     return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def timer_callback(fn: Callable[[], object]) -> Callable[[], None]:
+    """``fn`` (a bound method, say) wrapped as a timer callback that rclpy inspects cheaply.
+
+    rclpy's executors, the EventsExecutor included, call ``inspect.signature`` on a timer's
+    callback at every call (to pass a ``TimerInfo`` to a callback that asks for one): ~10 us
+    for a bound method, ~1.5 us for a function whose ``__signature__`` is set, as here (no
+    parameters: called without a ``TimerInfo``). At 100 Hz that is ~0.1 % of a core saved per
+    timer. No ``functools.wraps``: its ``__wrapped__`` would send ``inspect`` back to ``fn``.
+    """
+
+    def call() -> None:
+        fn()
+
+    call.__signature__ = inspect.Signature()  # type: ignore[attr-defined]
+    call.__name__ = call.__qualname__ = getattr(fn, "__name__", "timer_callback")
+    return call
 
 
 # --------------------------------------------------------------------------------------------

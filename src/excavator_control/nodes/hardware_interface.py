@@ -64,6 +64,7 @@ from excavator_control.node_kit.common import (
     diagnostic_array,
     diagnostic_status,
     run_node,
+    timer_callback,
 )
 from excavator_control.node_kit.matching import MatchWatch
 from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
@@ -160,8 +161,10 @@ class HardwareInterface(Node):
         self.match.writer(self.pub_js, "/joint_states")
         self.create_service(Trigger, "~/reset", self._on_reset)
         # timers (wall clock: they must run while sim time stands still)
-        self.create_timer(1.0 / p.check_rate_hz, self._on_check, clock=self._steady)
-        self.create_timer(1.0 / p.diagnostics_rate_hz, self._on_diagnostics, clock=self._steady)
+        steady = self._steady
+        self.create_timer(1.0 / p.check_rate_hz, timer_callback(self._on_check), clock=steady)
+        self.create_timer(1.0 / p.diagnostics_rate_hz, timer_callback(self._on_diagnostics),
+                          clock=steady)
         hp = self.hw_params
         self.get_logger().info(
             f"{'lockstep' if p.lockstep else 'realtime'}: joints {self.names}, watchdog "

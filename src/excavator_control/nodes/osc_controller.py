@@ -79,6 +79,7 @@ from excavator_control.core.osc import MODES
 from excavator_control.node_kit.common import (
     ThrottledLog,
     run_node,
+    timer_callback,
 )
 from excavator_control.node_kit.matching import MatchWatch
 from excavator_control.node_kit.params import (
@@ -181,9 +182,10 @@ class OscController(Node):
         if not p.lockstep:
             if self.sensor_cycle:  # only the staleness watch
                 watch = min(0.05, p.joint_state_timeout_s / 4)
-                self.create_timer(watch, self._on_watch, clock=steady)
+                self.create_timer(watch, timer_callback(self._on_watch), clock=steady)
             else:
-                self.create_timer(self.period_s, self._on_control_timer, clock=steady)
+                self.create_timer(self.period_s, timer_callback(self._on_control_timer),
+                                  clock=steady)
         self.get_logger().info(
             f"{'lockstep' if p.lockstep else 'realtime'} at {p.rate_hz:g} Hz "
             f"({'sensor-synchronised' if self.sensor_cycle else 'timer'} cycle); gains "

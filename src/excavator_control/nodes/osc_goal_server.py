@@ -23,7 +23,11 @@ from rclpy.executors import MultiThreadedExecutor
 
 from excavator_control.core.controller_monitor import OK, ActiveGoal
 from excavator_control.core.goals import GoalRejected, GoalRequest
-from excavator_control.node_kit.common import diagnostic_array, diagnostic_status
+from excavator_control.node_kit.common import (
+    diagnostic_array,
+    diagnostic_status,
+    timer_callback,
+)
 from excavator_control.node_kit.matching import READERS_STATUS
 from excavator_msgs.action import FollowTrajectory
 from excavator_msgs.msg import ControllerStatus
@@ -55,9 +59,9 @@ class GoalServer:
             callback_group=ReentrantCallbackGroup())
         monitor = MutuallyExclusiveCallbackGroup()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.node.create_timer(1.0 / p.status_rate_hz, self._on_status, callback_group=monitor,
-                               clock=steady)
-        self.node.create_timer(1.0 / p.diagnostics_rate_hz, self._on_diagnostics,
+        self.node.create_timer(1.0 / p.status_rate_hz, timer_callback(self._on_status),
+                               callback_group=monitor, clock=steady)
+        self.node.create_timer(1.0 / p.diagnostics_rate_hz, timer_callback(self._on_diagnostics),
                                callback_group=monitor, clock=steady)
         self._executor = MultiThreadedExecutor(num_threads=4, context=ctl.context)
         self._executor.add_node(self.node)

@@ -99,7 +99,11 @@ from excavator_control.core.recorder_config import (
     throughput_line,
     topic_status,
 )
-from excavator_control.node_kit.common import diagnostic_array, diagnostic_status
+from excavator_control.node_kit.common import (
+    diagnostic_array,
+    diagnostic_status,
+    timer_callback,
+)
 from excavator_control.node_kit.qos import LATCHED, qos_to_bag_dict
 from excavator_control.nodes.recorder_support import (
     BagThread,
@@ -181,10 +185,10 @@ class Recorder(Node):
                 self._subscribe(spec.name, spec.type, qos)
         # timers on wall time (with use_sim_time the node clock may not advance yet)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(p.discovery_period_s, self._discover, clock=steady)
-        self.create_timer(0.2, self._check_writer, clock=steady)
-        self.create_timer(p.status_period_s, self._status, clock=steady)
-        self.create_timer(0.1, self._publish_status, clock=steady)
+        self.create_timer(p.discovery_period_s, timer_callback(self._discover), clock=steady)
+        self.create_timer(0.2, timer_callback(self._check_writer), clock=steady)
+        self.create_timer(p.status_period_s, timer_callback(self._status), clock=steady)
+        self.create_timer(0.1, timer_callback(self._publish_status), clock=steady)
         self.get_logger().info(
             f"recording to {self.bag_path} "
             f"({'all topics' if not p.topics else f'{len(p.topics)} topics'}; "

@@ -55,6 +55,7 @@ from excavator_control.node_kit.common import (
     ns_to_time,
     run_node,
     time_to_ns,
+    timer_callback,
 )
 from excavator_control.node_kit.matching import MatchWatch
 from excavator_control.node_kit.params import declare_dataclass, reject_unknown_parameters
@@ -162,10 +163,11 @@ class ValveSim(Node):
             self.t_ns = int(round(p.lockstep_start_time_s * 1e9))
             self._sim0_ns = self.t_ns
             period = min(0.01, p.lockstep_resend_s / 2, p.lockstep_timeout_s / 4)
-            self.create_timer(period, self._on_lockstep_timer, clock=self._steady)
+            self.create_timer(period, timer_callback(self._on_lockstep_timer), clock=self._steady)
         elif not p.realtime_thread:
-            self.create_timer(1.0 / p.sensor_rate_hz, self._on_realtime_tick)
-        self.create_timer(1.0 / p.diagnostics_rate_hz, self._on_diagnostics, clock=self._steady)
+            self.create_timer(1.0 / p.sensor_rate_hz, timer_callback(self._on_realtime_tick))
+        self.create_timer(1.0 / p.diagnostics_rate_hz, timer_callback(self._on_diagnostics),
+                          clock=self._steady)
         if not self.lockstep and p.realtime_thread:
             self._thread = threading.Thread(target=self._realtime_loop, name="valve_sim_tick",
                                             daemon=True)
