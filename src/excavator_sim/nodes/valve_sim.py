@@ -96,6 +96,24 @@ class ValveSim(Node):
         self.dt_ns = int(round(1e9 / p.sensor_rate_hz))
         self.dt = self.dt_ns * 1e-9
         self.true_every = max(1, int(round(p.sensor_rate_hz / p.true_state_rate_hz)))
+        # publishers / subscriptions first, before the slow set-up of the plant (its compiled
+        # kernels load for ~1-3 s): DDS registers the message types and discovers the peers'
+        # endpoints while that runs (a writer created 3 s after its peers' readers once never
+        # matched them: README, Known limits); the callbacks run only once the executor spins
+        # (a write the middleware refuses is counted and logged, not raised: the integration
+        # thread goes on; node_kit/publish.py)
+        self.pub_sensors = guarded(self, self.create_publisher(SensorReading, "/valve/sensors",
+                                                               SENSOR))
+        self.pub_true = guarded(self, self.create_publisher(TrueState, "/sim/true_state",
+                                                            SENSOR))
+        self.pub_diag = guarded(self, self.create_publisher(DiagnosticArray, "/diagnostics",
+                                                            STATUS))
+        self.pub_clock = (self.create_publisher(ClockMsg, "/clock", SENSOR)
+                          if self.lockstep else None)
+        raw = wire_enabled()
+        self.sub_cmd = self.create_subscription(
+            ValveCommand, "/valve/command", self._on_command_raw if raw else self._on_command,
+            COMMAND, raw=raw)
         # core objects
         self.driver = self.make_driver(Plant(plant_params, arm_params), arm_params.joint_names,
                                        p.command_timeout_s)
@@ -127,21 +145,6 @@ class ValveSim(Node):
         self._lock = threading.Lock()
         self._stop_loop = threading.Event()
         self._thread: threading.Thread | None = None
-        # publishers / subscriptions
-        # (a write the middleware refuses is counted and logged, not raised: the integration
-        # thread goes on; node_kit/publish.py)
-        self.pub_sensors = guarded(self, self.create_publisher(SensorReading, "/valve/sensors",
-                                                               SENSOR))
-        self.pub_true = guarded(self, self.create_publisher(TrueState, "/sim/true_state",
-                                                            SENSOR))
-        self.pub_diag = guarded(self, self.create_publisher(DiagnosticArray, "/diagnostics",
-                                                            STATUS))
-        self.pub_clock = (self.create_publisher(ClockMsg, "/clock", SENSOR)
-                          if self.lockstep else None)
-        raw = wire_enabled()
-        self.sub_cmd = self.create_subscription(
-            ValveCommand, "/valve/command", self._on_command_raw if raw else self._on_command,
-            COMMAND, raw=raw)
         #: endpoints the ROS graph lists but DDS has not matched, named (node_kit/matching.py)
         self.match = MatchWatch(self, self._throttle)
         self.match.writer(self.pub_sensors, "/valve/sensors")
