@@ -102,15 +102,20 @@ def test_tool_on_malformed_bag(tmp_path: Path, damage: str, tool: str) -> None:
     bag = tmp_path / "bag"
     shutil.copytree(REF_BAG, bag)
     DAMAGE[damage](bag)
-    env = ros_helpers.ros_env(tmp_path, ros_helpers.unique_domain_id())
-    r = subprocess.run(
-        _cmd(tool, bag, tmp_path),
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
+    # a domain no graph holds (scripts/test.sh runs this module beside the real-time tests)
+    domain_id, lock = ros_helpers.reserve_domain_id()
+    try:
+        env = ros_helpers.ros_env(tmp_path, domain_id)
+        r = subprocess.run(
+            _cmd(tool, bag, tmp_path),
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+    finally:
+        lock.close()
     out = r.stdout + r.stderr
     assert "Traceback" not in out, out[-3000:]
     expected_rc = REPAIR_RC[damage] if tool == "bag_repair" else None
