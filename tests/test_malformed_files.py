@@ -446,8 +446,9 @@ def _start(node: str, params_file: Path, env: dict) -> subprocess.Popen:
 def test_nodes_exit_at_start_up_with_the_message(tmp_path: Path) -> None:
     """Every node given a bad params file exits 1 before doing anything, with one line that
     names the file and the parameter, and no traceback."""
-    # a domain outside tests/ros_helpers.py's range (1-120): scripts/test.sh runs this module
-    # beside the real-time tests' graphs
+    # a domain outside the range the graph fixtures reserve (1-120): scripts/test.sh runs this
+    # module beside the real-time tests' graphs (no import of their helpers here: that would
+    # make this module a node test, tests/conftest.py)
     env = dict(os.environ, ROS_DOMAIN_ID=str(121 + os.getpid() % 79),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     cases: list[tuple[str, Path, str]] = []
