@@ -18,8 +18,9 @@ PYTEST=(python -m pytest -rs --timeout="${PYTEST_TIMEOUT:-300}")
 # a time: a real-time graph never shares the CPU with another graph. The tests that start only
 # lockstep graphs (marked "lockstep": sim time, nothing judged on the wall clock) run first, on
 # every core (pytest-xdist; a module's tests in one worker: its module fixtures are built once).
-# The tests that start no ROS node then run in the background beside the real-time tests (which
-# leave about a core idle), one worker, in a session of their own at the lowest CPU priority
+# The tests that start no ROS node (but the colcon build: its parallel compilers run with the
+# lockstep tests) then run in the background beside the real-time tests (which leave about a
+# core idle), one worker, in a session of their own at the lowest CPU priority
 # (nice 19, and its autogroup's nice 19: with sched_autogroup the kernel shares the CPUs between
 # sessions first): they take the CPU the graph leaves idle and yield it at once to any of its
 # processes. Their output follows the real-time tests'. TEST_OVERLAP=0 runs them in the
@@ -50,11 +51,12 @@ trap 'exit 143' TERM
 trap 'exit 130' INT
 T0=$(date +%s)
 if [ "$OVERLAP" = "1" ]; then
-    echo "test.sh: phase 1 of 2: tests that start only lockstep graphs (workers: $WORKERS)" >&2
-    "${PYTEST[@]}" -o cache_dir="$CACHE/lockstep" "${PAR[@]}" --durations=15 -m "nodes and lockstep" "$@" < /dev/null
+    echo "test.sh: phase 1 of 2: tests that start only lockstep graphs, and the colcon build (workers: $WORKERS)" >&2
+    "${PYTEST[@]}" -o cache_dir="$CACHE/lockstep" "${PAR[@]}" --durations=15 \
+        -m "(nodes and lockstep) or (colcon and not nodes)" "$@" < /dev/null
     rc1=$?
-    echo "test.sh: the tests that start no ROS node: from now on in the background at nice 19 (output after the real-time tests)" >&2
-    "${LOWEST[@]}" "${PYTEST[@]}" -o cache_dir="$CACHE/free" --durations=15 -m "not nodes" "$@" \
+    echo "test.sh: the other tests that start no ROS node: from now on in the background at nice 19 (output after the real-time tests)" >&2
+    "${LOWEST[@]}" "${PYTEST[@]}" -o cache_dir="$CACHE/free" --durations=15 -m "not nodes and not colcon" "$@" \
         < /dev/null > "$CACHE/free.log" 2>&1 &
     BG_PID=$!
 else
