@@ -14,21 +14,20 @@ export PYTHONDONTWRITEBYTECODE=1
 # pytest's cache (for --lf) lives in a temp dir, not in the checkout
 CACHE="$(mktemp -d)"
 PYTEST=(python -m pytest -rs --timeout="${PYTEST_TIMEOUT:-300}")
-# Three parts. The real-time tests (tests/conftest.py marks every node test "nodes") run one at
-# a time: a real-time graph never shares the CPU with another graph. The tests that start only
-# lockstep graphs (marked "lockstep": sim time, nothing judged on the wall clock) run first, on
-# every core (pytest-xdist; a module's tests in one worker: its module fixtures are built once).
-# The tests that start no ROS node (but the colcon build: its parallel compilers run with the
-# lockstep tests) then run in the background beside the real-time tests (which leave about a
-# core idle), one worker, in a session of their own at the lowest CPU priority
-# (nice 19, and its autogroup's nice 19: with sched_autogroup the kernel shares the CPUs between
-# sessions first): they take the CPU the graph leaves idle and yield it at once to any of its
-# processes. Their output follows the real-time tests'. TEST_OVERLAP=0 runs them in the
-# foreground instead (with the lockstep tests, on every core, before the real-time ones);
-# TEST_WORKERS=1 runs that first phase in this process.
+# Two phases. 1: the tests that start no ROS node and those that start only lockstep graphs
+# (marked "lockstep": sim time, nothing judged on the wall clock), on every core (pytest-xdist,
+# a module's tests in one worker: its module fixtures are built once). 2: the tests that start
+# real-time nodes (tests/conftest.py marks every node test "nodes"), one at a time: a real-time
+# graph never shares the CPU with another test. TEST_WORKERS=1 runs phase 1 in this process.
+# TEST_OVERLAP=1 (an experiment, off by default): phase 1 holds only the lockstep tests and the
+# colcon build; the other tests that start no ROS node run in the background beside phase 2,
+# in a session of their own at the lowest CPU priority (nice 19, and its autogroup's nice 19:
+# with sched_autogroup the kernel shares the CPUs between sessions first), on the CPU the
+# real-time graph leaves idle; their output follows phase 2's. In five clean clones it saved up
+# to 1.5 min, and two of the five failed real-time tests in their first pass (README).
 WORKERS="${TEST_WORKERS:-auto}"
 if [ "$WORKERS" = "1" ]; then PAR=(); else PAR=(-n "$WORKERS" --dist loadfile); fi
-OVERLAP="${TEST_OVERLAP:-1}"
+OVERLAP="${TEST_OVERLAP:-0}"
 if [ "$WORKERS" = "1" ]; then OVERLAP=0; fi
 # the lowest priority, in a new session (this process's own children only): nice 19 for the
 # process and its session's autogroup (raising one's own nice needs no privilege)
