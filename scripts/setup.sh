@@ -72,8 +72,12 @@ step() {
     CURRENT_LOG="$LOGS/$(echo "$1" | tr ' /' '__').log"
     STEP_T0=$(date +%s.%N)
     printf '==> step: %s' "$1"
-    if [ -d "$LOGS" ]; then : > "$CURRENT_LOG"; else CURRENT_LOG="$(mktemp)"; fi
+    # (before the venv exists its log dir does not: a temp file, removed when the step ends
+    # well; kept, and named, when it fails)
+    if [ -d "$LOGS" ]; then : > "$CURRENT_LOG"; else CURRENT_LOG="$(mktemp)"; TEMP_LOG="$CURRENT_LOG"; fi
 }
+TEMP_LOG=""
+drop_temp_log() { if [ -n "$TEMP_LOG" ]; then rm -f "$TEMP_LOG"; TEMP_LOG=""; fi; }
 # run CMD...: run a command of the current step, output to the step's log (or the terminal with -v).
 run() {
     if [ "$VERBOSE" -eq 1 ]; then
@@ -84,8 +88,8 @@ run() {
         "$@" >> "$CURRENT_LOG" 2>&1
     fi
 }
-done_step() { printf ' ... %s (%ss)\n' "${1:-done}" "$(elapsed "$STEP_T0")"; CURRENT_STEP=""; }
-skip_step() { printf ' ... up to date\n'; CURRENT_STEP=""; }
+done_step() { printf ' ... %s (%ss)\n' "${1:-done}" "$(elapsed "$STEP_T0")"; CURRENT_STEP=""; drop_temp_log; }
+skip_step() { printf ' ... up to date\n'; CURRENT_STEP=""; drop_temp_log; }
 
 # hash_of FILE_OR_TEXT...: one sha256 over files' paths and contents (missing files count as empty).
 hash_files() {
