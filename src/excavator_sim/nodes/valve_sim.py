@@ -97,9 +97,10 @@ class ValveSim(Node):
         self.dt = self.dt_ns * 1e-9
         self.true_every = max(1, int(round(p.sensor_rate_hz / p.true_state_rate_hz)))
         # publishers / subscriptions first, before the slow set-up of the plant (its compiled
-        # kernels load for ~1-3 s): DDS registers the message types and discovers the peers'
-        # endpoints while that runs (a writer created 3 s after its peers' readers once never
-        # matched them: README, Known limits); the callbacks run only once the executor spins
+        # kernels load in ~0.3 s, seconds under load): DDS registers the message types and
+        # discovers the peers' endpoints while that runs (a writer created 3 s after its peers'
+        # readers once never matched them: README, Known limits); the callbacks run only once
+        # the executor spins
         # (a write the middleware refuses is counted and logged, not raised: the integration
         # thread goes on; node_kit/publish.py)
         self.pub_sensors = guarded(self, self.create_publisher(SensorReading, "/valve/sensors",
