@@ -12,7 +12,7 @@
 #   3. pip bootstrap      pinned pip
 #   4. install requirements  requirements.txt with constraints.txt (all pinned)
 #   5. fix ROS cmake exports  rewrite the wheel builder's baked /opt/python/... include dirs
-#   6. build excavator_msgs   cmake build of src/excavator_msgs, installed into the venv prefix
+#   6. build excavator_msgs   colcon build of src/excavator_msgs, merged into the venv prefix
 #   7. install excavator_osc  `pip install -e .` (console scripts in .venv/bin)
 #   8. ros layout         .venv/lib/excavator_osc/<exe> -> ../../bin/<exe> (where `ros2 run` looks)
 #   9. check              import rclpy and excavator_msgs
@@ -210,7 +210,7 @@ if [ ! -f "$MSG_SRC/package.xml" ] || [ ! -f "$MSG_SRC/CMakeLists.txt" ]; then
 fi
 mapfile -t MSG_FILES < <(cd "$MSG_SRC" && find . -type f ! -name '*.pyc' | LC_ALL=C sort)
 MSG_SRC_HASH="$(cd "$MSG_SRC" && hash_files "${MSG_FILES[@]}")"
-MSG_HASH="$(combine "$MSG_SRC_HASH" "$REQ_HASH")"
+MSG_HASH="$(combine "colcon $MSG_SRC_HASH" "$REQ_HASH")"  # ("colcon": how it is built)
 if stamp_ok msgs "$MSG_HASH" && [ -f "$VENV/share/excavator_msgs/package.xml" ] \
         && [ -d "$VENV/lib/python$REQUIRED_PY/site-packages/excavator_msgs" ]; then
     skip_step
@@ -218,23 +218,31 @@ else
     stamp_clear msgs
     export AMENT_PREFIX_PATH="$VENV" CMAKE_PREFIX_PATH="$VENV" VIRTUAL_ENV="$VENV"
     export PATH="$VENV/bin:$PATH"
-    # Build in a new dir; only a successful build replaces what the previous one installed
-    # (a deleted .msg must not linger in the venv, and a broken one must not remove the rest).
-    rm -rf "$MSG_BUILD.new"
-    run cmake -S "$MSG_SRC" -B "$MSG_BUILD.new" \
-        -DCMAKE_BUILD_TYPE=Release \
-        -DCMAKE_INSTALL_PREFIX="$VENV" \
-        -DCMAKE_PREFIX_PATH="$VENV" \
-        -DPython3_EXECUTABLE="$VPY" \
-        -DPython3_FIND_VIRTUALENV=ONLY \
-        -DBUILD_TESTING=OFF
-    run cmake --build "$MSG_BUILD.new" --parallel "$(nproc 2>/dev/null || echo 2)"
-    if [ -f "$MSG_BUILD/install_manifest.txt" ]; then
-        while IFS= read -r f; do rm -f "$f"; done < "$MSG_BUILD/install_manifest.txt"
+    # colcon, as a user's `colcon build` of the workspace does (tests/test_packaging.py builds
+    # excavator_osc on top of this one; a broken colcon build of the interfaces fails here),
+    # merged into the venv prefix. No user colcon configuration (defaults, mixins) applies.
+    # A fresh build dir each time; the install happens only after a successful build, and the
+    # files the previous build installed that this one did not (a deleted .msg) are removed.
+    COLCON_STATE="$STATE/colcon"
+    rm -rf "$COLCON_STATE"
+    mkdir -p "$COLCON_STATE/home"
+    run env -u COLCON_DEFAULTS_FILE COLCON_HOME="$COLCON_STATE/home" \
+        "$VENV/bin/colcon" --log-base "$COLCON_STATE/log" build \
+        --base-paths "$MSG_SRC" --packages-select excavator_msgs \
+        --build-base "$COLCON_STATE/build" --install-base "$VENV" --merge-install \
+        --event-handlers console_direct+ desktop_notification- \
+        --cmake-args -DCMAKE_BUILD_TYPE=Release -DBUILD_TESTING=OFF
+    NEW_MANIFEST="$COLCON_STATE/build/excavator_msgs/install_manifest.txt"
+    [ -s "$NEW_MANIFEST" ] || { echo; echo "setup.sh: colcon installed nothing ($NEW_MANIFEST)" >&2; exit 1; }
+    OLD_MANIFEST="$STATE/msgs.install_manifest"
+    [ -f "$OLD_MANIFEST" ] || OLD_MANIFEST="$MSG_BUILD/install_manifest.txt"  # (a cmake build)
+    if [ -f "$OLD_MANIFEST" ]; then
+        while IFS= read -r f; do rm -f "$f"; done \
+            < <(LC_ALL=C comm -23 <(LC_ALL=C sort -u "$OLD_MANIFEST") <(LC_ALL=C sort -u "$NEW_MANIFEST"))
     fi
-    rm -rf "$MSG_BUILD"
-    run cmake --install "$MSG_BUILD.new"
-    mv "$MSG_BUILD.new" "$MSG_BUILD"
+    cp "$NEW_MANIFEST" "$STATE/msgs.install_manifest"
+    rm -rf "$MSG_BUILD" "$COLCON_STATE/build"
+    rmdir "$STATE/build" 2>/dev/null || true  # (where a cmake build of an older set-up lived)
     stamp_set msgs "$MSG_HASH"
     done_step
 fi
@@ -350,7 +358,7 @@ if [ "$FREEZE" -eq 1 ]; then
     # The venv is exactly what the new file says: keep the stamps valid (no rebuild next time).
     REQ_HASH="$(req_hash)"
     stamp_set requirements "$REQ_HASH"
-    stamp_set msgs "$(combine "$MSG_SRC_HASH" "$REQ_HASH")"
+    stamp_set msgs "$(combine "colcon $MSG_SRC_HASH" "$REQ_HASH")"
     stamp_set package "$(combine "$PKG_SRC_HASH" "$REQ_HASH")"
     done_step "constraints.txt written"
 fi

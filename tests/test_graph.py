@@ -866,7 +866,7 @@ def test_sim_sigkill_sensor_timeout_and_neutral(ros_graph: RosGraph) -> None:
 @pytest.mark.colcon
 def test_ros2_run_resolution_from_a_colcon_build(ros_graph: RosGraph, tmp_path: Path) -> None:
     """Build only excavator_osc (excavator_msgs is already in the venv prefix, and
-    test_packaging.py::test_colcon_build builds both), then resolve ``osc_controller`` as
+    scripts/setup.sh built it with colcon), then resolve ``osc_controller`` as
     ``ros2 run excavator_osc osc_controller`` does and start it."""
     from test_packaging import _colcon, _ros_env
 

@@ -3,7 +3,8 @@
 colcon's crawler stops descending at the first package it finds, so the nested
 src/excavator_msgs is found only through one of the mechanisms README.md documents (a link
 ws/src/excavator_msgs, or colcon_defaults.yaml in the directory colcon runs in). Both are tested
-here, and one real `colcon build` of a workspace holding the repo.
+here, and a real `colcon build` of a workspace holding the repo (excavator_osc on top of the
+set-up's colcon build of excavator_msgs; the whole workspace from its sources on request).
 """
 
 import configparser
@@ -275,35 +276,23 @@ def test_colcon_list_in_repo_root(tmp_path):
     assert found == {"excavator_msgs": "(ros.ament_cmake)", PKG: "(ros.ament_python)"}
 
 
-@pytest.mark.colcon
-@pytest.mark.timeout(600)
-def test_colcon_build(tmp_path):
-    ws = _workspace(tmp_path, link_msgs=True, defaults=False)
-    env = _ros_env(tmp_path)
-    proc = subprocess.run(
-        [_colcon(), "build", "--event-handlers", "console_direct-", "desktop_notification-"],
-        cwd=ws,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=540,
-        stdin=subprocess.DEVNULL,
-    )
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-6000:]
-    install = ws / "install"
+def _check_osc_install(install: Path) -> None:
+    """What a colcon build of excavator_osc installs: the executables where ``ros2 run``
+    looks, the ament index entry, package.xml and every config file."""
     for name in EXPECTED_SCRIPTS:
         exe = install / PKG / "lib" / PKG / name
         assert exe.is_file() and os.access(exe, os.X_OK), exe
     index = "share/ament_index/resource_index/packages"
     assert (install / PKG / index / PKG).is_file()
-    assert (install / "excavator_msgs" / index / "excavator_msgs").is_file()
     assert (install / PKG / "share" / PKG / "package.xml").is_file()
     for yaml_file in (REPO_ROOT / "config").glob("*.yaml"):
         assert (install / PKG / "share" / PKG / "config" / yaml_file.name).is_file()
-    # The colcon-built interface package imports and works from its own prefix.
-    msgs = install / "excavator_msgs"
-    site = msgs / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
-    env.update(PYTHONPATH=str(site), LD_LIBRARY_PATH=str(msgs / "lib"))
+
+
+def _check_msgs_import(prefix: Path, env: dict) -> None:
+    """The interface package imports from ``prefix`` and its messages round-trip."""
+    site = prefix / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
+    env = dict(env, PYTHONPATH=str(site), LD_LIBRARY_PATH=str(prefix / "lib"))
     code = (
         "import excavator_msgs, sys\n"
         "from excavator_msgs.msg import ValveCommand\n"
@@ -317,6 +306,72 @@ def test_colcon_build(tmp_path):
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.strip().startswith(str(site)), proc.stdout
+
+
+def _colcon_build(ws: Path, env: dict, *args: str, timeout: float) -> None:
+    proc = subprocess.run(
+        [_colcon(), "build", "--event-handlers", "console_direct-", "desktop_notification-",
+         *args],
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-6000:]
+
+
+@pytest.mark.colcon
+@pytest.mark.timeout(300)
+def test_colcon_build(tmp_path):
+    """The workspace a user builds with colcon (ws/src holding the repo and the nested
+    interface package). excavator_msgs, whose build takes ~40 s of both cores, was built by
+    colcon in this very set-up (scripts/setup.sh: ``colcon build`` of it, merged into the venv
+    prefix; a fresh clone builds it from its sources every time): here colcon orders the two
+    packages, builds excavator_osc on top of that build, and both work from their prefixes.
+    The whole workspace from its sources in one command: test_colcon_build_from_sources."""
+    ws = _workspace(tmp_path, link_msgs=True, defaults=False)
+    env = _ros_env(tmp_path)
+    # the set-up's build is colcon's (its package marker, and what it installed is there)
+    prefix = Path(sys.prefix)
+    assert (prefix / "share" / "colcon-core" / "packages" / "excavator_msgs").is_file(), (
+        "excavator_msgs in the venv was not built by colcon: re-run scripts/setup.sh")
+    manifest = prefix / ".setup" / "msgs.install_manifest"
+    if manifest.is_file():  # (absent when the suite runs from another prefix)
+        installed = manifest.read_text().split()
+        assert installed and all(Path(f).exists() for f in installed), manifest
+    # colcon's order: the interfaces first
+    proc = subprocess.run(
+        [_colcon(), "--log-base", os.devnull, "list", "--topological-order", "--names-only"],
+        cwd=ws, env=env, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.split() == ["excavator_msgs", PKG], proc.stdout
+    _colcon_build(ws, env, "--packages-skip", "excavator_msgs", timeout=240)
+    _check_osc_install(ws / "install")
+    assert not (ws / "install" / "excavator_msgs").exists()
+    _check_msgs_import(prefix, env)
+
+
+@pytest.mark.colcon
+@pytest.mark.timeout(600)
+def test_colcon_build_from_sources(tmp_path):
+    """``colcon build`` of the whole workspace from its sources, the interface package too
+    (~45 s alone on two cores, ~80 s beside the other tests). Opt-in (EXCAVATOR_FULL_BUILD=1):
+    the default suite has the set-up's colcon build of excavator_msgs instead
+    (test_colcon_build)."""
+    if os.environ.get("EXCAVATOR_FULL_BUILD") != "1":
+        pytest.skip("the from-sources colcon build is opt-in: EXCAVATOR_FULL_BUILD=1")
+    ws = _workspace(tmp_path, link_msgs=True, defaults=False)
+    env = _ros_env(tmp_path)
+    _colcon_build(ws, env, timeout=540)
+    install = ws / "install"
+    _check_osc_install(install)
+    index = "share/ament_index/resource_index/packages"
+    assert (install / "excavator_msgs" / index / "excavator_msgs").is_file()
+    # the colcon-built interface package imports and works from its own prefix
+    _check_msgs_import(install / "excavator_msgs", env)
 
 
 def test_readme_layout_names_every_module() -> None:
