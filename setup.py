@@ -62,7 +62,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (share(), ["package.xml"]),
-        (share("config"), files("config/*.yaml")),
+        (share("config"), files("config/*.yaml") + files("config/*.xml")),
         (share("config/trajectories"), files("config/trajectories/*.yaml")),
         (share("urdf"), files("urdf/*")),
         (share("launch"), files("launch/*")),

@@ -15,6 +15,11 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 # (scripts/test.sh sources scripts/env.sh, which sets it too).
 if (Path(sys.prefix) / "share" / "ament_index").is_dir():
     os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+# The graph's Fast DDS profile (config/fastdds.xml: discovery at start-up), as scripts/env.sh
+# sets it, unless one is set already.
+from excavator_control.core.paths import dds_profile_defaults  # noqa: E402
+
+dds_profile_defaults(os.environ)
 
 
 @pytest.fixture(scope="session")

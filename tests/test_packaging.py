@@ -278,15 +278,17 @@ def test_colcon_list_in_repo_root(tmp_path):
 
 def _check_osc_install(install: Path) -> None:
     """What a colcon build of excavator_osc installs: the executables where ``ros2 run``
-    looks, the ament index entry, package.xml and every config file."""
+    looks, the ament index entry, package.xml and every config file (YAML, the DDS profile)."""
     for name in EXPECTED_SCRIPTS:
         exe = install / PKG / "lib" / PKG / name
         assert exe.is_file() and os.access(exe, os.X_OK), exe
     index = "share/ament_index/resource_index/packages"
     assert (install / PKG / index / PKG).is_file()
     assert (install / PKG / "share" / PKG / "package.xml").is_file()
-    for yaml_file in (REPO_ROOT / "config").glob("*.yaml"):
-        assert (install / PKG / "share" / PKG / "config" / yaml_file.name).is_file()
+    config = [*(REPO_ROOT / "config").glob("*.yaml"), *(REPO_ROOT / "config").glob("*.xml")]
+    assert REPO_ROOT / "config" / "fastdds.xml" in config
+    for f in config:
+        assert (install / PKG / "share" / PKG / "config" / f.name).is_file(), f.name
 
 
 def _check_msgs_import(prefix: Path, env: dict) -> None:

@@ -15,11 +15,20 @@ config directory; absolute paths are used as they are.
 from __future__ import annotations
 
 import os
+from collections.abc import MutableMapping
 from pathlib import Path
 
 from .errors import ConfigError
 
-__all__ = ["PACKAGE", "share_dir", "config_dir", "resolve_config_path", "trajectory_dir"]
+__all__ = [
+    "DDS_PROFILE_VARS",
+    "PACKAGE",
+    "config_dir",
+    "dds_profile_defaults",
+    "resolve_config_path",
+    "share_dir",
+    "trajectory_dir",
+]
 
 PACKAGE = "excavator_osc"
 
@@ -43,6 +52,18 @@ def share_dir() -> Path:
 def config_dir() -> Path:
     """``<share>/config``."""
     return share_dir() / "config"
+
+
+#: the environment variables Fast DDS reads a profiles file from (the second: its older name)
+DDS_PROFILE_VARS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+
+
+def dds_profile_defaults(env: MutableMapping[str, str]) -> None:
+    """Point Fast DDS at ``config/fastdds.xml`` (the graph's discovery timing; the file says
+    why) in ``env``, unless a profiles file is already set there. scripts/env.sh does the same
+    for a shell."""
+    if not any(env.get(k) for k in DDS_PROFILE_VARS):
+        env[DDS_PROFILE_VARS[0]] = str(config_dir() / "fastdds.xml")
 
 
 def trajectory_dir() -> Path:

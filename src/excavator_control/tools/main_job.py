@@ -19,7 +19,8 @@ one). In real time (``--realtime``) they run one after the other: two real-time 
 not share the CPU.
 
 Runs on ROS_DOMAIN_ID from the environment, or a random private one (60-98) if unset, with
-localhost-only discovery unless ROS_AUTOMATIC_DISCOVERY_RANGE is set.
+localhost-only discovery unless ROS_AUTOMATIC_DISCOVERY_RANGE is set, and the graph's Fast DDS
+profile (config/fastdds.xml: discovery at start-up) unless a profiles file is set.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from excavator_control.core.cacher import CacheSpec, controller_description
 from excavator_control.core.errors import ExcavatorError
 from excavator_control.core.model import load_model_params
 from excavator_control.core.params_file import load_params_files
-from excavator_control.core.paths import config_dir, resolve_config_path
+from excavator_control.core.paths import config_dir, dds_profile_defaults, resolve_config_path
 from excavator_control.core.table import TableLibrary, dict_hash
 from excavator_control.core.trajectory import load_trajectory
 
@@ -88,6 +89,7 @@ def _env() -> dict:
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
     env.setdefault("ROS_DOMAIN_ID", str(random.Random().randint(60, 98)))
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    dds_profile_defaults(env)
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
