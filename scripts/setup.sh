@@ -241,8 +241,7 @@ else
             < <(LC_ALL=C comm -23 <(LC_ALL=C sort -u "$OLD_MANIFEST") <(LC_ALL=C sort -u "$NEW_MANIFEST"))
     fi
     cp "$NEW_MANIFEST" "$STATE/msgs.install_manifest"
-    rm -rf "$MSG_BUILD" "$COLCON_STATE/build"
-    rmdir "$STATE/build" 2>/dev/null || true  # (where a cmake build of an older set-up lived)
+    rm -rf "$COLCON_STATE/build" "$STATE/build"  # (build/: an older set-up's cmake build)
     stamp_set msgs "$MSG_HASH"
     done_step
 fi

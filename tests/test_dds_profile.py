@@ -62,9 +62,14 @@ def test_defaults_set_the_profile_only_when_no_profiles_file_is_set() -> None:
         assert env == {var: "/users/own.xml"}, var
 
 
-def _env_sh(**preset: str) -> str:
+def _env_without_profile(**extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k not in DDS_PROFILE_VARS}
-    env.update(preset)
+    env.update(extra)
+    return env
+
+
+def _env_sh(**preset: str) -> str:
+    env = _env_without_profile(**preset)
     proc = subprocess.run(
         ["bash", "-c", 'source scripts/env.sh && printf "%s" "${FASTDDS_DEFAULT_PROFILES_FILE:-}"'],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=30,
@@ -81,8 +86,8 @@ def test_env_sh_exports_the_profile_unless_one_is_set() -> None:
 
 def _participant_stderr(profile: Path) -> str:
     """stderr of a process that creates one participant (discovery off) with ``profile``."""
-    env = {k: v for k, v in os.environ.items() if k not in DDS_PROFILE_VARS}
-    env.update(FASTDDS_DEFAULT_PROFILES_FILE=str(profile), ROS_AUTOMATIC_DISCOVERY_RANGE="OFF")
+    env = _env_without_profile(FASTDDS_DEFAULT_PROFILES_FILE=str(profile),
+                               ROS_AUTOMATIC_DISCOVERY_RANGE="OFF")
     code = ("import rclpy\nrclpy.init()\nn = rclpy.create_node('dds_profile_check')\n"
             "n.destroy_node()\nrclpy.shutdown()\nprint('participant ok')\n")
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
