@@ -470,6 +470,8 @@ def test_goal_start_recorded_in_the_reference_bag():
     (g,) = a.metrics["goals"]
     assert g["start_recorded"], g["start"]
     assert g["start"]["first_tracking_offset_s"] < 0.02
+    # the goal's goal_info.stamp and its first tracking sample's header.stamp: one clock
+    assert 0.0 <= g["start"]["first_tracking_stamp_offset_s"] < 0.02
     assert not analyze.start_problem(g)
 
 

@@ -63,17 +63,23 @@ def goal_start_check(
       acceptance was not recorded), or the bag has a status topic but no status of the goal.
 
     Offsets: seconds from the acceptance to the goal's first recorded tracking sample,
-    feedback and status.
+    feedback and status (receive times), and ``first_tracking_stamp_offset_s``: from the
+    goal's ``goal_info.stamp`` (set by the action server from its node clock when it accepted
+    the goal) to the first tracking sample's ``header.stamp``. Both are stamps of the
+    controller's clock, so their order does not depend on when the recorder received them
+    (None when the server left the stamp at 0).
     """
     period = nominal_s if nominal_s else 0.01
     tol_s = START_TOLERANCE_PERIODS * period
     log_of_stamp = {stamp_ns(m.header.stamp): t for t, m in bt.get(TRACKING)}
     first_status: dict[bytes, tuple[int, int]] = {}  # uuid -> (log time, status)
     started: dict[bytes, int] = {}  # uuid -> log time of the first ACCEPTED/EXECUTING
+    goal_stamp: dict[bytes, int] = {}  # uuid -> its goal_info.stamp (the server's clock), ns
     for log_ns, arr in bt.get(ACTION_STATUS):
         for gs in arr.status_list:
             u = _uuid(gs.goal_info.goal_id)
             first_status.setdefault(u, (log_ns, int(gs.status)))
+            goal_stamp.setdefault(u, stamp_ns(gs.goal_info.stamp))
             if int(gs.status) in (1, 2):  # STATUS_ACCEPTED, STATUS_EXECUTING
                 started.setdefault(u, log_ns)
     first_fb_of: dict[bytes, int] = {}
@@ -101,6 +107,7 @@ def goal_start_check(
             "time_from_start_first_s": tfs0,
             "accepted_log_ns": None,
             "first_tracking_offset_s": None,
+            "first_tracking_stamp_offset_s": None,
             "first_feedback_offset_s": None,
             "first_status_offset_s": None,
             "missing": missing,
@@ -114,6 +121,8 @@ def goal_start_check(
             acc, u = max(cands)
             entry["accepted_log_ns"] = acc
             entry["first_tracking_offset_s"] = (first_log - acc) * 1e-9
+            if goal_stamp.get(u):  # (0: a server that does not stamp its goals)
+                entry["first_tracking_stamp_offset_s"] = (first_stamp - goal_stamp[u]) * 1e-9
             entry["first_status_offset_s"] = (first_status[u][0] - acc) * 1e-9
             if u not in started:
                 missing.append(ACTION_STATUS)
