@@ -33,6 +33,10 @@ FEEDBACK_LATE_S = 0.5
 #: (2.8 periods at 200 Hz) after its start (measured in the main job); a recorder that
 #: joined late misses >= 1 s (the failure this check is for)
 START_TOLERANCE_PERIODS = 10.0
+#: a goal stamped this long before a tracking sample can be that sample's goal (a goal's stamp
+#: on the controller's clock lies within a few control periods of its first sample; a stamp
+#: further off is on another clock and the goal is matched by receive times), ns
+STAMP_MATCH_NS = 60 * 1_000_000_000
 
 
 def _uuid(goal_id: Any) -> bytes:
@@ -44,10 +48,13 @@ def goal_start_check(
 ) -> list[dict[str, Any]]:
     """For each goal: was its start recorded? (JSON-able, one dict per goal, in order).
 
-    All times compared are the bag's receive times (the recorder's clock: sim time in
-    lockstep), because the action's ``goal_info.stamp`` may come from another clock. A goal's
-    acceptance is the receive time of the first action status showing it ACCEPTED or
-    EXECUTING (the latest such goal no later than the goal's first tracking sample).
+    A tracking goal's action goal is the one with the latest ``goal_info.stamp`` no later than
+    the goal's first tracking sample's ``header.stamp`` (+ the start tolerance): both stamps of
+    the controller's clock. In a bag whose goal stamps are on another clock (none within
+    ``STAMP_MATCH_NS`` before the sample), it is the latest goal whose first status the recorder
+    received no later than that sample (+ the tolerance). The goal's acceptance is the receive
+    time of the first action status showing it ACCEPTED or EXECUTING; the recording checks
+    below compare receive times (the recorder's clock: sim time in lockstep).
     ``missing`` lists what was not recorded from the goal's start:
 
     - ``/osc/tracking``: the first sample's ``time_from_start_s`` exceeds
@@ -114,9 +121,23 @@ def goal_start_check(
         }
         if tfs0 > tol_s:
             missing.append(TRACKING)
-        # the goal's action goal: accepted (or first seen) latest before its first sample
-        limit = first_log + int(tol_s * 1e9)
-        cands = [(started.get(u, t0), u) for u, (t0, _st) in first_status.items() if t0 <= limit]
+        # the goal's action goal: the one accepted latest before its first sample, by the
+        # controller's stamps (goal_info.stamp against the sample's header.stamp: one clock,
+        # whatever order the recorder received the two topics in: in lockstep a starved
+        # recorder received the ACCEPTED status 0.2 s of sim time after the goal's first
+        # samples); in a bag whose goal stamps are on another clock (lockstep before the
+        # server shared the controller's clock: system time), by receive times
+        tol_ns = int(tol_s * 1e9)
+        by_stamp = [(gs, u) for u, gs in goal_stamp.items()
+                    if u in first_status and first_stamp - STAMP_MATCH_NS <= gs
+                    <= first_stamp + tol_ns]
+        if by_stamp:
+            u = max(by_stamp)[1]
+            cands = [(started.get(u, first_status[u][0]), u)]
+        else:
+            limit = first_log + tol_ns
+            cands = [(started.get(u, t0), u) for u, (t0, _st) in first_status.items()
+                     if t0 <= limit]
         if cands:
             acc, u = max(cands)
             entry["accepted_log_ns"] = acc
