@@ -125,6 +125,11 @@
     lockstep: false
     # Lockstep: wall time to wait for the controller's answer before answering anyway, s.
     lockstep_wait_s: 0.5
+    # Lockstep, at start-up: while no node has published /joint_torque_command yet, hold the
+    # first reading (the simulator waits with it) up to this much WALL time for a controller,
+    # s; then, or once one has been seen, readings are answered at once while none publishes
+    # (sim + hardware_interface alone). 0 = answer at once from the start.
+    lockstep_controller_wait_s: 10.0
     # Lockstep: no reading for this much WALL time = sensor timeout, s (> lockstep_wait_s).
     lockstep_sensor_timeout_s: 2.0
     # Watchdog / sensor-timeout check rate (wall clock), Hz.

@@ -605,7 +605,8 @@ def test_lockstep_command_stands_until_its_header_stamp(ros_graph: RosGraph) -> 
     sim, hi = _graph(
         ros_graph,
         sim_params={"time_mode": "lockstep", "lockstep_timeout_s": 2.0},
-        hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 1.5},
+        hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 1.5,
+                   "lockstep_controller_wait_s": 0.0},  # (readings flow before our answers)
     )
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -705,13 +706,26 @@ def test_lockstep_answers_each_joint_state(ros_graph: RosGraph) -> None:
         sim_params={"time_mode": "lockstep", "lockstep_timeout_s": 2.0},
         # the watchdog latches 10 ms (5 steps) of sim time after the last command
         hi_params={"lockstep": True, "use_sim_time": True, "lockstep_wait_s": 0.2,
-                   "watchdog_timeout_s": 0.004, "watchdog_latch_s": 0.010},
+                   "watchdog_timeout_s": 0.004, "watchdog_latch_s": 0.010,
+                   "lockstep_controller_wait_s": 1.0},
     )
     probe = ros_graph.probe()
     s = _subs(probe)
-    # no controller publisher: the HI answers at once and the sim runs freely
+    # no controller publisher: the HI holds the first reading for 1 s (the sim waits with
+    # it), then answers at once and the sim runs freely
     assert probe.spin_until(lambda: s["rd"] and s["rd"].last.sequence > 200, 30), (
         ros_graph.outputs())
+
+    def lockstep_counters() -> dict:
+        st = _status(s["dg"], "commands")
+        return {} if st is None else {kv.key: int(kv.value) for kv in st.values
+                                      if kv.key.startswith("lockstep_")}
+
+    # (/diagnostics at 2 Hz: wait for an array from after the sim ran freely)
+    probe.spin_until(lambda: lockstep_counters().get("lockstep_immediate", 0) > 0, 15)
+    lc = lockstep_counters()
+    assert lc.get("lockstep_controller_timeouts") == 1 and lc["lockstep_immediate"] > 0, lc
+    assert "holding this reading" in hi.output() and "within 1 s" in hi.output(), hi.output()
     # a "controller" answering every joint state with the holding torque
     pub, send = _torque_publisher(probe)
     answered: dict[int, object] = {}

@@ -57,8 +57,8 @@ def test_no_controller_answers_at_once_and_a_wait_expires() -> None:
     assert la.reading(0, 10.0, _none) is True and la.counters["lockstep_immediate"] == 1
     la.answered(la.take())
     assert la.reading(2 * MS, 10.0, _one) is False
-    assert la.expired(10.4) is False
-    assert la.expired(10.5) is True and la.counters["lockstep_wait_timeouts"] == 1
+    assert la.expired(10.4, _one) is False
+    assert la.expired(10.5, _one) is True and la.counters["lockstep_wait_timeouts"] == 1
     # a reading replacing an unanswered one counts as dropped
     assert la.reading(4 * MS, 11.0, _one) is False and la.counters["lockstep_dropped"] == 1
 
@@ -70,3 +70,36 @@ def test_a_late_command_for_a_reading_answered_without_it_sets_the_hold() -> Non
     assert la.command(0, 5 * MS) is False  # not applied: that reading is answered
     assert la.hold_until_ns == 5 * MS
     assert la.reading(2 * MS, 0.0, _one) is True  # but its schedule counts
+
+
+def test_start_up_holds_the_first_reading_until_a_controller_appears() -> None:
+    la = LockstepAnswers(wait_s=0.5, controller_wait_s=10.0)
+    assert la.reading(0, 100.0, _none) is False and la.waiting_for_controller
+    assert la.expired(105.0, _none) is False  # still waiting for a controller
+    # a torque publisher appears: the usual wait_s from now on
+    assert la.expired(106.0, _one) is False and not la.waiting_for_controller
+    assert la.pending == (0, 106.5)
+    assert la.command(0, 0) is True  # its answer
+    la.answered(la.take())
+    # the controller gone later: answered at once, no start-up wait again
+    assert la.reading(2 * MS, 107.0, _none) is True and la.counters["lockstep_immediate"] == 1
+    assert la.counters["lockstep_controller_timeouts"] == 0
+
+
+def test_start_up_wait_ends_then_readings_are_answered_at_once() -> None:
+    la = LockstepAnswers(wait_s=0.5, controller_wait_s=2.0)
+    assert la.reading(0, 100.0, _none) is False
+    assert la.expired(101.9, _none) is False
+    assert la.expired(102.0, _none) is True  # the wait is over: answer (neutral)
+    assert la.counters["lockstep_controller_timeouts"] == 1
+    assert la.counters["lockstep_wait_timeouts"] == 0 and not la.waiting_for_controller
+    la.answered(la.take())
+    assert la.reading(2 * MS, 102.1, _none) is True  # at once from now on
+    # a command arriving during the wait ends it too (its publisher not yet counted)
+    lb = LockstepAnswers(wait_s=0.5, controller_wait_s=2.0)
+    assert lb.reading(0, 100.0, _none) is False
+    assert lb.command(0, 0) is True and not lb.waiting_for_controller
+    lb.answered(lb.take())
+    assert lb.reading(2 * MS, 100.1, _none) is True  # (no controller now: at once)
+    # with no start-up wait: at once from the first reading (the previous behaviour)
+    assert LockstepAnswers(wait_s=0.5).reading(0, 100.0, _none) is True

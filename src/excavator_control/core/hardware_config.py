@@ -19,6 +19,10 @@ class HardwareInterfaceParams:
         lockstep: answer each reading only once the controller has answered its joint state
             (use with valve_sim ``time_mode: lockstep`` and ``use_sim_time: true``).
         lockstep_wait_s: lockstep: wall time to wait for the controller's answer, s.
+        lockstep_controller_wait_s: lockstep, at start-up: while no node has published torque
+            commands yet, hold the first reading (the simulator waits with it) up to this much
+            wall time for a controller, s; then, or once one has been seen, readings are
+            answered at once while none publishes. 0 = answer at once from the start.
         lockstep_sensor_timeout_s: lockstep: no reading for this much wall time = sensor
             timeout (sim time stops with the sim, so ``sensor_timeout_s`` cannot see it), s.
         check_rate_hz: rate of the watchdog / sensor-timeout check (wall clock), Hz; also the
@@ -28,6 +32,7 @@ class HardwareInterfaceParams:
 
     lockstep: bool = False
     lockstep_wait_s: float = 0.5
+    lockstep_controller_wait_s: float = 10.0
     lockstep_sensor_timeout_s: float = 2.0
     check_rate_hz: float = 100.0
     diagnostics_rate_hz: float = 2.0
@@ -36,6 +41,9 @@ class HardwareInterfaceParams:
         for name in ("lockstep_wait_s", "check_rate_hz", "diagnostics_rate_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if not self.lockstep_controller_wait_s >= 0:
+            raise ValueError("lockstep_controller_wait_s: must be >= 0, got "
+                             f"{self.lockstep_controller_wait_s}")
         if not self.lockstep_sensor_timeout_s > self.lockstep_wait_s:
             raise ValueError(
                 f"lockstep_sensor_timeout_s: must be > lockstep_wait_s = {self.lockstep_wait_s}, "

@@ -15,7 +15,9 @@
   - lockstep (``lockstep: true``, run with ``use_sim_time: true``): after publishing
     ``joint_states(t_k)`` the node waits (without blocking) for the JointTorqueCommand with
     ``state_stamp == t_k`` and answers the reading then, or after ``lockstep_wait_s`` of wall
-    time, or at once when no node publishes ``/joint_torque_command``. A command whose
+    time, or at once when no node publishes ``/joint_torque_command`` (at start-up, before any
+    node has, the first reading is held up to ``lockstep_controller_wait_s`` of wall time for a
+    controller to appear: the simulator waits with it). A command whose
     ``header.stamp`` lies after its ``state_stamp`` stands until that time (osc_controller's
     next cycle, ``lockstep_answer: due``): readings stamped before it are answered at once with
     that command (counted ``lockstep_held``), with no wait; a command stamped at its state
@@ -118,7 +120,7 @@ class HardwareInterface(Node):
         self._last_stamp = (0, 0)  # the latest accepted reading's stamp: sec, nanosec
         self._sim_t = 0.0  # lockstep: the latest reading's time (sim time), s
         #: lockstep: which reading to answer when (core/lockstep.py)
-        self.lockstep = LockstepAnswers(p.lockstep_wait_s)
+        self.lockstep = LockstepAnswers(p.lockstep_wait_s, p.lockstep_controller_wait_s)
         self._last_cmd_msg: Any = None  # the last ValveCommand sent (bytes: node_kit/wire.py)
         self._last_js: Any = None  # the last JointState sent
         self._stale = True
@@ -316,8 +318,14 @@ class HardwareInterface(Node):
         self.figures.published(time.perf_counter() - t0)
         self._last_js = js
         if p.lockstep:
+            held = self.lockstep.waiting_for_controller
             if self.lockstep.reading(stamp_ns, w, self._torque_publishers):
                 self._answer_pending()
+            elif self.lockstep.waiting_for_controller and not held:
+                self.get_logger().info(
+                    f"lockstep: no node publishes {TORQUE_TOPIC} yet: holding this reading "
+                    f"(the simulator waits with it) until a controller does, at most "
+                    f"{p.lockstep_controller_wait_s:g} s (lockstep_controller_wait_s)")
 
     # -- torque commands -----------------------------------------------------------------
     def _on_torque_raw(self, raw: bytes) -> None:
@@ -398,11 +406,21 @@ class HardwareInterface(Node):
         p = self.params
         if p.lockstep:
             pending = self.lockstep.pending
-            if pending is not None and self.lockstep.expired(w):
-                self._log.log("lockstep_wait", "lockstep: no JointTorqueCommand for state_stamp "
-                              f"{pending[0] * 1e-9:.3f} s within {p.lockstep_wait_s:g} s: "
-                              "answering with the last command", w)
+            held = self.lockstep.waiting_for_controller
+            if pending is not None and self.lockstep.expired(w, self._torque_publishers):
+                if held:
+                    self.get_logger().warning(
+                        f"lockstep: no node published {TORQUE_TOPIC} within "
+                        f"{p.lockstep_controller_wait_s:g} s (lockstep_controller_wait_s): "
+                        "answering readings at once (spool neutral) while no controller runs")
+                else:
+                    self._log.log("lockstep_wait", "lockstep: no JointTorqueCommand for "
+                                  f"state_stamp {pending[0] * 1e-9:.3f} s within "
+                                  f"{p.lockstep_wait_s:g} s: answering with the last command", w)
                 self._answer_pending()
+            elif held and not self.lockstep.waiting_for_controller:
+                self.get_logger().info(f"lockstep: a controller publishes {TORQUE_TOPIC}: "
+                                       "waiting for its answers")
             last = self.figures.last_reading_wall
             stale = last is None or w - last > p.lockstep_sensor_timeout_s
         else:
