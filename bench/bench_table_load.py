@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """What loading and validating a feedforward table costs (a script, not a test).
 
-``load_table`` (ZIP container, CRC-32 of every member, metadata, shapes, payload sha256,
-model / controller hashes, finite values, uniform time) of two tables: a real one's size
+``load_table`` (ZIP container, the metadata member's CRC-32 (the arrays' run only when the
+payload hash mismatches), metadata, shapes, payload sha256, model / controller hashes, finite
+values, uniform time) of two tables: a real one's size
 (13 s at 500 Hz, the excavation) and bench_graph's large one (60 s at 2 kHz, ~10 MB, the
 ``goals`` phase validates one every 0.25 s). Median wall and thread-CPU time over ``--n``
 loads. ``--other-src DIR`` runs the same measurement with another source tree's ``src/`` (a

@@ -52,7 +52,7 @@ import stat
 import tempfile
 import zipfile
 import zlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -206,10 +206,13 @@ def save_table(table: FeedforwardTable, path: str | os.PathLike[str]) -> Path:
     return dest
 
 # --------------------------------------------------------------------------- reading
-def _read_member(zf: zipfile.ZipFile, name: str, src: str) -> NDArray[Any]:
+def _read_member(zf: zipfile.ZipFile, name: str, src: str,
+                 deferred: list[Callable[[], None]] | None = None) -> NDArray[Any]:
     """One ``.npy`` member, with its size checked against the archive and its header checked
     against its size BEFORE anything is allocated (a header claiming shape (1e11, 3) in a
-    small file is refused, not allocated)."""
+    small file is refused, not allocated). ``deferred``: a stored member's CRC-32 check is
+    appended there instead of run (a caller whose payload sha256 covers the data runs them
+    only to name the corrupt member when that hash mismatches)."""
     member = f"{name}.npy"
     try:
         info = zf.getinfo(member)
@@ -249,7 +252,7 @@ def _read_member(zf: zipfile.ZipFile, name: str, src: str) -> NDArray[Any]:
                     f"its header claims shape {list(shape)} of {dtype} ({nbytes} bytes) but the "
                     f"member holds {info.file_size - header_len} data bytes"
                 )
-            arr = _read_stored(zf, info, header_len, dtype, count)
+            arr = _read_stored(zf, info, header_len, dtype, count, name, src, deferred)
             if arr is None:  # (a deflated member: zipfile reads it and checks its CRC-32)
                 data = fh.read(nbytes + 1)
                 if len(data) != nbytes:
@@ -262,11 +265,13 @@ def _read_member(zf: zipfile.ZipFile, name: str, src: str) -> NDArray[Any]:
 
 
 def _read_stored(zf: zipfile.ZipFile, info: zipfile.ZipInfo, header_len: int, dtype: Any,
-                 count: int) -> NDArray[Any] | None:
+                 count: int, name: str, src: str,
+                 deferred: list[Callable[[], None]] | None) -> NDArray[Any] | None:
     """The data of a stored (uncompressed) ``.npy`` member read straight from the file into
     a new array (no chunked reads, no intermediate bytes: a 10 MB table loads in half the
-    time), with the member's CRC-32 checked as zipfile checks it. None for a compressed
-    member or a file this module did not open (zipfile's own read then).
+    time), with the member's CRC-32 checked as zipfile checks it (now, or appended to
+    ``deferred``). None for a compressed member or a file this module did not open
+    (zipfile's own read then).
 
     ``zf.open`` has already read and checked the member's local header (name, flags) and
     the ``.npy`` header (``header_len`` bytes), so the data start at the local header's
@@ -289,8 +294,20 @@ def _read_stored(zf: zipfile.ZipFile, info: zipfile.ZipInfo, header_len: int, dt
         if got <= 0:
             raise EOFError(f"{done} data bytes, header says {len(view)}")
         done += got
-    if zlib.crc32(view, zlib.crc32(head)) != info.CRC:
-        raise zipfile.BadZipFile(f"Bad CRC-32 for file {info.filename!r}")
+    def check_crc() -> None:
+        if zlib.crc32(view, zlib.crc32(head)) != info.CRC:
+            raise zipfile.BadZipFile(f"Bad CRC-32 for file {info.filename!r}")
+
+    def check_later() -> None:
+        try:
+            check_crc()
+        except zipfile.BadZipFile as exc:  # (as _read_member reports it)
+            raise TableError(f"corrupt array '{name}': {exc}", file=src, key=name) from exc
+
+    if deferred is None:
+        check_crc()
+    else:
+        deferred.append(check_later)
     return arr
 
 
@@ -424,10 +441,11 @@ def load_table(
 ) -> FeedforwardTable:
     """Load and fully validate a table file.
 
-    Checks the ZIP container (CRC, truncation), the metadata (format, version, keys, types),
-    the array shapes against the metadata, dtype float64, finite values, uniform time at
-    ``rate_hz`` from 0, the payload sha256, the model/controller hashes against their stored
-    dicts, and then any expectations given.
+    Checks the ZIP container (truncation; the stored arrays' CRC-32s run only to name the
+    corrupt one when the payload sha256 mismatches), the metadata (format, version, keys,
+    types), the array shapes against the metadata, dtype float64, finite values, uniform time
+    at ``rate_hz`` from 0, the payload sha256, the model/controller hashes against their
+    stored dicts, and then any expectations given.
 
     Args:
         path: table file; error messages name it as given.
@@ -459,8 +477,13 @@ def load_table(
                 key="arrays",
             )
         arrays: dict[str, NDArray[Any]] = {}
+        # the stored members' CRC-32s: the payload sha256 below covers every data byte they
+        # cover (and the shapes and dtypes their headers give are checked against the
+        # metadata), so they run only to name the corrupt member when that hash mismatches
+        # (a 10 MB table: ~3 ms of ~20 saved)
+        crc_checks: list[Callable[[], None]] = []
         for name, shape in shapes.items():
-            a = _read_member(zf, name, src)
+            a = _read_member(zf, name, src, crc_checks)
             if a.dtype != np.float64:
                 raise TableError(
                     f"array '{name}' must be float64, found dtype {a.dtype}", file=src, key=name
@@ -474,6 +497,8 @@ def load_table(
             arrays[name] = a
     found_hash = payload_sha256(arrays)
     if found_hash != meta["payload_sha256"]:
+        for check in crc_checks:
+            check()  # (raises for a member corrupt in the file)
         raise TableError(
             f"payload sha256 mismatch: metadata says {meta['payload_sha256']}, arrays hash to "
             f"{found_hash} (the arrays were modified or are corrupt)",
