@@ -32,6 +32,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -43,9 +44,14 @@ from excavator_control.core.paths import config_dir, dds_profile_defaults, resol
 from excavator_control.core.table import TableLibrary, dict_hash
 from excavator_control.core.trajectory import load_trajectory
 
+_SAY_LOCK = threading.Lock()
+
 
 def _say(msg: str) -> None:
-    print(f"[main_job] {msg}", flush=True)
+    """One line (whole: the two sessions' threads print at the same time)."""
+    with _SAY_LOCK:
+        sys.stdout.write(f"[main_job] {msg}\n")
+        sys.stdout.flush()
 
 
 def _controller_params() -> dict:
@@ -260,8 +266,6 @@ def _main(argv: list[str] | None = None) -> int:
         _say(f"{label}: RMS tip error {rms_mm:.1f} mm")
 
     if side_by_side:
-        import threading
-
         threads = [threading.Thread(target=one, args=(i, m, lab), name=lab)
                    for i, (m, lab) in enumerate(runs)]
         for th in threads:
