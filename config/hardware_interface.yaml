@@ -132,7 +132,11 @@
     lockstep_controller_wait_s: 10.0
     # Lockstep: no reading for this much WALL time = sensor timeout, s (> lockstep_wait_s).
     lockstep_sensor_timeout_s: 2.0
-    # Watchdog / sensor-timeout check rate (wall clock), Hz.
+    # Watchdog / sensor-timeout check rate (wall clock), Hz; also the rate of the neutral
+    # ValveCommands while the sensors are stale. In real time, while readings arrive (the last
+    # less than a check period ago), the check runs every sensor_timeout_s instead (the reading
+    # path runs the watchdog on every reading): a stopped stream is still seen within
+    # sensor_timeout_s + one check period.
     check_rate_hz: 100.0
     # /diagnostics rate (wall clock), Hz.
     diagnostics_rate_hz: 2.0

@@ -771,3 +771,68 @@ def test_lockstep_answers_each_joint_state(ros_graph: RosGraph) -> None:
     st = _status(s["dg"], "commands")
     waits = next(int(kv.value) for kv in st.values if kv.key == "lockstep_wait_timeouts")
     assert waits >= 5
+
+
+def test_check_timer_slows_while_readings_arrive(monkeypatch) -> None:
+    """Real time: while readings arrive the check runs every ``sensor_timeout_s`` (the
+    reading path runs the watchdog on every reading); a gap of a check period or more puts it
+    back at ``check_rate_hz`` at once (restarted), so a stopped stream is still seen within
+    the sensor timeout + one check period (``test_sim_killed_sensor_timeout_and_neutral``)."""
+    import rclpy
+    from rclpy.serialization import serialize_message
+
+    import excavator_control.nodes.hardware_interface as hi_module
+    from excavator_control.nodes.hardware_interface import HardwareInterface
+    from excavator_msgs.msg import SensorReading
+
+    class _Clock:  # the node module's ``time``, driven by the test
+        ns = 1_700_000_000 * 10**9
+
+        def time_ns(self) -> int:
+            return self.ns
+
+        def monotonic(self) -> float:
+            return self.ns * 1e-9
+
+        perf_counter = staticmethod(__import__("time").perf_counter)
+
+    clock = _Clock()
+    monkeypatch.setattr(hi_module, "time", clock)
+    domain_id, lock = ros_helpers.reserve_domain_id()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id, args=[
+        "t", "--ros-args", "--params-file", str(CONFIG)])
+    try:
+        hi = HardwareInterface(context=ctx)
+        fast = round(1e9 / float(_hi_yaml()["check_rate_hz"]))
+        idle = round(1e9 * float(_hi_yaml()["sensor_timeout_s"]))
+        assert hi._check_timer.timer_period_ns == fast  # (no reading yet)
+        q = np.radians([16.3, -52.3, -84.0])
+        msg = SensorReading(joint_names=list(NAMES),
+                            encoder_counts=[int(c) for c in np.round(q * 572.96)],
+                            pressure_a_pa=[5e6] * 3, pressure_b_pa=[1e5] * 3)
+
+        def reading(k: int) -> None:
+            msg.sequence = k
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(clock.ns, 1_000_000_000)
+            clock.ns += 300_000
+            hi._on_reading_raw(serialize_message(msg))
+
+        for k in range(3):
+            reading(k)
+            clock.ns += 1_700_000
+        hi._on_check()
+        assert hi._check_timer.timer_period_ns == idle and not hi._stale
+        clock.ns += fast + 1  # no reading for a check period
+        hi._on_check()
+        assert hi._check_timer.timer_period_ns == fast and not hi._stale
+        clock.ns += idle  # the sensor timeout: still checked at the fast rate
+        hi._on_check()
+        assert hi._stale and hi._check_timer.timer_period_ns == fast
+        reading(3)
+        hi._on_check()
+        assert hi._check_timer.timer_period_ns == idle and not hi._stale
+        hi.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+        lock.close()

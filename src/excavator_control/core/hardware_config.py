@@ -26,7 +26,9 @@ class HardwareInterfaceParams:
         lockstep_sensor_timeout_s: lockstep: no reading for this much wall time = sensor
             timeout (sim time stops with the sim, so ``sensor_timeout_s`` cannot see it), s.
         check_rate_hz: rate of the watchdog / sensor-timeout check (wall clock), Hz; also the
-            rate of the neutral ValveCommands sent while the sensors are stale.
+            rate of the neutral ValveCommands sent while the sensors are stale. In real time
+            while readings arrive the check runs every ``sensor_timeout_s`` instead (the
+            reading path runs the watchdog on every reading).
         diagnostics_rate_hz: ``/diagnostics`` rate (wall clock), Hz.
     """
 

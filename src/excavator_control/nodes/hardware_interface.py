@@ -28,9 +28,10 @@
     stamp once: de-duplicate by stamp), or its ValveCommand if it has already answered.
 
 - Safety: the watchdog runs on every reading and on a check timer (``check_rate_hz``, wall
-  clock): no valid torque command for ``watchdog_timeout_s`` -> spool neutral (a hold, counted;
-  a fresh command resumes), for ``watchdog_latch_s`` -> a latched fault (neutral until
-  ``~/reset``, a ``std_srvs/Trigger``). The timer also detects a sensor timeout (no reading
+  clock; in real time every ``sensor_timeout_s`` while readings arrive): no valid torque
+  command for ``watchdog_timeout_s`` -> spool neutral (a hold, counted; a fresh command
+  resumes), for ``watchdog_latch_s`` -> a latched fault (neutral until ``~/reset``, a
+  ``std_srvs/Trigger``). The timer also detects a sensor timeout (no reading
   for ``sensor_timeout_s``; in lockstep ``lockstep_sensor_timeout_s`` of wall time), during
   which it publishes a neutral ValveCommand every check period. On shutdown (SIGINT/SIGTERM)
   it publishes neutral before the node is destroyed.
@@ -163,11 +164,21 @@ class HardwareInterface(Node):
         self.match.writer(self.pub_js, "/joint_states")
         self.create_service(Trigger, "~/reset", self._on_reset)
         # timers (wall clock: they must run while sim time stands still)
+        hp = self.hw_params
         steady = self._steady
-        self.create_timer(1.0 / p.check_rate_hz, timer_callback(self._on_check), clock=steady)
+        #: the check timer runs at check_rate_hz while readings are late or missing (the
+        #: sensor timeout, the neutral keep-alives) and, in real time while they arrive, every
+        #: sensor_timeout_s: the reading path runs the watchdog on every reading then, and a
+        #: 100 Hz timer's wake-ups cost this node ~2 points of a core (bench_hi_share). A gap
+        #: is still seen within sensor_timeout_s + one check period, as at the fast rate
+        #: (_pace_check)
+        self._check_ns = round(1e9 / p.check_rate_hz)
+        self._idle_check_ns = max(self._check_ns, round(hp.sensor_timeout_s * 1e9))
+        self._check_idle = False
+        self._check_timer = self.create_timer(1.0 / p.check_rate_hz,
+                                              timer_callback(self._on_check), clock=steady)
         self.create_timer(1.0 / p.diagnostics_rate_hz, timer_callback(self._on_diagnostics),
                           clock=steady)
-        hp = self.hw_params
         self.get_logger().info(
             f"{'lockstep' if p.lockstep else 'realtime'}: joints {self.names}, watchdog "
             f"neutral {hp.watchdog_timeout_s:g} s / latch {hp.watchdog_latch_s:g} s, sensor "
@@ -431,6 +442,7 @@ class HardwareInterface(Node):
                 self._note_fault()
                 self._publish_spool(self.core.neutral(), self._last_stamp)
             stale = self.core.sensors_stale(now)
+            self._pace_check(w, stale)
         if stale:
             self.monitor.restart()
             if not self._timeout_reported and self.figures.had_readings:
@@ -444,6 +456,24 @@ class HardwareInterface(Node):
             self._timeout_reported = False
             self.get_logger().info("sensor readings back")
         self._stale = stale
+
+    def _pace_check(self, wall: float, stale: bool) -> None:
+        """Real time: the check every sensor_timeout_s while readings arrive (the last one
+        less than a check period ago), every check period otherwise. Readings stopping at T
+        are seen stale by T + sensor_timeout_s + one check period either way: an idle tick
+        that finds a gap of a check period or more goes fast at once (reset: the timer
+        restarts now), and one that finds none is followed by the next idle tick at most
+        sensor_timeout_s + one check period after T."""
+        last = self.figures.last_reading_wall
+        idle = (not stale and last is not None
+                and (wall - last) * 1e9 < self._check_ns and self._idle_check_ns > self._check_ns)
+        if idle == self._check_idle:
+            return
+        self._check_idle = idle
+        timer = self._check_timer
+        timer.timer_period_ns = self._idle_check_ns if idle else self._check_ns
+        if not idle:
+            timer.reset()  # (a new period applies after the current one: restart now)
 
     # -- reset service -------------------------------------------------------------------
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
