@@ -836,3 +836,58 @@ def test_check_timer_slows_while_readings_arrive(monkeypatch) -> None:
     finally:
         rclpy.shutdown(context=ctx)
         lock.close()
+
+
+def test_lockstep_controller_appearing_gets_the_held_state(ros_graph: RosGraph) -> None:
+    """Lockstep start-up with a simulator that sends its first reading once and does not
+    re-send it (the contract says to re-send; this one does not): the HI holds the reading,
+    and when a controller appears it publishes the held reading's joint state again, so the
+    controller's answer completes the step (no ``lockstep_wait_s`` expiry)."""
+    from sensor_msgs.msg import JointState
+
+    from excavator_control.nodes.qos import COMMAND, SENSOR
+    from excavator_msgs.msg import SensorReading, ValveCommand
+
+    hi = ros_graph.start("hardware_interface", params_files=[CONFIG], params={
+        "lockstep": True, "use_sim_time": True, "lockstep_wait_s": 2.0,
+        "lockstep_sensor_timeout_s": 30.0, "lockstep_controller_wait_s": 30.0,
+        "watchdog_arm_s": 0.0})
+    probe = ros_graph.probe()
+    s = _subs(probe)
+    vc = probe.subscribe("/valve/command", ValveCommand, COMMAND)
+    js = probe.subscribe("/joint_states", JointState, SENSOR)
+    reading_pub = probe.publisher("/valve/sensors", SensorReading, SENSOR)
+    assert probe.wait_matched(reading_pub, 1, 30), hi.output()
+    assert probe.spin_until(lambda: probe.node.count_publishers("/joint_states") > 0, 30)
+    q = np.radians([16.3, -52.3, -84.0])
+    msg = SensorReading(joint_names=list(NAMES), sequence=0,
+                        encoder_counts=[int(c) for c in np.round(q * 572.96)],
+                        pressure_a_pa=[5e6] * 3, pressure_b_pa=[1e5] * 3)
+    msg.header.stamp.sec = 1  # t_0 = 1.0 s of sim time
+    # the one reading, re-sent only until this probe has its joint state (best effort, and our
+    # /joint_states reader may match the HI's writer after its first message); from then on
+    # nothing is re-sent
+    assert probe.publish_until(reading_pub, msg, lambda: len(js) > 0, 10), hi.output()
+    probe.spin_for(1.0)
+    assert not [m for m in vc if stamp_ns(m.sensor_stamp) == 10**9], "answered without us"
+    # a controller appears: it answers only joint states that arrive from now on
+    n_js = len(js)
+    pub, send = _torque_publisher(probe)
+    assert probe.wait_matched(pub, 1, 30), hi.output()
+    assert probe.spin_until(lambda: len(js) > n_js, 10), (
+        "the HI did not publish the held joint state again for the new controller\n"
+        + hi.output())
+    state = list(js)[-1]
+    send(state.effort, state_stamp=state.header.stamp)
+    assert probe.spin_until(
+        lambda: any(stamp_ns(m.sensor_stamp) == 10**9 for m in vc), 10), hi.output()
+
+    def counters() -> dict:
+        st = _status(s["dg"], "commands")
+        return {} if st is None else {kv.key: int(kv.value) for kv in st.values
+                                      if kv.key.startswith("lockstep_")}
+
+    assert probe.spin_until(lambda: counters().get("lockstep_answers", 0) >= 1, 10), counters()
+    c = counters()
+    assert c["lockstep_wait_timeouts"] == 0 and c["lockstep_controller_timeouts"] == 0, c
+    assert c["lockstep_immediate"] == 0, c

@@ -432,6 +432,11 @@ class HardwareInterface(Node):
             elif held and not self.lockstep.waiting_for_controller:
                 self.get_logger().info(f"lockstep: a controller publishes {TORQUE_TOPIC}: "
                                        "waiting for its answers")
+                # the held reading's joint state again, for the controller that just appeared
+                # (a simulator re-sends the reading too, contract section 8; one that does not
+                # would otherwise wait for lockstep_wait_s)
+                if self._last_js is not None:
+                    self.pub_js.publish(self._last_js)
             last = self.figures.last_reading_wall
             stale = last is None or w - last > p.lockstep_sensor_timeout_s
         else:
