@@ -800,8 +800,7 @@ def test_the_action_thread_survives_a_failing_callback() -> None:
     ctl = SimpleNamespace(
         params=SimpleNamespace(status_rate_hz=1e-3, diagnostics_rate_hz=1e-3),
         context=probe.context, get_name=lambda: "osc_test", get_namespace=lambda: "/",
-        get_logger=lambda: _Log(), counters={"action_thread_errors": 0},
-        get_parameter=lambda name: SimpleNamespace(value=False))  # (use_sim_time: no)
+        get_logger=lambda: _Log(), counters={"action_thread_errors": 0})
     gs = GoalServer(ctl)  # type: ignore[arg-type]
     try:
         real = gs._executor.spin_once
@@ -826,34 +825,3 @@ def test_the_action_thread_survives_a_failing_callback() -> None:
         probe.close()
         lock.close()
     assert not gs._thread.is_alive()
-
-
-def test_goal_server_stamps_goals_with_the_controllers_sim_time() -> None:
-    """With ``use_sim_time`` the helper node's clock (the action server's: ``goal_info.stamp``)
-    follows the controller's /clock subscription, as every other stamp of a lockstep graph."""
-    from types import SimpleNamespace
-
-    import rclpy
-    from rclpy.parameter import Parameter
-    from rosgraph_msgs.msg import Clock as ClockMsg
-
-    from excavator_control.nodes.osc_goal_server import GoalServer
-
-    domain_id, lock = ros_helpers.reserve_domain_id()
-    probe = ros_helpers.RosProbe(domain_id, name="goal_clock_host")
-    ctl = rclpy.create_node("osc_clock_test", context=probe.context,
-                            parameter_overrides=[Parameter("use_sim_time", value=True)])
-    helper = rclpy.create_node("osc_clock_test_action", context=probe.context,
-                               use_global_arguments=False, start_parameter_services=False)
-    try:
-        GoalServer._share_clock(SimpleNamespace(node=helper), ctl)  # type: ignore[arg-type]
-        msg = ClockMsg()
-        msg.clock.sec, msg.clock.nanosec = 7, 250_000_000
-        ctl._time_source.clock_callback(msg)  # (what a /clock message does)
-        assert helper.get_clock().now().nanoseconds == 7_250_000_000
-        assert ctl.get_clock().now().nanoseconds == 7_250_000_000
-    finally:
-        helper.destroy_node()
-        ctl.destroy_node()
-        probe.close()
-        lock.close()

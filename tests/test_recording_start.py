@@ -8,10 +8,10 @@ writers' side separately: without that wait 3 of 8 clean-clone suites lost the g
 action status). The test
 checks the bag: /osc/tracking was recorded before the goal was accepted, the goal's first
 recorded tracking sample is its first control cycle (``time_from_start_s`` within
-``START_TOLERANCE_PERIODS`` control periods, its stamp right after the goal's
-``goal_info.stamp``), and the feedback and status were recording before the acceptance (the
-recorder's status against the acceptance's receive time: the recorder wrote the one before
-the goal was sent, so that order is causal).
+``START_TOLERANCE_PERIODS`` control periods, received around the acceptance), and the
+feedback and status were recording before the acceptance (the recorder's status against the
+acceptance's receive time: the recorder wrote the one before the goal was sent, so that
+order is causal).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import pytest
 
 import bag_readers
 import ros_helpers
-from excavator_control.core import analysis
+from excavator_control.core import analysis, goal_start
 
 #: a lockstep graph only (sim time): scripts/test.sh runs it beside the ROS-free tests
 pytestmark = pytest.mark.lockstep
@@ -74,8 +74,7 @@ def test_goal_recorded_from_its_first_sample(tmp_path: Path) -> None:
     st = g0["start"]
     print(
         f"\nfirst samples after the goal's acceptance: tracking "
-        f"{st['first_tracking_offset_s'] * 1e3:+.1f} ms (by stamps "
-        f"{st['first_tracking_stamp_offset_s'] * 1e3:+.1f} ms, time_from_start "
+        f"{st['first_tracking_offset_s'] * 1e3:+.1f} ms (time_from_start "
         f"{st['time_from_start_first_s'] * 1e3:.1f} ms), feedback "
         f"{(st['first_feedback_offset_s'] or float('nan')) * 1e3:+.1f} ms, status "
         f"{st['first_status_offset_s'] * 1e3:+.1f} ms"
@@ -84,14 +83,12 @@ def test_goal_recorded_from_its_first_sample(tmp_path: Path) -> None:
     period = 1.0 / a.metrics["controller_status"]["rate_hz"]
     # the first recorded /osc/tracking sample of the goal is its first control cycle
     assert st["time_from_start_first_s"] <= analysis.START_TOLERANCE_PERIODS * period, st
-    # ... and it came right after the acceptance. Compared by the controller's own stamps
-    # (the goal's goal_info.stamp, the sample's header.stamp), not by the bag's receive times:
-    # the recorder receives two topics of two writers in no fixed order (a first pass of a
-    # clean clone received the sample 6 ms before the acceptance). In lockstep the server's
-    # clock is the latest /clock, which may run a few sim steps ahead of the joint state the
-    # controller steps on next; the tolerance is the goal-start tolerance
-    tol = analysis.START_TOLERANCE_PERIODS * period
-    assert -tol <= st["first_tracking_stamp_offset_s"] <= 0.5, st
+    # ... and it came around the acceptance, by the bag's receive times (in lockstep the
+    # action server stamps its goals with the system clock, the tracking is sim time: no
+    # stamps to compare). The recorder receives two topics of two writers in no fixed order
+    # (a first pass of a clean clone received the sample 6 ms before the acceptance; a
+    # starved recorder 0.2 s): the analysis allows RECEIVE_SLACK_S for it
+    assert -goal_start.RECEIVE_SLACK_S <= st["first_tracking_offset_s"] <= 0.5, st
     # (the bag's receive times do not order the hold's tracking samples against the
     # acceptance: a recorder sharing the CPU receives them late, and in lockstep its clock is
     # the sim's, which went on meanwhile; +50 ms measured. The evidence is the recorder's own

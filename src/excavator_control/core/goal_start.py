@@ -37,6 +37,11 @@ START_TOLERANCE_PERIODS = 10.0
 #: on the controller's clock lies within a few control periods of its first sample; a stamp
 #: further off is on another clock and the goal is matched by receive times), ns
 STAMP_MATCH_NS = 60 * 1_000_000_000
+#: matching by receive times, a goal's first status may have been received this long after
+#: its first tracking sample (s): the recorder does not keep the order of two topics from two
+#: writers (in lockstep a recorder starved at load 5.5 received the ACCEPTED status 0.2 s of
+#: sim time after the goal's first samples)
+RECEIVE_SLACK_S = 1.0
 
 
 def _uuid(goal_id: Any) -> bytes:
@@ -49,10 +54,11 @@ def goal_start_check(
     """For each goal: was its start recorded? (JSON-able, one dict per goal, in order).
 
     A tracking goal's action goal is the one with the latest ``goal_info.stamp`` no later than
-    the goal's first tracking sample's ``header.stamp`` (+ the start tolerance): both stamps of
-    the controller's clock. In a bag whose goal stamps are on another clock (none within
-    ``STAMP_MATCH_NS`` before the sample), it is the latest goal whose first status the recorder
-    received no later than that sample (+ the tolerance). The goal's acceptance is the receive
+    the goal's first tracking sample's ``header.stamp`` (+ the start tolerance), when the goals
+    are stamped on the tracking's clock (real time). In a bag whose goal stamps are on another
+    clock (lockstep: the action server's are system time; none within ``STAMP_MATCH_NS``
+    before the sample), it is the latest goal whose first status the recorder received no
+    later than ``RECEIVE_SLACK_S`` after that sample. The goal's acceptance is the receive
     time of the first action status showing it ACCEPTED or EXECUTING; the recording checks
     below compare receive times (the recorder's clock: sim time in lockstep).
     ``missing`` lists what was not recorded from the goal's start:
@@ -71,10 +77,8 @@ def goal_start_check(
 
     Offsets: seconds from the acceptance to the goal's first recorded tracking sample,
     feedback and status (receive times), and ``first_tracking_stamp_offset_s``: from the
-    goal's ``goal_info.stamp`` (set by the action server from its node clock when it accepted
-    the goal) to the first tracking sample's ``header.stamp``. Both are stamps of the
-    controller's clock, so their order does not depend on when the recorder received them
-    (None when the server left the stamp at 0).
+    goal's ``goal_info.stamp`` (the action server's clock when it accepted the goal) to the
+    first tracking sample's ``header.stamp``, when both are on one clock (else None).
     """
     period = nominal_s if nominal_s else 0.01
     tol_s = START_TOLERANCE_PERIODS * period
@@ -122,11 +126,11 @@ def goal_start_check(
         if tfs0 > tol_s:
             missing.append(TRACKING)
         # the goal's action goal: the one accepted latest before its first sample, by the
-        # controller's stamps (goal_info.stamp against the sample's header.stamp: one clock,
-        # whatever order the recorder received the two topics in: in lockstep a starved
-        # recorder received the ACCEPTED status 0.2 s of sim time after the goal's first
-        # samples); in a bag whose goal stamps are on another clock (lockstep before the
-        # server shared the controller's clock: system time), by receive times
+        # controller's stamps when the goals' stamps are on the tracking's clock
+        # (goal_info.stamp against the sample's header.stamp: real time, where both are the
+        # system clock; the order does not depend on when the recorder received the two
+        # topics); otherwise (lockstep: rclpy's action server stamps with the system clock,
+        # the tracking is sim time) by receive times, with RECEIVE_SLACK_S
         tol_ns = int(tol_s * 1e9)
         by_stamp = [(gs, u) for u, gs in goal_stamp.items()
                     if u in first_status and first_stamp - STAMP_MATCH_NS <= gs
@@ -135,14 +139,14 @@ def goal_start_check(
             u = max(by_stamp)[1]
             cands = [(started.get(u, first_status[u][0]), u)]
         else:
-            limit = first_log + tol_ns
+            limit = first_log + max(tol_ns, int(RECEIVE_SLACK_S * 1e9))
             cands = [(started.get(u, t0), u) for u, (t0, _st) in first_status.items()
                      if t0 <= limit]
         if cands:
             acc, u = max(cands)
             entry["accepted_log_ns"] = acc
             entry["first_tracking_offset_s"] = (first_log - acc) * 1e-9
-            if goal_stamp.get(u):  # (0: a server that does not stamp its goals)
+            if by_stamp:
                 entry["first_tracking_stamp_offset_s"] = (first_stamp - goal_stamp[u]) * 1e-9
             entry["first_status_offset_s"] = (first_status[u][0] - acc) * 1e-9
             if u not in started:

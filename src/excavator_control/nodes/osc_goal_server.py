@@ -48,12 +48,10 @@ class GoalServer:
     def __init__(self, ctl: OscController) -> None:
         self.ctl = ctl
         p = ctl.params
-        # No global arguments and no /clock subscription of its own: it only runs steady-clock
-        # timers.
+        # No global arguments and no sim time: it only runs steady-clock timers.
         self.node = rclpy.create_node(f"{ctl.get_name()}_action", namespace=ctl.get_namespace(),
                                       context=ctl.context, use_global_arguments=False,
                                       start_parameter_services=False)
-        self._share_clock(ctl)
         self.action_server = ActionServer(
             self.node, FollowTrajectory, "/osc/follow_trajectory", self._execute,
             goal_callback=lambda _goal: GoalResponse.ACCEPT,
@@ -70,21 +68,6 @@ class GoalServer:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name="osc_action", daemon=True)
         self._thread.start()
-
-    def _share_clock(self, ctl: OscController) -> None:
-        """The action server stamps goals (``goal_info.stamp``, the acceptance) with its node's
-        clock: make that the controller's time, so that in lockstep the goals' stamps are sim
-        time like every other stamp of the graph (the helper node's clock is driven by the
-        controller's own /clock subscription: rclpy's TimeSource updates every clock attached
-        to it)."""
-        if not ctl.get_parameter("use_sim_time").value:
-            return  # (the system clock, as the controller's)
-        source = getattr(ctl, "_time_source", None)  # (rclpy keeps it private)
-        if source is None:
-            ctl.get_logger().warning("use_sim_time: this rclpy has no node time source to "
-                                     "share; goal stamps (goal_info.stamp) are system time")
-            return
-        source.attach_clock(self.node.get_clock())
 
     def _spin(self) -> None:
         """The helper node's executor loop (action server, status, diagnostics).
