@@ -79,10 +79,11 @@ class LockstepAnswers:
                 self._start_over = True
             c["lockstep_immediate"] += 1
             return True
-        self._controller_seen()
+        self._end_start_wait()
         return False
 
-    def _controller_seen(self) -> None:
+    def _end_start_wait(self) -> None:
+        """The start-up wait is over (a controller was seen, or it timed out)."""
         self._start_over = True
         self.waiting_for_controller = False
 
@@ -90,7 +91,7 @@ class LockstepAnswers:
         """A torque command answering the state at ``state_ns``, stamped ``header_ns``; True
         = it answers the pending reading. A command for a reading already answered without it
         (a controller started meanwhile) is not applied, but its hold time is taken."""
-        self._controller_seen()
+        self._end_start_wait()
         pending = self.pending
         if pending is None or state_ns != pending[0]:
             self.counters["lockstep_unmatched"] += 1
@@ -113,12 +114,11 @@ class LockstepAnswers:
             return False
         if self.waiting_for_controller:
             if publishers() > 0:
-                self._controller_seen()
+                self._end_start_wait()
                 self.pending = (pending[0], min(pending[1], wall_s + self.wait_s))
                 return False
             if wall_s >= pending[1]:
-                self._start_over = True
-                self.waiting_for_controller = False
+                self._end_start_wait()
                 self.counters["lockstep_controller_timeouts"] += 1
                 return True
             return False

@@ -164,12 +164,11 @@ class HardwareInterface(Node):
         self.match.writer(self.pub_js, "/joint_states")
         self.create_service(Trigger, "~/reset", self._on_reset)
         # timers (wall clock: they must run while sim time stands still)
-        hp = self.hw_params
         steady = self._steady
         #: the check timer runs at check_rate_hz while readings are late or missing (the
         #: sensor timeout, the neutral keep-alives) and, in real time while they arrive, every
         #: sensor_timeout_s: the reading path runs the watchdog on every reading then, and a
-        #: 100 Hz timer's wake-ups cost this node ~2 points of a core (bench_hi_share). A gap
+        #: 100 Hz timer's wake-ups cost this node ~1 point of a core (bench_hi_share). A gap
         #: is still seen within sensor_timeout_s + one check period, as at the fast rate
         #: (_pace_check)
         self._check_ns = round(1e9 / p.check_rate_hz)
